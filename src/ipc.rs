@@ -1,5 +1,11 @@
 //! The iceoryx2 edge: one node per process, publish-subscribe services named per line, and
 //! cleanup of what crashed processes left behind. Tasks see only [`Pub`] and [`Sub`].
+//!
+//! Every process of ours (runtime, `filmcd task …`, monitor, control socket, observers, tests
+//! and benches) reaches iceoryx2 only through [`Ipc`], so all use one service type,
+//! [`LineService`].
+
+mod pooled_rc;
 
 use core::fmt::Debug;
 use std::time::Duration;
@@ -7,8 +13,50 @@ use std::time::Duration;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::service::Service as ServiceKind;
+use iceoryx2_bb_elementary_traits::testing::abandonable::Abandonable;
 
 use crate::shm::service_name;
+
+pub use pooled_rc::{
+    Fallbacks as PoolFallbacks, PooledRc, SLOT_BYTES, SLOTS_PER_THREAD,
+    fallbacks as pool_fallbacks, slots_in_use as pool_slots_in_use,
+};
+
+/// Iceoryx2's `ipc::Service` with one change: process-local shared states are [`PooledRc`]
+/// instead of `Rc`, so a loan does not allocate. Every associated type that shapes shared
+/// memory, names or monitoring is `ipc::Service`'s own (projected, not restated), so the
+/// layout, the resource names and the dead-node cleanup are exactly those of `ipc::Service`,
+/// and a process using either type talks to the other (tests/shm_lifecycle.rs checks).
+#[derive(Debug, Clone)]
+pub struct LineService;
+
+type Stock = ipc::Service;
+
+impl ServiceKind for LineService {
+    type StaticStorage = <Stock as ServiceKind>::StaticStorage;
+    type ConfigSerializer = <Stock as ServiceKind>::ConfigSerializer;
+    type PersistentDynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
+        <Stock as ServiceKind>::PersistentDynamicStorage<T>;
+    type Bag = <Stock as ServiceKind>::Bag;
+    type DynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
+        <Stock as ServiceKind>::DynamicStorage<T>;
+    type ServiceNameHasher = <Stock as ServiceKind>::ServiceNameHasher;
+    type SharedMemory = <Stock as ServiceKind>::SharedMemory;
+    type ResizableSharedMemory = <Stock as ServiceKind>::ResizableSharedMemory;
+    type Connection = <Stock as ServiceKind>::Connection;
+    type Event = <Stock as ServiceKind>::Event;
+    type Monitoring = <Stock as ServiceKind>::Monitoring;
+    type Reactor = <Stock as ServiceKind>::Reactor;
+    type ArcThreadSafetyPolicy<T: Send + Debug + Abandonable> =
+        PooledRc<T>;
+    type BlackboardMgmt<K: Send + Sync + Debug + ZeroCopySend + 'static> =
+        <Stock as ServiceKind>::BlackboardMgmt<K>;
+    type BlackboardPayload = <Stock as ServiceKind>::BlackboardPayload;
+    type UniqueId = <Stock as ServiceKind>::UniqueId;
+}
+
+impl iceoryx2::service::internal::ServiceInternal<LineService> for LineService {}
 
 /// Settings every process uses for every service, so open and create always agree.
 const MAX_PUBLISHERS: usize = 4;
@@ -31,7 +79,7 @@ pub enum IpcError {
 
 /// This process's iceoryx2 node for one line.
 pub struct Ipc {
-    node: Node<ipc::Service>,
+    node: Node<LineService>,
     line_id: String,
 }
 
@@ -45,7 +93,7 @@ impl Ipc {
         let node = NodeBuilder::new()
             .name(&node_name)
             .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
+            .create::<LineService>()
             .map_err(|e| IpcError::Node(format!("{e:?}")))?;
         let cleaned = node.blocking_cleanup_dead_nodes(Duration::from_millis(500));
         if cleaned.cleanups > 0 || cleaned.failed_cleanups > 0 {
@@ -69,7 +117,7 @@ impl Ipc {
         &self,
         topic: &'static str,
     ) -> Result<
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<LineService, T, ()>,
         IpcError,
     > {
         let service = service_name(&self.line_id, topic);
@@ -135,7 +183,7 @@ impl Ipc {
 /// A publisher of fixed-size payloads. Never blocks: with safe overflow a slow subscriber
 /// loses its oldest samples, it does not hold up the cycle.
 pub struct Pub<T: Debug + ZeroCopySend + Copy + 'static> {
-    p: Publisher<ipc::Service, T, ()>,
+    p: Publisher<LineService, T, ()>,
     topic: &'static str,
 }
 
@@ -154,7 +202,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Pub<T> {
 }
 
 pub struct Sub<T: Debug + ZeroCopySend + Copy + 'static> {
-    s: Subscriber<ipc::Service, T, ()>,
+    s: Subscriber<LineService, T, ()>,
     topic: &'static str,
 }
 
