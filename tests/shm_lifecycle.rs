@@ -1,5 +1,7 @@
 //! iceoryx2 lifecycle: what a SIGKILLed runtime leaves in shared memory is cleaned at the next
-//! start, and two lines on one host do not see each other's services.
+//! start, two lines on one host do not see each other's services, and our service type
+//! (`LineService`, pooled process-local states) keeps the shared-memory layout of iceoryx2's
+//! stock `ipc::Service`: a process using either talks to the other.
 
 mod common;
 
@@ -7,7 +9,8 @@ use std::time::Duration;
 
 use common::*;
 use filmcd::ipc::Ipc;
-use filmcd::shm::{WriterStatus, topic};
+use filmcd::shm::{Command, WriterStatus, service_name, topic};
+use iceoryx2::prelude::*;
 
 fn cycles_advance(ipc: &Ipc) -> Option<u64> {
     let sub = ipc
@@ -41,6 +44,12 @@ fn runtime_killed_with_sigkill_starts_again_and_runs() {
         "restarted runtime did not run: {}",
         hil.read("runtime2.err")
     );
+    // The restart went through iceoryx2's dead-node cleanup (src/ipc.rs logs what it removed).
+    let log = hil.read("runtime2.err");
+    assert!(
+        log.contains("removed shared-memory resources left by dead processes"),
+        "no dead-node cleanup at restart: {log}"
+    );
 }
 
 #[test]
@@ -62,4 +71,51 @@ fn two_lines_on_one_host_do_not_collide() {
     let mut ws = Box::<WriterStatus>::default();
     std::thread::sleep(Duration::from_millis(300));
     assert_eq!(sub.latest(&mut ws).unwrap(), 0);
+}
+
+fn command(id: u64) -> Command {
+    Command {
+        id,
+        kind: Command::HOLD,
+        zone_first: 1,
+        zone_last: 2,
+        _pad: 0,
+        value: id as f64 * 0.5,
+    }
+}
+
+#[test]
+fn line_service_and_stock_ipc_service_exchange_samples_both_ways() {
+    let line = unique("interop");
+    let ours = Ipc::open(&line, "test").unwrap();
+    let stock = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .unwrap();
+    let name = ServiceName::new(&service_name(&line, topic::COMMANDS)).unwrap();
+
+    // Ours creates the service and publishes; the stock node opens it and receives.
+    let our_pub = ours.publisher::<Command>(topic::COMMANDS).unwrap();
+    let stock_service = stock
+        .service_builder(&name)
+        .publish_subscribe::<Command>()
+        .open()
+        .unwrap();
+    let stock_sub = stock_service.subscriber_builder().create().unwrap();
+    our_pub.publish(&command(7)).unwrap();
+    let got = stock_sub.receive().unwrap().map(|s| *s);
+    assert_eq!(got, Some(command(7)));
+
+    // The stock node publishes; ours receives the same bytes.
+    let our_sub = ours.subscriber::<Command>(topic::COMMANDS).unwrap();
+    let stock_pub = stock_service.publisher_builder().create().unwrap();
+    stock_pub
+        .loan_uninit()
+        .unwrap()
+        .write_payload(command(8))
+        .send()
+        .unwrap();
+    let mut c = command(0);
+    assert!(our_sub.latest_one(&mut c).unwrap());
+    assert_eq!(c, command(8));
 }
