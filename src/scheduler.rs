@@ -11,7 +11,7 @@ use crate::clock::{Clock, Nanos};
 use crate::config::{SchedulerConfig, TaskConfig, TaskId};
 use crate::ipc::Pub;
 use crate::shm::{Command, Stamp, Stats};
-use crate::stats::{TaskStats, Timing};
+use crate::stats::{TaskStats, Timing, p99_refresh_due};
 
 /// Most operator commands one cycle takes; more wait for the next cycle.
 pub const MAX_COMMANDS_PER_CYCLE: usize = 16;
@@ -30,7 +30,7 @@ pub struct CycleContext<'a> {
 
 /// One line task. `run` must not allocate, must not block without a deadline and must not read
 /// a clock: everything time-like comes from the [`CycleContext`]. Tasks are built on the cycle
-/// thread and stay there (iceoryx2 ports of `ipc::Service` are single-threaded by design).
+/// thread and stay there (iceoryx2 ports of [`crate::ipc::LineService`] are single-threaded by design).
 pub trait Task {
     fn id(&self) -> TaskId;
     fn run(&mut self, cx: &CycleContext);
@@ -175,7 +175,10 @@ impl<C: Clock> Scheduler<C> {
             let end = self.clock.now();
             self.cycle_exec.record(end.saturating_sub(start));
             k = self.next_cycle(k, t0, end);
-            self.maybe_publish_stats(k);
+            if let Some(h) = p99_refresh_due(self.stats.cycles, self.cfg.stats_publish_every) {
+                self.timing_mut(h).refresh_p99();
+            }
+            self.maybe_publish_stats();
         }
     }
 
@@ -270,7 +273,7 @@ impl<C: Clock> Scheduler<C> {
         };
     }
 
-    fn maybe_publish_stats(&mut self, k: u64) {
+    fn maybe_publish_stats(&mut self) {
         if !self
             .stats
             .cycles
@@ -278,20 +281,46 @@ impl<C: Clock> Scheduler<C> {
         {
             return;
         }
-        self.refresh_stats();
+        // No histogram walk here: the p99s were refreshed one per cycle before (see stats.rs).
+        self.summarise();
         if let Some(p) = &self.stats_pub {
             // Losing a stats sample is harmless; the next one carries the totals.
             let _ = p.publish(&self.stats);
         }
-        let _ = k;
     }
 
-    /// Recomputes the summaries in [`Scheduler::stats`].
-    pub fn refresh_stats(&mut self) {
+    /// Histogram `h` of [`crate::stats::HISTOGRAMS`]: cycle start latency, cycle execution,
+    /// then start latency and execution of each task in [`TaskId`] order.
+    fn timing_mut(&mut self, h: usize) -> &mut Timing {
+        match h {
+            0 => &mut self.cycle_latency,
+            1 => &mut self.cycle_exec,
+            _ => {
+                let t = &mut self.task_stats[(h - 2) / 2 % 4];
+                if h % 2 == 0 {
+                    &mut t.start_latency
+                } else {
+                    &mut t.execution
+                }
+            }
+        }
+    }
+
+    /// Copies the summaries into [`Scheduler::stats`] with the p99s as last refreshed.
+    fn summarise(&mut self) {
         self.stats.cycle_start_latency = self.cycle_latency.summary();
         self.stats.cycle_execution = self.cycle_exec.summary();
         for (i, t) in self.task_stats.iter().enumerate() {
             self.stats.tasks[i] = t.summary();
         }
+    }
+
+    /// Recomputes every summary in [`Scheduler::stats`], all p99s included (off the cycle path:
+    /// at the end of a run, or in tests).
+    pub fn refresh_stats(&mut self) {
+        for h in 0..crate::stats::HISTOGRAMS {
+            self.timing_mut(h).refresh_p99();
+        }
+        self.summarise();
     }
 }

@@ -227,3 +227,33 @@ fn budget_overruns_are_counted_per_task() {
     assert_eq!(t.budget_overruns, 5);
     assert!((t.execution.max_us - 3000.0).abs() < 40.0);
 }
+
+/// Guards the spread summary (src/stats.rs): the stats a publication carries, without a final
+/// `refresh_stats`, are exact for counts, min, mean and max, and their p99 was refreshed in the
+/// cycles just before it.
+#[test]
+fn published_stats_are_current_at_the_publication_cycle_without_a_full_refresh() {
+    let clock = Arc::new(VirtualClock::new(0));
+    let log: Log = Default::default();
+    let sc = SchedulerConfig {
+        period: Duration::from_millis(10),
+        overrun_limit: 5,
+        stats_publish_every: 100,
+    };
+    let mut s = Scheduler::new(clock.clone(), sc, Box::new(ResumeAt(u64::MAX)));
+    // The last 5 of 100 runs take 3 ms: the p99 moves only in the last cycles.
+    s.add(
+        probe(TaskId::Control, &clock, &log, |k| {
+            if k >= 95 { 3 * MS } else { MS }
+        }),
+        cfg(1),
+    );
+    s.run(Some(100));
+    let t = s.stats().tasks[TaskId::Control.index()].execution;
+    assert_eq!(t.samples, 100);
+    assert_eq!((t.min_us, t.max_us), (1000.0, 3000.0));
+    assert_eq!(t.mean_us, 1100.0);
+    assert!((t.p99_us - 3000.0).abs() < 40.0, "p99 {}", t.p99_us);
+    assert_eq!(s.stats().cycle_execution.samples, 100);
+    assert!(s.stats().cycle_execution.p99_us > 0.0);
+}
