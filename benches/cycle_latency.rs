@@ -10,8 +10,9 @@
 //! `wake − deadline` right after the absolute `clock_nanosleep` returns (the quantity cyclictest
 //! reports), and the time from one wake-up to the next sleep (everything the scheduler does in a
 //! cycle: latency bookkeeping, four task calls with their two clock reads each, overrun check,
-//! stats refresh every `stats_every` cycles). Percentiles are exact (nearest rank over all
-//! cycles), not the 2-digit HDR summary; the scheduler's own HDR figures are printed alongside.
+//! one histogram's p99 refresh in each of the 10 cycles up to a publication every `stats_every`).
+//! Percentiles are exact (nearest rank over all cycles), not the 2-digit HDR summary; the
+//! scheduler's own HDR figures are printed alongside.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
@@ -22,6 +23,7 @@ use filmcd::clock::{Clock, MonotonicClock, Nanos};
 use filmcd::config::{Placement, RtConfig, SchedulerConfig, TaskConfig, TaskId};
 use filmcd::rt;
 use filmcd::scheduler::{CycleContext, NoInputs, Scheduler, Task};
+use filmcd::stats::p99_refresh_due;
 
 struct Args {
     period_us: u64,
@@ -206,9 +208,10 @@ fn main() -> anyhow::Result<()> {
     let n = log.wakes.load(Ordering::Relaxed).min(a.cycles as usize);
     let late = CycleLog::take(&log.late_ns, n);
     let busy = CycleLog::take(&log.busy_ns, n.saturating_sub(1));
-    // Cycle i (0-based) is the (i+1)-th executed one; the scheduler refreshes its summaries
-    // after every `stats_every`-th, so split those out: they are the periodic spike.
-    let is_refresh = |i: usize| (i as u64 + 1).is_multiple_of(a.stats_every);
+    // Cycle i (0-based) is the (i+1)-th executed one; the scheduler refreshes one histogram's
+    // p99 in each of the cycles `p99_refresh_due` names (the 10 before and including each
+    // publication), so split those out: they carry the stats work.
+    let is_refresh = |i: usize| p99_refresh_due(i as u64 + 1, a.stats_every).is_some();
     let pick = |want: bool| -> Vec<u64> {
         let cycles = busy.iter().enumerate();
         cycles
@@ -240,7 +243,10 @@ fn main() -> anyhow::Result<()> {
     row("scheduler time per cycle, all", &all_busy);
     row("… without stats refresh", &plain);
     if refresh.n > 0 {
-        let label = format!("… stats-refresh cycles (every {})", a.stats_every);
+        let label = format!(
+            "… stats cycles (one p99 refresh each, publication every {})",
+            a.stats_every
+        );
         row(&label, &refresh);
     }
     let hdr = sched.cycle_latency();
@@ -260,7 +266,7 @@ fn main() -> anyhow::Result<()> {
     println!(
         "RESULT period_us={} cycles={} fifo={} p50_us={:.2} p99_us={:.2} p999_us={:.2} \
          max_us={:.2} overruns={} busy_p50_us={:.2} busy_p99_us={:.2} busy_max_us={:.2} \
-         plain_p50_us={:.2} plain_p99_us={:.2} refresh_p50_us={:.2}",
+         plain_p50_us={:.2} plain_p99_us={:.2} refresh_p50_us={:.2} refresh_max_us={:.2}",
         a.period_us,
         n,
         granted.fifo_priority.unwrap_or(0),
@@ -275,6 +281,7 @@ fn main() -> anyhow::Result<()> {
         plain.p50,
         plain.p99,
         if refresh.n > 0 { refresh.p50 } else { f64::NAN },
+        if refresh.n > 0 { refresh.max } else { f64::NAN },
     );
     Ok(())
 }

@@ -47,7 +47,8 @@ bench_exe() {
 }
 CYCLE_EXE=$(bench_exe cycle_latency)
 HOP_EXE=$(bench_exe ipc_hop)
-[[ -x "$CYCLE_EXE" && -x "$HOP_EXE" ]] || { echo "bench build failed" >&2; exit 1; }
+STATS_EXE=$(bench_exe stats_summary)
+[[ -x "$CYCLE_EXE" && -x "$HOP_EXE" && -x "$STATS_EXE" ]] || { echo "bench build failed" >&2; exit 1; }
 
 # Nearest-rank p50 p99 p99.9 max (µs) of ns values on stdin; same rule as the Rust benches.
 quantiles() {
@@ -120,7 +121,7 @@ for period in 1000 10000; do
         read -r c50 c99 c999 cmax cn < <(awk -F: 'NF==3 {print $3+0}' "$OUT/cyclictest-$tag.txt" | quantiles)
         ratio=$(awk -v a="$(get p99_us)" -v b="$c99" 'BEGIN { if (b > 0) printf "%.2f", a/b; else print "n/a" }')
         ROWS+=("| $((period / 1000)) ms | $load | $la | $steal | $(get cycles)/$cn | $(get p50_us) | $(get p99_us) | $(get p999_us) | $(get max_us) | $c50 | $c99 | $c999 | $cmax | $ratio | $(get overruns) |")
-        OVH+=("| $((period / 1000)) ms | $load | $(get plain_p50_us) | $(get plain_p99_us) | $(get refresh_p50_us) | $(get busy_p99_us) |")
+        OVH+=("| $((period / 1000)) ms | $load | $(get plain_p50_us) | $(get plain_p99_us) | $(get refresh_p50_us) | $(get refresh_max_us) | $(get busy_p99_us) |")
     done
 done
 
@@ -134,8 +135,8 @@ printf '%s\n' "${ROWS[@]}"
 echo
 echo "## Scheduler time per cycle with four empty tasks, µs (wake → next sleep)"
 echo
-echo "| period | stress-ng | p50 | p99 | stats-refresh cycle p50 | p99 all cycles |"
-echo "|---|---|---|---|---|---|"
+echo "| period | stress-ng | p50 | p99 | stats cycles p50 (one p99 refresh) | stats cycles max | p99 all cycles |"
+echo "|---|---|---|---|---|---|---|"
 printf '%s\n' "${OVH[@]}"
 echo
 
@@ -162,6 +163,10 @@ for load in none stress; do
     done
     if [[ $load == stress ]]; then cleanup; STRESS_PID=""; fi
 done
+echo
+echo "## Timing statistics on the cycle thread (10 HDR histograms), µs"
+echo
+"$STATS_EXE" | tee "$OUT/stats-summary.txt" | grep '^|'
 echo
 echo "- load after: $(uptime | sed 's/.*load average: //')"
 echo "- raw outputs: $OUT/"

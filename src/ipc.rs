@@ -48,8 +48,7 @@ impl ServiceKind for LineService {
     type Event = <Stock as ServiceKind>::Event;
     type Monitoring = <Stock as ServiceKind>::Monitoring;
     type Reactor = <Stock as ServiceKind>::Reactor;
-    type ArcThreadSafetyPolicy<T: Send + Debug + Abandonable> =
-        PooledRc<T>;
+    type ArcThreadSafetyPolicy<T: Send + Debug + Abandonable> = PooledRc<T>;
     type BlackboardMgmt<K: Send + Sync + Debug + ZeroCopySend + 'static> =
         <Stock as ServiceKind>::BlackboardMgmt<K>;
     type BlackboardPayload = <Stock as ServiceKind>::BlackboardPayload;

@@ -118,7 +118,11 @@ fn cycle_path_does_not_allocate_over_10000_cycles() {
         "allocations on the cycle path after warm-up (last size {})",
         CYCLE_PATH.last_size.load(Ordering::Relaxed)
     );
-    assert_eq!(pool_fallbacks().exhausted, 0, "no loan state fell back to the heap");
+    assert_eq!(
+        pool_fallbacks().exhausted,
+        0,
+        "no loan state fell back to the heap"
+    );
 }
 
 static PROVOKED: Counter = Counter::new();

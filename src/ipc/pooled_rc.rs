@@ -129,9 +129,15 @@ pub fn slots_in_use() -> usize {
 fn note_once(flag: &AtomicBool, warn: bool, what: &'static str, type_name: &'static str) {
     if !flag.swap(true, Ordering::Relaxed) {
         if warn {
-            tracing::warn!(state = type_name, "iceoryx2 state on the heap: {what} (logged once)");
+            tracing::warn!(
+                state = type_name,
+                "iceoryx2 state on the heap: {what} (logged once)"
+            );
         } else {
-            tracing::debug!(state = type_name, "iceoryx2 state on the heap: {what} (logged once)");
+            tracing::debug!(
+                state = type_name,
+                "iceoryx2 state on the heap: {what} (logged once)"
+            );
         }
     }
 }

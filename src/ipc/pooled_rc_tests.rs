@@ -58,7 +58,10 @@ fn a_small_state_lives_in_a_slot_shared_by_its_clones_and_drops_once() {
     assert_eq!(slots_in_use(), before + 1);
     let b = a.clone();
     assert_eq!(a.ref_count(), 2);
-    assert!(core::ptr::eq(&*a.lock(), &*b.lock()), "clones share one value");
+    assert!(
+        core::ptr::eq(&*a.lock(), &*b.lock()),
+        "clones share one value"
+    );
     drop(a);
     assert_eq!(drops.get(), 0, "a clone is still alive");
     assert_eq!(b.ref_count(), 1);
@@ -80,7 +83,9 @@ fn a_state_larger_than_a_slot_goes_to_the_heap_and_is_counted() {
 #[test]
 fn an_exhausted_pool_falls_back_to_the_heap_and_recovers_when_slots_return() {
     let (exhausted, before) = (fallbacks().exhausted, slots_in_use());
-    let held: Vec<_> = (before..SLOTS_PER_THREAD).map(|_| PooledRc::new(probe().0)).collect();
+    let held: Vec<_> = (before..SLOTS_PER_THREAD)
+        .map(|_| PooledRc::new(probe().0))
+        .collect();
     assert!(held.iter().all(PooledRc::is_pooled));
     assert_eq!(slots_in_use(), SLOTS_PER_THREAD);
     let (p, drops, _) = probe();
@@ -105,7 +110,10 @@ fn slots_are_per_thread() {
     })
     .join()
     .unwrap();
-    assert_eq!(theirs, 1, "the other thread started from an empty pool of its own");
+    assert_eq!(
+        theirs, 1,
+        "the other thread started from an empty pool of its own"
+    );
     assert_eq!(slots_in_use(), before + 1);
 }
 
@@ -123,5 +131,9 @@ fn abandoning_the_last_reference_abandons_the_value_instead_of_dropping_it() {
     unsafe { PooledRc::abandon_in_place(NonNull::from(&mut *b)) };
     assert_eq!(abandoned.get(), 1);
     assert_eq!(drops.get(), 0);
-    assert_eq!(slots_in_use(), before, "the slot itself is process-local and returned");
+    assert_eq!(
+        slots_in_use(),
+        before,
+        "the slot itself is process-local and returned"
+    );
 }

@@ -1,0 +1,118 @@
+//! What the timing statistics cost the cycle thread (src/stats.rs), on histograms filled like
+//! a long run's: 10 histograms of `--samples` values spread over 2..2000 µs.
+//!
+//! Rows: the former summary (min, mean, p99, max of each of the 10 HDR histograms, as one cycle
+//! paid every `stats_publish_every` cycles); the full refresh that remains for the end of a run
+//! (`Scheduler::refresh_stats`); the one p99 refresh a stats cycle now pays; the copy of the 10
+//! summaries a publication now pays.
+//!
+//! Run: `cargo bench -p filmcd --bench stats_summary -- --samples 100000 --reps 2000`
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use filmcd::stats::{HISTOGRAMS, Timing};
+use hdrhistogram::Histogram;
+
+/// xorshift64*: deterministic values without a dependency.
+struct Values(u64);
+impl Values {
+    fn next_ns(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        let r = self.0.wrapping_mul(0x2545_F491_4F6C_DD1D);
+        // Log-uniform over 2 µs .. 2 ms: execution times and latencies of a loaded host.
+        let f = (r >> 11) as f64 / (1u64 << 53) as f64;
+        (2_000.0 * 1000f64.powf(f)) as u64
+    }
+}
+
+fn parse() -> anyhow::Result<(u64, usize)> {
+    let (mut samples, mut reps) = (100_000u64, 2_000usize);
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        let mut value = || args.next().with_context(|| format!("{a} needs a value"));
+        match a.as_str() {
+            "--samples" => samples = value()?.parse().context("--samples")?,
+            "--reps" => reps = value()?.parse().context("--reps")?,
+            "--bench" => {}
+            other => bail!("unknown argument {other}"),
+        }
+    }
+    if samples == 0 || reps == 0 {
+        bail!("--samples and --reps must be positive");
+    }
+    Ok((samples, reps))
+}
+
+/// p50 and max of `reps` timings of `f`, in µs.
+fn time(reps: usize, mut f: impl FnMut()) -> (f64, f64) {
+    let mut ns: Vec<u64> = (0..reps)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_nanos() as u64
+        })
+        .collect();
+    ns.sort_unstable();
+    (ns[reps / 2] as f64 / 1e3, ns[reps - 1] as f64 / 1e3)
+}
+
+fn main() -> anyhow::Result<()> {
+    let (samples, reps) = parse()?;
+    let mut values = Values(0x9E37_79B9_7F4A_7C15);
+    let mut timings: Vec<Timing> = (0..HISTOGRAMS).map(|_| Timing::new()).collect();
+    let mut former: Vec<Histogram<u64>> = (0..HISTOGRAMS)
+        .map(|_| Histogram::new_with_bounds(1, 100_000_000_000, 2))
+        .collect::<Result<_, _>>()?;
+    for (t, h) in timings.iter_mut().zip(&mut former) {
+        for _ in 0..samples {
+            let v = values.next_ns();
+            t.record(v);
+            h.saturating_record(v);
+        }
+    }
+
+    let old = time(reps, || {
+        for h in &former {
+            black_box((h.min(), h.mean(), h.value_at_quantile(0.99), h.max()));
+        }
+    });
+    let full = time(reps, || {
+        for t in timings.iter_mut() {
+            t.refresh_p99();
+            black_box(t.summary());
+        }
+    });
+    let mut next = 0;
+    let one = time(reps, || {
+        timings[next].refresh_p99();
+        next = (next + 1) % HISTOGRAMS;
+    });
+    let publication = time(reps, || {
+        for t in &timings {
+            black_box(t.summary());
+        }
+    });
+
+    println!("stats_summary: {HISTOGRAMS} histograms of {samples} samples, {reps} repetitions");
+    println!();
+    println!("| µs | p50 | max |");
+    println!("|---|---|---|");
+    let row = |name: &str, (p50, max): (f64, f64)| println!("| {name} | {p50:.2} | {max:.2} |");
+    row(
+        "former summary of all 10 (one cycle in stats_publish_every)",
+        old,
+    );
+    row("full refresh of all 10 (end of run)", full);
+    row("one p99 refresh (each of the 10 stats cycles)", one);
+    row("publication: 10 summaries, no walk", publication);
+    println!(
+        "RESULT former_p50_us={:.2} full_p50_us={:.2} one_p50_us={:.2} one_max_us={:.2} \
+         publication_p50_us={:.2}",
+        old.0, full.0, one.0, one.1, publication.0
+    );
+    Ok(())
+}
