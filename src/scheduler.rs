@@ -297,7 +297,7 @@ impl<C: Clock> Scheduler<C> {
             1 => &mut self.cycle_exec,
             _ => {
                 let t = &mut self.task_stats[(h - 2) / 2 % 4];
-                if h % 2 == 0 {
+                if h.is_multiple_of(2) {
                     &mut t.start_latency
                 } else {
                     &mut t.execution
