@@ -5,6 +5,13 @@
 //! Temperature inputs are stepped by 10 % of their absolute temperature: the thesis' model
 //! takes its temperatures in K (Appendix A lists T_w and T_s in K), so +10 % on a 285 °C melt
 //! is 558 K → 614 K.
+//!
+//! Where the locations are read matters (params.rs `LOCATIONS`): FD is the drawn film leaving
+//! the fast-nip rolls, whose roll contact (Eq. 3.26) cools the thinner film of step 3 faster
+//! through the smaller polymer half-thickness resistance (a free draw span keeps W·v and so its
+//! heat-up unchanged); ST2 is the film just after the sideways draw (thesis Fig. 4.3), not after
+//! the crystallisation stage, where a ≈ 110 K heat-up always warms step 1's thicker film less
+//! than the few kelvin it inherits from the casting drum.
 
 use std::sync::OnceLock;
 
@@ -14,25 +21,13 @@ use filmcd_plant::line::fp::{FirstPrinciplesLine, FpInputs, FpParams};
 /// Relative change below which a mean basis weight counts as "no change" (N).
 const W_TOL: f64 = 2e-3;
 /// Temperature change (K) below which a mean counts as N. The thesis read its signs off
-/// simulated traces, so N is a magnitude judgement: steps 2 and 3 leave the stenter exit
-/// (ST3) "N" while the smaller-looking steps 5–7 leave it "+", which only holds for a reading
-/// threshold between those responses (here 0.02–0.06 K; film pyrometers resolve ~0.1 K, so
-/// the thesis' N/+ distinction there is a reading of simulated traces, not of the plant).
-const T_TOL: f64 = 0.04;
-
-/// Table 4.3 entries (step 1..=7, location index 0..=6 in Cast, PH, FD, Cool, ST1, ST2, ST3) that
-/// the heat transfer of Eq. 3.29 with Eq. 3.23–3.26 does not give, with the sign it gives:
-/// - step 1 (mass flow +10 %) at ST2: every heating stage warms the thicker film less; with
-///   n time constants and a gap G to the air, a stage changes an inherited ΔT into
-///   e^(−n)(ΔT − 0.09·n·|G|). The crystallisation stage (≈ 100 K rise, n ≈ 2, |G| ≈ 120 K)
-///   would need ΔT ≳ 20 K arriving from the sideways draw, but of the casting drum's +17 K only
-///   ≈ 1 K is left after the pre-heat rolls and the stenter pre-heat: the thesis' "+" is "−".
-/// - step 3 (fast-nip/stenter speed +10 %) at FD and ST2: W·v is unchanged in the fast section,
-///   so a stage's n = a·L/(v·W·C_p) moves only through the polymer half-thickness resistance
-///   (Eq. 3.25, 3.26) and the emissivity, ≈ 1 % of a in the short draw span and in the
-///   air-heated stenter: the change there is ~0.01 K, "N" at any threshold that keeps the
-///   other entries apart.
-const DEVIATIONS: [(usize, usize, char); 3] = [(1, 5, '-'), (3, 2, 'N'), (3, 5, 'N')];
+/// simulated traces, so N is a magnitude judgement: steps 2 and 3 leave the stenter exit (ST3)
+/// "N" while steps 5–7 leave it "+", although the stenter passes both on alike (after the
+/// forward draw steps 2 and 5 differ only in the size of the inherited ΔT). On this line the
+/// N entries stay within ±0.015 K and the smallest signed entry is ≈ 0.05 K (step 5 at ST3), so
+/// the reading threshold sits between them (film pyrometers resolve ~0.1 K: the N/+ distinction
+/// at ST3 is a reading of simulated traces, not of the plant).
+const T_TOL: f64 = 0.025;
 
 fn sign(delta: f64, tol: f64) -> char {
     if delta > tol {
@@ -165,26 +160,14 @@ fn table_4_3_basis_weight_signs_are_reproduced() {
 }
 
 #[test]
-fn table_4_3_temperature_signs_are_reproduced_but_for_the_documented_deviations() {
+fn table_4_3_temperature_signs_are_reproduced() {
     let mut wrong = vec![];
-    for (n, ((name, _, _, t_thesis), (before, after))) in
-        table_4_3().iter().zip(step_results()).enumerate()
-    {
+    for ((name, _, _, t_thesis), (before, after)) in table_4_3().iter().zip(step_results()) {
         let deltas: Vec<f64> = before.iter().zip(after).map(|(b, a)| a.1 - b.1).collect();
         let got: String = deltas.iter().map(|d| sign(*d, T_TOL)).collect();
-        let want: String = t_thesis
-            .chars()
-            .enumerate()
-            .map(|(loc, thesis)| {
-                DEVIATIONS
-                    .iter()
-                    .find(|(step, at, _)| *step == n + 1 && *at == loc)
-                    .map_or(thesis, |d| d.2)
-            })
-            .collect();
         println!("step {name}: T {got} (thesis {t_thesis}), ΔT {deltas:.3?}");
-        if got != want {
-            wrong.push(format!("step {name}: T signs {got}, want {want}"));
+        if got != *t_thesis {
+            wrong.push(format!("step {name}: T signs {got}, want {t_thesis}"));
         }
     }
     assert!(wrong.is_empty(), "{}", wrong.join("\n"));

@@ -236,6 +236,21 @@ impl FpParams {
                     0.0,
                     D::None,
                 ),
+                // The fast-nip rolls that end the draw (thesis §3.6 models them as a roll unit):
+                // tempered at 45 °C, so the drawn film starts cooling below T_g on them. The
+                // drawn film's temperature (Table 4.3 "FD") is read where it leaves them.
+                unit(
+                    "fast-nip",
+                    0.6,
+                    Fast,
+                    Some(RollContact {
+                        h_irp: 800.0,
+                        ..roll(45.0)
+                    }),
+                    air(25.0, 10.0, true, 1.0),
+                    0.0,
+                    D::None,
+                ),
                 // Chill rolls after the fast nip: below T_g again (≈ 60 °C).
                 unit(
                     "cooling",
@@ -259,23 +274,27 @@ impl FpParams {
                     D::None,
                 ),
                 // Stenter zones: impinging hot-air jets on both faces (Eq. 3.23 without radiation).
+                // The film is drawn sideways as it enters the diverging rails (thesis §3.9.1
+                // assumption 1: it stretches instantaneously), so the sideways-draw stage
+                // heats the drawn film.
                 unit(
                     "stenter pre-heat",
                     4.8,
                     Fast,
                     None,
-                    air(120.0, 80.0, false, 2.0),
+                    air(140.0, 50.0, false, 2.0),
                     0.0,
-                    D::None,
+                    D::SidewaysDraw,
                 ),
                 unit(
                     "sideways-draw",
                     3.7,
                     Fast,
                     None,
-                    air(110.0, 35.0, false, 2.0),
+                    // Gentle air in the draw zone, held near the draw temperature (≈ 95 °C).
+                    air(100.0, 20.0, false, 2.0),
                     0.0,
-                    D::SidewaysDraw,
+                    D::None,
                 ),
                 unit(
                     "crystallisation",
@@ -308,14 +327,19 @@ impl FpParams {
         }
     }
 
-    /// Index of the units whose exits are the locations of thesis Table 4.3.
+    /// The units whose exits are the locations of thesis Table 4.3: Cast, PH, FD (the drawn
+    /// film leaving the fast-nip rolls that end the draw), Cool, ST1 (stenter before the
+    /// sideways draw), ST2 (the exit of the sideways-draw stage, i.e. the film just after the
+    /// draw: thesis Fig. 4.3 splits the stenter into the stages prior to, the sideways draw
+    /// itself and the stages posterior to it, and ST1–ST3 are read at their boundaries), ST3
+    /// (stenter exit).
     pub const LOCATIONS: [&'static str; 7] = [
         "cast",
         "pre-heat",
-        "forward-draw",
+        "fast-nip",
         "cooling",
         "stenter pre-heat",
-        "crystallisation",
+        "sideways-draw",
         "stenter cooling",
     ];
 }

@@ -235,6 +235,23 @@ impl FirstPrinciplesLine {
         })
     }
 
+    /// Mean basis weight (kg/m²) and temperature (°C) at the exit of every unit, in process
+    /// order, with the unit's name (for plots and diagnostics; allocates).
+    pub fn unit_exit_means(&self) -> Vec<(&'static str, f64, f64)> {
+        self.meshes
+            .iter()
+            .map(|m| {
+                let (w, t) = m.exit();
+                let n = w.len() as f64;
+                (
+                    m.unit.name,
+                    w.iter().sum::<f64>() / n,
+                    t.iter().sum::<f64>() / n,
+                )
+            })
+            .collect()
+    }
+
     /// Change the operating inputs (Table 4.3 step tests). Refused unless every value is finite
     /// and multipliers lie in 0.5..=1.5; temperatures in 0..=400 °C.
     pub fn set_inputs(&mut self, inputs: FpInputs) -> Result<(), InputError> {
