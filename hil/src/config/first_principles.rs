@@ -27,7 +27,7 @@ pub(super) fn validate_fp(
             ));
         }
     };
-    let lip_error_pct = non_negative("line.fp.lip_error_pct", fp.lip_error_pct.unwrap_or(0.3))?;
+    let lip_error_pct = non_negative("line.fp.lip_error_pct", fp.lip_error_pct.unwrap_or(1.5))?;
     p.md_step_s = positive("line.fp.md_step_s", fp.md_step_s.unwrap_or(p.md_step_s))?;
     p.mass_flow_kg_s = positive(
         "line.fp.mass_flow_kg_s",

@@ -394,14 +394,14 @@ fn roll_c(p: &FpParams, name: &str) -> f64 {
 fn cast_lane_widths(p: &FpParams) -> Vec<f64> {
     let lanes = p.lanes;
     let raw: Vec<f64> = (0..lanes)
-        .map(|j| 1.0 - p.cast_edge_neck_in * edge_shape(j, lanes))
+        .map(|j| 1.0 - p.cast_edge_neck_in * edge_shape(j, lanes, p.neck_in_reach))
         .collect();
     let total: f64 = raw.iter().sum();
     raw.iter().map(|r| r / total * p.cast_width_m).collect()
 }
 
-/// 1 at the sheet edges, decaying into the sheet with an e-folding of 5 % of the width.
-pub(super) fn edge_shape(j: usize, lanes: usize) -> f64 {
+/// 1 at the sheet edges, decaying into the sheet with an e-folding of `reach` × the width.
+pub(super) fn edge_shape(j: usize, lanes: usize, reach: f64) -> f64 {
     let x = (j as f64 + 0.5) / lanes as f64;
-    (-x.min(1.0 - x) / 0.05).exp()
+    (-x.min(1.0 - x) / reach).exp()
 }
