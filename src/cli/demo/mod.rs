@@ -161,6 +161,14 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         work.join("control.sock").display().to_string().into(),
     )?;
     set(&mut rt, &["socket", "persist_path"], "".into())?;
+    if a.plant == "first-principles" {
+        overlay_fp_model(
+            &mut rt,
+            &a.config_dir.join("model-fp-sc1.toml"),
+            a.zones,
+            lanes,
+        )?;
+    }
     let rt_path = work.join("line.toml");
     std::fs::write(&rt_path, toml::to_string(&rt)?)?;
     let cfg = filmcd::config::RuntimeConfig::load(&rt_path).map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -302,6 +310,39 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string(&summary)?);
     } else {
         summary.print();
+    }
+    Ok(())
+}
+
+/// The controllers' model of the first-principles line: [control.model] and [lanemap] of the
+/// shipped file measured on the plant (hil/tests/fp_zone_response.rs) replace line.toml's,
+/// which describe the die response model.
+fn overlay_fp_model(
+    rt: &mut toml::Table,
+    file: &Path,
+    zones: usize,
+    lanes: usize,
+) -> anyhow::Result<()> {
+    let model = read_table(file)?;
+    let size = |k: &str| model.get(k).and_then(|v| v.as_integer());
+    if size("zones") != Some(zones as i64) || size("lanes") != Some(lanes as i64) {
+        bail!(
+            "{} was measured at {:?} zones × {:?} lanes; run the demo with --zones to match",
+            file.display(),
+            size("zones"),
+            size("lanes")
+        );
+    }
+    for path in [["control", "model"].as_slice(), ["lanemap"].as_slice()] {
+        let table = path
+            .iter()
+            .try_fold(&model, |t, k| t.get(*k)?.as_table())
+            .with_context(|| format!("{}: [{}] missing", file.display(), path.join(".")))?;
+        for (k, v) in table {
+            let mut key = path.to_vec();
+            key.push(k);
+            set(rt, &key, v.clone())?;
+        }
     }
     Ok(())
 }

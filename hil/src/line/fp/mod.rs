@@ -12,6 +12,7 @@ mod line_model;
 mod march;
 mod mesh;
 pub mod params;
+mod report;
 mod setup;
 mod state;
 

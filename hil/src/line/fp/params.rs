@@ -118,9 +118,6 @@ pub struct FpParams {
     /// Cast sheet width on the drum, m; casting neck-in: edge lanes narrower by this fraction.
     pub cast_width_m: f64,
     pub cast_edge_neck_in: f64,
-    /// How far the neck-in (casting and forward draw) reaches into the sheet: the e-folding
-    /// distance of the edge narrowing as a fraction of the width.
-    pub neck_in_reach: f64,
     pub units: Vec<UnitParams>,
     pub stress_strain: StressStrain,
     /// Solid film density ρ (thickness = W/ρ), kg/m³.
@@ -195,10 +192,9 @@ impl FpParams {
             sideways_draw_ratio: 3.6,
             cast_width_m: 1.40,
             // Neck-in left on the trimmed sheet: edge lanes 1 % narrower on the drum and 1 %
-            // more in the forward draw, within ≈ 2 % of the width of each edge (the thick edge
-            // beads themselves are held by the stenter clips and trimmed before the gauge).
+            // more in the forward draw, within ≈ 2 % of the width of each edge (`edge_shape`;
+            // the thick edge beads themselves are held by the stenter clips and trimmed).
             cast_edge_neck_in: 0.01,
-            neck_in_reach: 0.02,
             // Heat transfer set so that Table 4.3's temperature signs come out (hil/tests/
             // fp_step_tests.rs): contact lengths, coefficients and air/water temperatures inside
             // the plausible ranges below; sources in runtime-config/plant-fp-sc1.toml.

@@ -60,7 +60,7 @@ impl FirstPrinciplesLine {
                     edge_extra,
                 } => {
                     let shaped: Vec<f64> = (0..lanes)
-                        .map(|j| prev[j] * (1.0 - edge_extra * edge_shape(j, lanes, self.p.neck_in_reach)))
+                        .map(|j| prev[j] * (1.0 - edge_extra * edge_shape(j, lanes)))
                         .collect();
                     let scale = width_ratio * prev.iter().sum::<f64>() / shaped.iter().sum::<f64>();
                     shaped.iter().map(|w| w * scale).collect()

@@ -211,47 +211,6 @@ impl FirstPrinciplesLine {
         self.draw.failures
     }
 
-    /// Mass flow leaving the line (Σ W·v·width at the last exit), kg/s.
-    pub fn mass_flow_out_kg_s(&self) -> f64 {
-        let last = self.meshes.len() - 1;
-        let (w, _) = self.meshes[last].exit();
-        let v = self.speed(self.meshes[last].unit.speed);
-        w.iter()
-            .zip(&self.widths[last])
-            .map(|(w, b)| w * v * b)
-            .sum()
-    }
-
-    /// Mean basis weight (kg/m²) and temperature (°C) at the exits of the units of thesis
-    /// Table 4.3: Cast, PH, FD, Cool, ST1, ST2, ST3.
-    pub fn location_means(&self) -> [(f64, f64); 7] {
-        FpParams::LOCATIONS.map(|name| {
-            let mesh = self.meshes.iter().find(|m| m.unit.name == name);
-            mesh.map_or((f64::NAN, f64::NAN), |m| {
-                let (w, t) = m.exit();
-                let n = w.len() as f64;
-                (w.iter().sum::<f64>() / n, t.iter().sum::<f64>() / n)
-            })
-        })
-    }
-
-    /// Mean basis weight (kg/m²) and temperature (°C) at the exit of every unit, in process
-    /// order, with the unit's name (for plots and diagnostics; allocates).
-    pub fn unit_exit_means(&self) -> Vec<(&'static str, f64, f64)> {
-        self.meshes
-            .iter()
-            .map(|m| {
-                let (w, t) = m.exit();
-                let n = w.len() as f64;
-                (
-                    m.unit.name,
-                    w.iter().sum::<f64>() / n,
-                    t.iter().sum::<f64>() / n,
-                )
-            })
-            .collect()
-    }
-
     /// Change the operating inputs (Table 4.3 step tests). Refused unless every value is finite
     /// and multipliers lie in 0.5..=1.5; temperatures in 0..=400 °C.
     pub fn set_inputs(&mut self, inputs: FpInputs) -> Result<(), InputError> {
@@ -394,14 +353,17 @@ fn roll_c(p: &FpParams, name: &str) -> f64 {
 fn cast_lane_widths(p: &FpParams) -> Vec<f64> {
     let lanes = p.lanes;
     let raw: Vec<f64> = (0..lanes)
-        .map(|j| 1.0 - p.cast_edge_neck_in * edge_shape(j, lanes, p.neck_in_reach))
+        .map(|j| 1.0 - p.cast_edge_neck_in * edge_shape(j, lanes))
         .collect();
     let total: f64 = raw.iter().sum();
     raw.iter().map(|r| r / total * p.cast_width_m).collect()
 }
 
-/// 1 at the sheet edges, decaying into the sheet with an e-folding of `reach` × the width.
-pub(super) fn edge_shape(j: usize, lanes: usize, reach: f64) -> f64 {
+/// How far the neck-in reaches into the trimmed sheet: e-folding distance / width.
+const NECK_IN_REACH: f64 = 0.02;
+
+/// 1 at the sheet edges, decaying into the sheet with an e-folding of 2 % of the width.
+pub(super) fn edge_shape(j: usize, lanes: usize) -> f64 {
     let x = (j as f64 + 0.5) / lanes as f64;
-    (-x.min(1.0 - x) / reach).exp()
+    (-x.min(1.0 - x) / NECK_IN_REACH).exp()
 }
