@@ -2,6 +2,7 @@
 //! recording, arguments).
 
 pub mod demo;
+pub mod ident;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -62,6 +63,8 @@ enum Cmd {
     },
     /// Close the loop on the simulated plant and report the CD 2σ achieved.
     Demo(demo::DemoArgs),
+    /// System identification: bump tests and PRBS experiments on the running line, N4SID.
+    Ident(ident::IdentArgs),
 }
 
 pub fn init_tracing() {
@@ -249,6 +252,7 @@ pub fn main() -> ExitCode {
             }
         }
         Cmd::Demo(args) => demo::run(args),
+        Cmd::Ident(args) => return ident::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

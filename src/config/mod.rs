@@ -2,6 +2,7 @@
 //! [`RuntimeConfig`] is what the runtime runs on, every value range-checked.
 
 mod error;
+mod model_file;
 pub mod raw;
 
 pub use error::{ConfigError, FieldError, check};
@@ -148,7 +149,7 @@ impl RuntimeConfig {
 
     /// Parses and validates TOML text; `path` is used in error messages.
     pub fn from_toml(path: &Path, text: &str) -> Result<Self, ConfigError> {
-        let raw: raw::RawRuntime = parse_toml(path, text)?;
+        let mut raw: raw::RawRuntime = parse_toml(path, text)?;
         // One definition per key: the lane and zone counts are set in [line] only.
         if let Ok(table) = text.parse::<toml::Table>()
             && let Some(lm) = table.get("lanemap").and_then(|v| v.as_table())
@@ -163,7 +164,8 @@ impl RuntimeConfig {
                 }
             }
         }
-        validate(path, raw).map_err(|e| e.in_file(path))
+        let source = model_file::apply(path, text, &mut raw)?;
+        validate(path, raw).map_err(|e| model_file::attribute(e, path, source.as_ref()))
     }
 }
 

@@ -166,6 +166,9 @@ pub struct RawControl {
     pub controller: String,
     pub edge_zones: i64,
     pub solve_deadline_ms: f64,
+    /// A model file from `filmcd ident bump` whose `[control.model]` (and `[lanemap]
+    /// zone_centre_lanes`) replace this file's; relative paths are from this file's folder.
+    pub model_file: Option<String>,
     pub model: RawControlModel,
     pub industrial: filmcd_core::control::IndustrialTuning,
     pub imc: filmcd_core::control::ImcTuning,
@@ -176,6 +179,7 @@ impl Default for RawControl {
             controller: "imc".into(),
             edge_zones: 1,
             solve_deadline_ms: 500.0,
+            model_file: None,
             model: RawControlModel::default(),
             industrial: filmcd_core::control::IndustrialTuning {
                 k: 0.5,

@@ -127,8 +127,22 @@ pub(super) fn validate_line(l: &RawLine) -> Result<LineConfig, KeyReason> {
         sigma2,
         centre_offset,
     };
+    let neck_in_lanes = finite("line.neck_in_lanes", l.neck_in_lanes.unwrap_or(0.0))?;
+    // Centres stay in order while the map lane ↦ lane − neck_in·ξ³ is increasing: its slope
+    // 1 − 3·neck_in·ξ²/half-width must stay positive.
+    let half = (lanes as f64 - 1.0) / 2.0;
+    if 3.0 * neck_in_lanes.abs() >= half.max(1.0) {
+        return Err((
+            "line.neck_in_lanes".into(),
+            format!(
+                "must be smaller than a third of the half-width ({:.2} lanes) so zone centres stay in order, got {neck_in_lanes}",
+                half.max(1.0) / 3.0
+            ),
+        ));
+    }
     let params = DieResponseParams {
         spatial,
+        neck_in_lanes,
         kp,
         time_constant_s,
         delay_s,

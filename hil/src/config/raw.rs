@@ -29,6 +29,7 @@ pub(super) struct RawLine {
     pub(super) lanes: Option<i64>,
     pub(super) lanes_per_zone: Option<f64>,
     pub(super) centre_offset: Option<f64>,
+    pub(super) neck_in_lanes: Option<f64>,
     pub(super) kp: Option<f64>,
     pub(super) sigma2: Option<f64>,
     pub(super) time_constant_s: Option<f64>,

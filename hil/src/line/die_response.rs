@@ -20,6 +20,11 @@ use super::{InputError, LineModel, SheetProfile, StepError, check_multiplier, ch
 pub struct DieResponseParams {
     /// Zones N, lanes M, lanes per zone c, σ² and zone centring (thesis Eq. 4.2).
     pub spatial: SpatialResponse,
+    /// Neck-in of the zone centres, lanes: zone n acts at
+    /// `centre_lane(n) − neck_in_lanes · ξ_n³`, ξ_n ∈ [−1, 1] its position across the lanes, so
+    /// the edge zones are pulled inwards by up to this much and the middle barely moves (a
+    /// non-linear zone → lane map, as film necking gives). 0 = the linear map of Eq. 4.2.
+    pub neck_in_lanes: f64,
     /// Process gain kp: % thickness per % heater output at the zone centre (thesis: 0.15).
     pub kp: f64,
     /// Time constant τ of the first-order lag g, s.
@@ -41,9 +46,39 @@ pub struct DieResponseParams {
 impl DieResponseParams {
     /// The thesis' real-life line (49 zones, 245 lanes, kp 0.15, σ² 5.5) with the shipped
     /// config's assumed timing and disturbances.
+    /// Lane (0-based, fractional) at which zone `n` peaks, neck-in included.
+    pub fn zone_centre_lane(&self, n: usize) -> f64 {
+        let linear = self.spatial.centre_lane(n);
+        let half = (self.spatial.lanes as f64 - 1.0) / 2.0;
+        let xi = if half > 0.0 {
+            ((linear - half) / half).clamp(-1.0, 1.0)
+        } else {
+            0.0
+        };
+        linear - self.neck_in_lanes * xi * xi * xi
+    }
+
+    /// kp·Gr (M × N, row-major): the Gaussian of Eq. 4.2 around each zone's (necked-in) centre,
+    /// each column's mean removed (Eq. 4.4).
+    pub fn kp_gr(&self) -> Vec<f64> {
+        let (zones, lanes) = (self.spatial.zones, self.spatial.lanes);
+        let mut g = vec![0.0; lanes * zones];
+        for n in 0..zones {
+            let c = self.zone_centre_lane(n);
+            let col = (0..lanes).map(|m| (-(m as f64 - c).powi(2) / (2.0 * self.spatial.sigma2)).exp());
+            let col: Vec<f64> = col.collect();
+            let mean = col.iter().sum::<f64>() / lanes as f64;
+            for (m, v) in col.iter().enumerate() {
+                g[m * zones + n] = self.kp * (v - mean);
+            }
+        }
+        g
+    }
+
     pub fn thesis_49() -> Self {
         Self {
             spatial: SpatialResponse::thesis_49(),
+            neck_in_lanes: 0.0,
             kp: 0.15,
             time_constant_s: 120.0,
             delay_s: 60.0,
@@ -97,11 +132,7 @@ impl DieResponseLine {
     /// Build the line at rest: every zone has applied `reference_pct` for ever (flat die response).
     pub fn new(p: DieResponseParams) -> Self {
         let (zones, lanes) = (p.spatial.zones, p.spatial.lanes);
-        let gr = p.spatial.gr();
-        let kp_gr = (0..lanes)
-            .flat_map(|m| (0..zones).map(move |n| (m, n)))
-            .map(|(m, n)| p.kp * gr[(m, n)])
-            .collect();
+        let kp_gr = p.kp_gr();
         let mut input = vec![p.reference_pct; zones + 1];
         input[zones] = 1.0;
         let delay = DelayLine::new(p.delay_s, &input);

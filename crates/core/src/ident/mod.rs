@@ -9,10 +9,12 @@ pub mod cd;
 pub mod data;
 pub mod fit;
 pub mod hash;
+pub mod line_model;
 pub mod model;
 pub mod model_file;
 pub mod n4sid;
 pub mod prbs;
+pub mod record;
 pub mod synthetic;
 
 pub use cd::{CdError, CdModel, ModeSelection, SpatialBasis, identify_cd};
@@ -24,4 +26,6 @@ pub use n4sid::{
     N4sidError, N4sidSettings, OrderSelection, StabilityEnforcement, Weighting, identify,
     identify_model,
 };
+pub use line_model::LineModelFile;
 pub use prbs::{Prbs, PrbsError, PrbsSpec};
+pub use record::{Record, RecordError};

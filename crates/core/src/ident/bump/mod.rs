@@ -9,14 +9,17 @@
 //! 3. Shape and centres ([`shape`]): Levenberg–Marquardt on the mean-free sum of the bumped
 //!    zones' shapes, with one shared shape and one centre per zone (the zone-to-lane alignment).
 //!
-//! [`Alignment`] then combines the centres of several experiments into a zone → lane map.
+//! [`Alignment`] then combines the centres of several experiments into a zone → lane map, and
+//! [`line_model`] turns the groups' fits into the model file the runtime loads.
 
 mod alignment;
 pub mod dynamics;
 mod lm;
+pub mod model;
 pub mod shape;
 
 pub use alignment::{Alignment, AlignmentError};
+pub use model::{BumpDesign, BumpModelError, GroupResult, line_model};
 pub use shape::{Shape, ShapeKind, bumped_profile};
 
 use nalgebra::DMatrix;

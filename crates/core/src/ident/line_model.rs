@@ -1,0 +1,90 @@
+//! The model file the runtime loads (`[control] model_file = "…"` in `line.toml`): the
+//! controllers' model of thesis Eq. 5.1–5.2 with the spatial response of Eq. 4.2–4.4, the lane
+//! map's non-linear zone → lane table, and how they were identified.
+//!
+//! Its sections use the runtime config's own key names (`[control.model]`, `[lanemap]`), so a
+//! reader can compare it with `line.toml` line by line; every key is required (a model file that
+//! silently took a default would not be an identified model).
+
+use serde::{Deserialize, Serialize};
+
+use super::bump::Shape;
+
+/// `[control.model]` of a model file: the keys of `line.toml`'s section, all required.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelSection {
+    /// Process gain kp (% thickness per % setpoint at the zone centre).
+    pub kp: f64,
+    /// Gaussian width σ² of Eq. 4.2, lanes².
+    pub sigma2: f64,
+    /// Slope of the least-squares zone → lane line (lanes per zone).
+    pub lanes_per_zone: f64,
+    /// Its offset in the convention of `SpatialResponse::centre_offset`.
+    pub centre_offset: f64,
+    /// Pole α of g(z⁻¹) of Eq. 5.2, per traverse.
+    pub alpha: f64,
+    /// Delay d in traverses.
+    pub delay: i64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlSection {
+    pub model: ModelSection,
+}
+
+/// `[lanemap]` of a model file: only the zone → lane table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaneMapSection {
+    /// Centre lane of every zone (0-based, fractional, increasing).
+    pub zone_centre_lanes: Vec<f64>,
+}
+
+/// One bump group's own estimates (kept so a reader can judge the spread).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BumpGroupMeta {
+    pub zones: Vec<usize>,
+    pub step_pct: f64,
+    pub gain: f64,
+    pub sigma2: f64,
+    pub alpha: f64,
+    pub delay: usize,
+    /// RMS of the shape fit residual, % of mean thickness.
+    pub residual_rms_pct: f64,
+}
+
+/// `[ident]`: how the model was obtained.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IdentSection {
+    /// "bump".
+    pub method: String,
+    /// Zones N and lanes M of the line the experiment ran on (checked against `[line]`).
+    pub zones: usize,
+    pub lanes: usize,
+    /// Traverses recorded per group: baseline before the step and response after it.
+    pub baseline_traverses: usize,
+    pub response_traverses: usize,
+    /// The Gaussian of Eq. 4.2 the controllers use (peak gain, σ²).
+    pub shape: Shape,
+    /// The four-parameter industrial shape, when it was fitted as well.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub industrial_shape: Option<Shape>,
+    /// Measured (zone, centre lane) pairs the alignment was fitted to.
+    pub measured_centres: Vec<(usize, f64)>,
+    pub groups: Vec<BumpGroupMeta>,
+}
+
+/// A whole model file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LineModelFile {
+    pub control: ControlSection,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lanemap: Option<LaneMapSection>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ident: Option<IdentSection>,
+}
