@@ -22,7 +22,7 @@ const SCALE: f64 = 50.0;
 const STEP: f64 = 10.0;
 
 /// A line for identification: the runtime with its control task external (the ident command
-/// takes its place), the profile filter off (so α is the plant's), setpoints applied within a
+/// takes its place), the profile and tilt filters off (so α is the plant's), setpoints applied within a
 /// cycle; the plant with fast heater nodes, so the die's own delay is what the test measures.
 fn ident_bench(tag: &str, neck_in_lanes: f64) -> Hil {
     let mut hil = Hil::new(tag, 10.0, SCALE);
@@ -32,6 +32,7 @@ fn ident_bench(tag: &str, neck_in_lanes: f64) -> Hil {
     set(&mut hil.rt, "writer.write_period_ms", 10.0);
     set(&mut hil.rt, "writer.max_move_pct", 20.0);
     set(&mut hil.rt, "lanemap.filter_alpha", 0.0);
+    set(&mut hil.rt, "lanemap.tilt_alpha", 0.0);
     set(&mut hil.plant, "line.zones", ZONES as i64);
     set(&mut hil.plant, "line.lanes", LANES as i64);
     set(&mut hil.plant, "line.width_mm", 100.0 * ZONES as f64);
@@ -240,5 +241,11 @@ fn imc_closes_the_loop_on_a_bump_identified_model() {
     );
     eprintln!("IMC on the identified model: open {open:.3} %, closed {closed:.3} %, optimum {best:.3} %");
     assert!(closed < 0.5 * open, "closed {closed} vs open {open}");
-    assert!(closed < 1.5 * best + 0.02, "closed {closed} vs optimum {best}");
+    assert!(closed < 1.25 * best + 0.01, "closed {closed} vs optimum {best}");
+    // The demo's runtime ran on the identified model, not the shipped one.
+    let ran = RuntimeConfig::load(&hil.path("demo").join("line.toml")).unwrap();
+    let m = read_model(&out).control.model;
+    assert_eq!(ran.control.model.kp, m.kp);
+    assert_eq!(ran.control.model.sigma2, m.sigma2);
+    assert_eq!(ran.control.model.alpha, m.alpha);
 }

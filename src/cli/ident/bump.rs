@@ -114,12 +114,7 @@ pub fn run(a: BumpArgs) -> Result<(), Failure> {
     let settle = a.settle.unwrap_or(hold);
     check_args(&a, hold, settle)?;
     let zones = parse_zones(&a.zones, cfg.zones)?;
-    if cfg.lanemap.filter_alpha > 0.0 {
-        tracing::warn!(
-            filter_alpha = cfg.lanemap.filter_alpha,
-            "lanemap.filter_alpha > 0: the fitted α includes the profile filter's pole"
-        );
-    }
+    super::warn_filters(&cfg);
     let nominal = zone_centres(&cfg.lanemap.zone_map, cfg.lanes, cfg.zones);
     let groups: Vec<Vec<usize>> = (0..a.spacing)
         .map(|g| zones.iter().copied().filter(|z| z % a.spacing == g).collect())

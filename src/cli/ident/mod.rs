@@ -107,6 +107,24 @@ fn parse_zones(spec: &str, zones: usize) -> Result<Vec<usize>, Failure> {
     Ok(out)
 }
 
+/// The lane map's filters add dynamics of their own to the profile an experiment records: the
+/// exponential profile filter a pole, the tilt filter a direction-alternating tilt error while
+/// the CD tilt moves. Identify with both at 0 (docs/identification.md), or know what you get.
+fn warn_filters(cfg: &RuntimeConfig) {
+    if cfg.lanemap.filter_alpha > 0.0 {
+        tracing::warn!(
+            filter_alpha = cfg.lanemap.filter_alpha,
+            "lanemap.filter_alpha > 0: the identified dynamics include the profile filter's pole"
+        );
+    }
+    if cfg.lanemap.tilt_alpha > 0.0 {
+        tracing::warn!(
+            tilt_alpha = cfg.lanemap.tilt_alpha,
+            "lanemap.tilt_alpha > 0: CD tilt changes during the experiment are partly read as MD slope"
+        );
+    }
+}
+
 /// Seconds since the Unix epoch, for provenance lines.
 fn now_unix() -> u64 {
     std::time::SystemTime::now()

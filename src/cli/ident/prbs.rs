@@ -105,12 +105,7 @@ pub fn run(a: PrbsArgs) -> Result<(), Failure> {
         Outputs::Lanes => (0..cfg.lanes).collect(),
         Outputs::Zones => excited.clone(),
     };
-    if cfg.lanemap.filter_alpha > 0.0 {
-        tracing::warn!(
-            filter_alpha = cfg.lanemap.filter_alpha,
-            "lanemap.filter_alpha > 0: the record's dynamics include the profile filter"
-        );
-    }
+    super::warn_filters(&cfg);
 
     let mut link = LineLink::connect(&cfg, Duration::from_secs_f64(a.traverse_timeout))?;
     let op: Vec<f64> = link.sent_pct().to_vec();
@@ -155,9 +150,10 @@ pub fn run(a: PrbsArgs) -> Result<(), Failure> {
     );
     let _ = writeln!(
         text,
-        "# operating point, %: {:?}; lanemap.filter_alpha {}; scheduler.period_ms {}",
+        "# operating point, %: {:?}; lanemap.filter_alpha {}, tilt_alpha {}; scheduler.period_ms {}",
         op,
         cfg.lanemap.filter_alpha,
+        cfg.lanemap.tilt_alpha,
         cfg.scheduler.period.as_secs_f64() * 1e3
     );
     let _ = writeln!(text, "{}", record::header(&excited, &output_ids));
