@@ -158,15 +158,22 @@ fn bump_test_recovers_gain_width_alignment_and_delay_of_a_necked_in_plant() {
         truth.delay_exact,
         worst
     );
-    assert!(gain_err.abs() < 0.05, "gain off by {:.2} %", 100.0 * gain_err);
-    assert!(width_err.abs() < 0.05, "width off by {:.2} %", 100.0 * width_err);
+    assert!(
+        gain_err.abs() < 0.05,
+        "gain off by {:.2} %",
+        100.0 * gain_err
+    );
+    assert!(
+        width_err.abs() < 0.05,
+        "width off by {:.2} %",
+        100.0 * width_err
+    );
     assert_eq!(m.delay as usize, truth.delay, "delay");
-    for z in 0..ZONES {
+    assert_eq!(centres.len(), ZONES);
+    for (z, (got, want)) in centres.iter().zip(&truth.centres).enumerate() {
         assert!(
-            (centres[z] - truth.centres[z]).abs() < 0.5,
-            "zone {z}: centre {} vs true {}",
-            centres[z],
-            truth.centres[z]
+            (got - want).abs() < 0.5,
+            "zone {z}: centre {got} vs true {want}"
         );
     }
     // The neck-in is what makes the map non-linear: the fitted straight line alone misses the
@@ -239,9 +246,14 @@ fn imc_closes_the_loop_on_a_bump_identified_model() {
         s["closed_loop_2sigma_pct"].as_f64().unwrap(),
         s["optimal_2sigma_pct"].as_f64().unwrap(),
     );
-    eprintln!("IMC on the identified model: open {open:.3} %, closed {closed:.3} %, optimum {best:.3} %");
+    eprintln!(
+        "IMC on the identified model: open {open:.3} %, closed {closed:.3} %, optimum {best:.3} %"
+    );
     assert!(closed < 0.5 * open, "closed {closed} vs open {open}");
-    assert!(closed < 1.25 * best + 0.01, "closed {closed} vs optimum {best}");
+    assert!(
+        closed < 1.25 * best + 0.01,
+        "closed {closed} vs optimum {best}"
+    );
     // The demo's runtime ran on the identified model, not the shipped one.
     let ran = RuntimeConfig::load(&hil.path("demo").join("line.toml")).unwrap();
     let m = read_model(&out).control.model;

@@ -37,7 +37,9 @@ fn record(rows: usize) -> String {
     let mut s = String::from("# test record\ntraverse,u1,u2,y1,y2\n");
     let (mut seed, mut x1, mut x2) = (12345u64, 0.0, 0.0);
     let mut bit = || {
-        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         if seed >> 63 == 1 { 55.0 } else { 45.0 }
     };
     for k in 0..rows {
@@ -111,11 +113,7 @@ fn n4sid_refuses_bad_csv_nan_wrong_dimensions_and_unexciting_data() {
             format!("{good}200,45,55,0.1\n"),
             vec!["line 203", "has 4 fields, the header has 5"],
         ),
-        (
-            "no-header.csv",
-            "# nothing\n".into(),
-            vec!["no header row"],
-        ),
+        ("no-header.csv", "# nothing\n".into(), vec!["no header row"]),
         (
             "bad-column.csv",
             good.replace("traverse,u1,u2,y1,y2", "traverse,u1,u2,y1,z2"),
@@ -162,7 +160,9 @@ fn experiments_refuse_bad_settings_before_touching_the_line() {
         &["--step"],
     );
     assert_refused(
-        &ident(&["bump", "--config", external, "--out", &out, "--zones", "3-60"]),
+        &ident(&[
+            "bump", "--config", external, "--out", &out, "--zones", "3-60",
+        ]),
         &["--zones"],
     );
     assert_refused(
@@ -170,11 +170,27 @@ fn experiments_refuse_bad_settings_before_touching_the_line() {
         &["prbs.order"],
     );
     assert_refused(
-        &ident(&["prbs", "--config", external, "--out", &out, "--amplitude", "inf"]),
+        &ident(&[
+            "prbs",
+            "--config",
+            external,
+            "--out",
+            &out,
+            "--amplitude",
+            "inf",
+        ]),
         &["--amplitude"],
     );
     assert_refused(
-        &ident(&["prbs", "--config", external, "--out", &out, "--edge-zones", "25"]),
+        &ident(&[
+            "prbs",
+            "--config",
+            external,
+            "--out",
+            &out,
+            "--edge-zones",
+            "25",
+        ]),
         &["--edge-zones"],
     );
     assert!(!Path::new(&out).exists());
@@ -233,24 +249,43 @@ fn model_file_key_loads_the_model_and_names_file_and_key_on_errors() {
     );
     let nan = MODEL.replace("alpha = 0.6", "alpha = nan");
     let e = line_with_model(&dir, &nan, "").unwrap_err();
-    assert!(e.contains(&model_path) && e.contains("control.model.alpha"), "{e}");
+    assert!(
+        e.contains(&model_path) && e.contains("control.model.alpha"),
+        "{e}"
+    );
     let missing = MODEL.replace("delay = 3\n", "");
     let e = line_with_model(&dir, &missing, "").unwrap_err();
     assert!(e.contains(&model_path) && e.contains("delay"), "{e}");
     let bent = MODEL.replace("12.0, 16.5", "16.5, 12.0");
     let e = line_with_model(&dir, &bent, "").unwrap_err();
-    assert!(e.contains("lanemap.zone_centre_lanes[3]") && e.contains("increase"), "{e}");
+    assert!(
+        e.contains("lanemap.zone_centre_lanes[3]") && e.contains("increase"),
+        "{e}"
+    );
     let other_line = MODEL.replace("zones = 4", "zones = 5");
     let e = line_with_model(&dir, &other_line, "").unwrap_err();
     assert!(e.contains("ident.zones") && e.contains("5 zones"), "{e}");
     // One definition per key.
     let e = line_with_model(&dir, MODEL, "\n[control.model]\nkp = 0.2\n").unwrap_err();
-    assert!(e.contains("control.model") && e.contains("remove it here"), "{e}");
-    let e = line_with_model(&dir, MODEL, "\n[lanemap]\nzone_centre_lanes = [1.0, 2.0, 3.0, 4.0]\n")
-        .unwrap_err();
-    assert!(e.contains("lanemap.zone_centre_lanes") && e.contains("remove it here"), "{e}");
+    assert!(
+        e.contains("control.model") && e.contains("remove it here"),
+        "{e}"
+    );
+    let e = line_with_model(
+        &dir,
+        MODEL,
+        "\n[lanemap]\nzone_centre_lanes = [1.0, 2.0, 3.0, 4.0]\n",
+    )
+    .unwrap_err();
+    assert!(
+        e.contains("lanemap.zone_centre_lanes") && e.contains("remove it here"),
+        "{e}"
+    );
     std::fs::remove_file(dir.join("model.toml")).unwrap();
     let line = dir.join("line.toml");
     let e = RuntimeConfig::load(&line).unwrap_err().to_string();
-    assert!(e.contains("control.model_file") && e.contains("cannot read"), "{e}");
+    assert!(
+        e.contains("control.model_file") && e.contains("cannot read"),
+        "{e}"
+    );
 }

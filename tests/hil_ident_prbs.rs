@@ -71,7 +71,12 @@ fn prbs_record_of_the_plant_gives_an_8x8_n4sid_model_fitting_above_90_percent() 
     assert_eq!(rec.input_ids, (1..=8).collect::<Vec<_>>());
     assert_eq!(rec.output_ids, (1..=8).collect::<Vec<_>>());
     assert_eq!(rec.data.samples(), TRAVERSES);
-    for needle in ["units:", "% deviation from the scan mean", "order 7", "clock_period 8"] {
+    for needle in [
+        "units:",
+        "% deviation from the scan mean",
+        "order 7",
+        "clock_period 8",
+    ] {
         assert!(
             rec.comments.iter().any(|c| c.contains(needle)),
             "header lacks {needle:?}: {:?}",
@@ -109,6 +114,9 @@ fn prbs_record_of_the_plant_gives_an_8x8_n4sid_model_fitting_above_90_percent() 
     assert_eq!(model.model.outputs(), 8);
     assert!(model.meta.spectral_radius < 1.0);
     for (i, psi) in model.meta.fit_percent.iter().enumerate() {
-        assert!(*psi > 90.0, "output {i}: ψ = {psi:.2} % (thesis Fig. B.1: > 90 %)");
+        assert!(
+            *psi > 90.0,
+            "output {i}: ψ = {psi:.2} % (thesis Fig. B.1: > 90 %)"
+        );
     }
 }

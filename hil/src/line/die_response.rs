@@ -65,7 +65,8 @@ impl DieResponseParams {
         let mut g = vec![0.0; lanes * zones];
         for n in 0..zones {
             let c = self.zone_centre_lane(n);
-            let col = (0..lanes).map(|m| (-(m as f64 - c).powi(2) / (2.0 * self.spatial.sigma2)).exp());
+            let col =
+                (0..lanes).map(|m| (-(m as f64 - c).powi(2) / (2.0 * self.spatial.sigma2)).exp());
             let col: Vec<f64> = col.collect();
             let mean = col.iter().sum::<f64>() / lanes as f64;
             for (m, v) in col.iter().enumerate() {
@@ -277,5 +278,43 @@ impl LineModel for DieResponseLine {
         stuck_zones.iter().for_each(|&z| self.stuck[z] = true);
         self.refresh_profile();
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn neck_in_pulls_edge_zones_inwards_and_zero_keeps_eq_4_2() {
+        let p = DieResponseParams::thesis_49();
+        let gr = p.spatial.gr();
+        let kp_gr = p.kp_gr();
+        let (zones, lanes) = (p.spatial.zones, p.spatial.lanes);
+        for m in 0..lanes {
+            for n in 0..zones {
+                assert!((kp_gr[m * zones + n] - p.kp * gr[(m, n)]).abs() < 1e-12);
+            }
+        }
+        let necked = DieResponseParams {
+            neck_in_lanes: 3.0,
+            ..p.clone()
+        };
+        let first = necked.zone_centre_lane(0) - p.zone_centre_lane(0);
+        let last = necked.zone_centre_lane(zones - 1) - p.zone_centre_lane(zones - 1);
+        let middle = necked.zone_centre_lane(zones / 2) - p.zone_centre_lane(zones / 2);
+        assert!(first > 2.5 && first <= 3.0, "zone 0 moved {first}");
+        assert!((-3.0..-2.5).contains(&last), "last zone moved {last}");
+        assert!(middle.abs() < 1e-9, "middle zone moved {middle}");
+        // Every column of kp·Gr stays mean-free (Eq. 4.4) and peaks at its necked-in centre.
+        let k = necked.kp_gr();
+        for n in 0..zones {
+            let col: Vec<f64> = (0..lanes).map(|m| k[m * zones + n]).collect();
+            assert!(col.iter().sum::<f64>().abs() < 1e-9);
+            let peak = (0..lanes)
+                .max_by(|&a, &b| col[a].total_cmp(&col[b]))
+                .unwrap_or(0);
+            assert!((peak as f64 - necked.zone_centre_lane(n)).abs() <= 0.5);
+        }
     }
 }

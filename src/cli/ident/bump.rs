@@ -76,7 +76,10 @@ fn default_hold(cfg: &RuntimeConfig) -> usize {
 fn check_args(a: &BumpArgs, hold: usize, settle: usize) -> Result<(), Failure> {
     let bad = |s: String| Err(Failure::Input(s));
     if !(a.step.is_finite() && a.step != 0.0 && a.step.abs() <= 50.0) {
-        return bad(format!("--step: must be a non-zero % within ±50, got {}", a.step));
+        return bad(format!(
+            "--step: must be a non-zero % within ±50, got {}",
+            a.step
+        ));
     }
     if a.spacing == 0 {
         return bad("--spacing: must be at least 1 zone".into());
@@ -117,7 +120,13 @@ pub fn run(a: BumpArgs) -> Result<(), Failure> {
     super::warn_filters(&cfg);
     let nominal = zone_centres(&cfg.lanemap.zone_map, cfg.lanes, cfg.zones);
     let groups: Vec<Vec<usize>> = (0..a.spacing)
-        .map(|g| zones.iter().copied().filter(|z| z % a.spacing == g).collect())
+        .map(|g| {
+            zones
+                .iter()
+                .copied()
+                .filter(|z| z % a.spacing == g)
+                .collect()
+        })
         .filter(|g: &Vec<usize>| !g.is_empty())
         .collect();
 

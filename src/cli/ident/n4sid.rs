@@ -95,8 +95,9 @@ pub fn run(a: N4sidArgs) -> Result<(), Failure> {
         .map_err(|e| input(format!("{}: {e}", a.data.display())))?;
     let s = settings(&a);
     let model: IdentifiedModel = if a.cd {
-        let basis = SpatialBasis::estimate(&est, a.fir_lags, ModeSelection::RelativeGain(a.mode_ratio))
-            .map_err(|e| input(format!("{}: {e}", a.data.display())))?;
+        let basis =
+            SpatialBasis::estimate(&est, a.fir_lags, ModeSelection::RelativeGain(a.mode_ratio))
+                .map_err(|e| input(format!("{}: {e}", a.data.display())))?;
         identify_cd(&est, &val, &basis, &s)
             .and_then(|m| m.to_identified().map_err(Into::into))
             .map_err(|e| input(format!("{}: {e}", a.data.display())))?

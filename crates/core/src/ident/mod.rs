@@ -20,12 +20,12 @@ pub mod synthetic;
 pub use cd::{CdError, CdModel, ModeSelection, SpatialBasis, identify_cd};
 pub use data::{DataError, IoData};
 pub use fit::{FitError, Validation, fit_percent, validate};
+pub use line_model::LineModelFile;
 pub use model::{ModelError, StateSpaceModel};
 pub use model_file::{IdentMeta, IdentifiedModel, ModelFile, ModelFileError};
 pub use n4sid::{
     N4sidError, N4sidSettings, OrderSelection, StabilityEnforcement, Weighting, identify,
     identify_model,
 };
-pub use line_model::LineModelFile;
 pub use prbs::{Prbs, PrbsError, PrbsSpec};
 pub use record::{Record, RecordError};

@@ -16,9 +16,7 @@ use super::data::{DataError, IoData};
 pub enum RecordError {
     #[error("no header row (expected a line naming the columns: traverse,u0,…,y0,…)")]
     NoHeader,
-    #[error(
-        "line {line}: column {column:?} is neither `traverse`, `u<zone>` nor `y<index>`"
-    )]
+    #[error("line {line}: column {column:?} is neither `traverse`, `u<zone>` nor `y<index>`")]
     UnknownColumn { line: usize, column: String },
     #[error("line {line}: column {column:?} appears twice")]
     DuplicateColumn { line: usize, column: String },
@@ -252,6 +250,9 @@ mod tests {
             parse("traverse,y0\n1,2\n"),
             Err(RecordError::NoColumns(_))
         ));
-        assert!(matches!(parse("u,y0\n1,2\n"), Err(RecordError::UnknownColumn { .. })));
+        assert!(matches!(
+            parse("u,y0\n1,2\n"),
+            Err(RecordError::UnknownColumn { .. })
+        ));
     }
 }

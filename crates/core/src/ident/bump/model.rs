@@ -41,9 +41,7 @@ pub enum BumpModelError {
     NoGroups,
     #[error("group {group}: the controllers need a Gaussian fit (Eq. 4.2), got {shape:?}")]
     NotGaussian { group: usize, shape: Shape },
-    #[error(
-        "the fitted gain {gain} is not positive: more heater must give thicker film (Eq. 5.1)"
-    )]
+    #[error("the fitted gain {gain} is not positive: more heater must give thicker film (Eq. 5.1)")]
     Gain { gain: f64 },
     #[error(
         "the fitted delay is 0 traverses: the traverse that triggered a step cannot show it; \
@@ -56,7 +54,11 @@ pub enum BumpModelError {
         "the fitted zone → lane map is not increasing at zone {zone} ({lane} after {previous}): \
          bump with a larger step or over more traverses"
     )]
-    NotIncreasing { zone: usize, lane: f64, previous: f64 },
+    NotIncreasing {
+        zone: usize,
+        lane: f64,
+        previous: f64,
+    },
     #[error("a fitted value is not finite")]
     NonFinite,
 }
@@ -196,7 +198,13 @@ mod tests {
                 centres: zones
                     .iter()
                     .map(|&z| {
-                        let bow = if z == 0 { 0.5 } else if z == 9 { -0.5 } else { 0.0 };
+                        let bow = if z == 0 {
+                            0.5
+                        } else if z == 9 {
+                            -0.5
+                        } else {
+                            0.0
+                        };
                         (z, 5.0 * z as f64 + 2.0 + bow)
                     })
                     .collect(),
@@ -228,7 +236,10 @@ mod tests {
         assert_eq!(m.delay, 3);
         assert!((m.alpha - 0.65).abs() < 1e-12, "α of the agreeing groups");
         let c = f.lanemap.unwrap().zone_centre_lanes;
-        assert!((c[0] - 2.5).abs() < 1e-9 && (c[9] - 46.5).abs() < 1e-9, "{c:?}");
+        assert!(
+            (c[0] - 2.5).abs() < 1e-9 && (c[9] - 46.5).abs() < 1e-9,
+            "{c:?}"
+        );
         assert!((c[5] - 27.0).abs() < 1e-9);
         // The line through the bowed centres, in the centre_lane convention.
         let line0 = m.lanes_per_zone + m.centre_offset - 1.0;
@@ -241,7 +252,10 @@ mod tests {
         let g = [group(&[0, 5], 0.15, 5.5, 0, 0.5)];
         assert_eq!(line_model(&g, DESIGN), Err(BumpModelError::ZeroDelay));
         let g = [group(&[0, 5], -0.15, 5.5, 2, 0.5)];
-        assert!(matches!(line_model(&g, DESIGN), Err(BumpModelError::Gain { .. })));
+        assert!(matches!(
+            line_model(&g, DESIGN),
+            Err(BumpModelError::Gain { .. })
+        ));
         let g = [group(&[4], 0.15, 5.5, 2, 0.5)];
         assert!(matches!(
             line_model(&g, DESIGN),
