@@ -19,6 +19,7 @@ use filmcd_core::ident::bump::{
 use filmcd_core::lanemap::zone_centres;
 use nalgebra::DMatrix;
 
+use super::RESTORE_WAIT;
 use super::link::LineLink;
 use super::{Failure, load_config, now_unix, parse_zones, write_file};
 
@@ -152,8 +153,10 @@ pub fn run(a: BumpArgs) -> Result<(), Failure> {
         max_delay: a.max_delay,
         search_half_width: a.search_half_width,
     };
-    let mut results = Vec::with_capacity(groups.len());
-    for (gi, group) in groups.iter().enumerate() {
+    // Record every group first: the fits take seconds, and the setpoint service must not go
+    // quiet meanwhile (the writer would hold and this process would miss traverses).
+    let mut experiments = Vec::with_capacity(groups.len());
+    for group in &groups {
         let bumps: Vec<ZoneBump> = group
             .iter()
             .map(|&zone| ZoneBump {
@@ -162,14 +165,29 @@ pub fn run(a: BumpArgs) -> Result<(), Failure> {
                 nominal_centre: nominal[zone],
             })
             .collect();
-        let profiles = record_group(&mut link, &op, &bumps, a.baseline, hold, settle)?;
-        let exp = BumpExperiment {
+        let profiles = match record_group(&mut link, &op, &bumps, a.baseline, hold, settle) {
+            Ok(p) => p,
+            Err(e) => {
+                link.restore(&op, RESTORE_WAIT);
+                return Err(e);
+            }
+        };
+        experiments.push(BumpExperiment {
             profiles,
             bump_start: a.baseline,
-            bumps: bumps.clone(),
-        };
-        let fit = fit_bump(&exp, &settings)
-            .map_err(|e| Failure::Run(anyhow::anyhow!("group {gi} (zones {group:?}): {e}")))?;
+            bumps,
+        });
+    }
+    // Leave the line at its operating point.
+    link.set_targets(&op)?;
+    link.wait_traverse(false)?;
+    drop(link);
+
+    let mut results = Vec::with_capacity(experiments.len());
+    for (gi, exp) in experiments.into_iter().enumerate() {
+        let fit = fit_bump(&exp, &settings).map_err(|e| {
+            Failure::Run(anyhow::anyhow!("group {gi} (zones {:?}): {e}", groups[gi]))
+        })?;
         let industrial = if a.industrial {
             let s = BumpSettings {
                 shape: ShapeKind::Industrial,
@@ -180,18 +198,15 @@ pub fn run(a: BumpArgs) -> Result<(), Failure> {
             None
         };
         eprintln!(
-            "group {gi}: zones {group:?}: {:?}, delay {} α {:.3}, residual {:.4} %",
-            fit.shape, fit.dynamics.delay, fit.dynamics.alpha, fit.residual_rms
+            "group {gi}: zones {:?}: {:?}, delay {} α {:.3}, residual {:.4} %",
+            groups[gi], fit.shape, fit.dynamics.delay, fit.dynamics.alpha, fit.residual_rms
         );
         results.push(GroupResult {
-            bumps,
+            bumps: exp.bumps,
             fit,
             industrial,
         });
     }
-    // Leave the line at its operating point.
-    link.set_targets(&op)?;
-    link.wait_traverse(false)?;
 
     let design = BumpDesign {
         zones: cfg.zones,

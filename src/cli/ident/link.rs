@@ -208,6 +208,29 @@ impl LineLink {
         }
     }
 
+    /// After a failed experiment: command the operating point again and keep it alive until the
+    /// writer sends it (at most `wait`), so the line is not left stepped when this process ends
+    /// and the writer holds what it last sent.
+    pub fn restore(&mut self, op: &[f64], wait: Duration) {
+        if self.set_targets(op).is_err() {
+            return;
+        }
+        let t0 = Instant::now();
+        while t0.elapsed() < wait {
+            let _ = self.writer.latest(&mut self.ws);
+            let n = self.zones;
+            if self.ws.sent_pct[..n]
+                .iter()
+                .zip(op)
+                .all(|(s, o)| (s - o).abs() <= 1e-9)
+            {
+                return;
+            }
+            let _ = self.publish();
+            std::thread::sleep(REPUBLISH);
+        }
+    }
+
     fn check_applied(&self) -> Result<(), Failure> {
         let n = self.zones;
         if self.ws.holding != 0 {

@@ -12,6 +12,7 @@ mod prbs;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Duration;
 
 use clap::{Args, Subcommand};
 use filmcd::config::RuntimeConfig;
@@ -32,6 +33,9 @@ enum IdentCmd {
     /// Subspace identification (N4SID/MOESP) of a recorded CSV experiment.
     N4sid(n4sid::N4sidArgs),
 }
+
+/// How long a failed experiment keeps commanding the operating point before it exits.
+const RESTORE_WAIT: Duration = Duration::from_secs(2);
 
 /// How a command failed: bad input (exit 2) or a failure while running (exit 1).
 #[derive(Debug, thiserror::Error)]

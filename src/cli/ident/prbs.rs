@@ -158,13 +158,44 @@ pub fn run(a: PrbsArgs) -> Result<(), Failure> {
     );
     let _ = writeln!(text, "{}", record::header(&excited, &output_ids));
 
-    let mut targets = op.clone();
+    if let Err(e) = run_experiment(&mut link, &a, &op, &excited, &prbs, &shifts, &mut text) {
+        link.restore(&op, super::RESTORE_WAIT);
+        return Err(e);
+    }
+    link.set_targets(&op)?;
+    link.wait_traverse(false)?;
+    write_file(&a.out, &text)?;
+    println!(
+        "recorded {traverses} traverses of {} inputs / {} outputs to {}",
+        excited.len(),
+        output_ids.len(),
+        a.out.display()
+    );
+    Ok(())
+}
+
+/// Runs the experiment, appending one CSV row per traverse to `text`.
+fn run_experiment(
+    link: &mut LineLink,
+    a: &PrbsArgs,
+    op: &[f64],
+    excited: &[usize],
+    prbs: &Prbs,
+    shifts: &[usize],
+    text: &mut String,
+) -> Result<(), Failure> {
+    let traverses = a.traverses.unwrap_or(prbs.period_samples());
+    let outputs = match a.outputs {
+        Outputs::Lanes => link.lanes(),
+        Outputs::Zones => excited.len(),
+    };
+    let mut targets = op.to_vec();
     link.set_targets(&targets)?;
     for k in 0..a.settle {
         link.wait_traverse(k > 0)?;
     }
     let mut u = vec![0.0; excited.len()];
-    let mut y = vec![0.0; output_ids.len()];
+    let mut y = vec![0.0; outputs];
     for k in 0..traverses {
         let info = link.wait_traverse(true)?;
         if !info.valid || info.invalid_lanes > 0 {
@@ -182,21 +213,12 @@ pub fn run(a: PrbsArgs) -> Result<(), Failure> {
         match a.outputs {
             Outputs::Lanes => y.copy_from_slice(link.lane_pct()),
             Outputs::Zones => {
-                for (o, &z) in y.iter_mut().zip(&excited) {
+                for (o, &z) in y.iter_mut().zip(excited) {
                     *o = link.zone_pct()[z];
                 }
             }
         }
         let _ = writeln!(text, "{}", record::row(info.id, &u, &y));
     }
-    link.set_targets(&op)?;
-    link.wait_traverse(false)?;
-    write_file(&a.out, &text)?;
-    println!(
-        "recorded {traverses} traverses of {} inputs / {} outputs to {}",
-        excited.len(),
-        output_ids.len(),
-        a.out.display()
-    );
     Ok(())
 }

@@ -220,6 +220,12 @@ fn fit_shape(
     let steps: Vec<f64> = exp.bumps.iter().map(|b| b.step).collect();
     // Start each centre at the largest |response| near its nominal lane (the gain's sign is
     // unknown: the thesis' die model responds with the opposite sign to the die response model).
+    // The response is first averaged over 5 lanes (a matched filter for a bump some lanes wide),
+    // so one noisy lane, typically the outermost at a sheet edge, cannot take the start.
+    let smooth = |m: usize| {
+        let (a, b) = (m.saturating_sub(2), (m + 2).min(lanes - 1));
+        (steady[a..=b].iter().sum::<f64>() / (b - a + 1) as f64).abs()
+    };
     let centres0: Vec<f64> = exp
         .bumps
         .iter()
@@ -230,7 +236,7 @@ fn fit_shape(
             let hi =
                 ((b.nominal_centre + settings.search_half_width).ceil() as usize).min(lanes - 1);
             (lo..=hi)
-                .max_by(|&a, &c| steady[a].abs().total_cmp(&steady[c].abs()))
+                .max_by(|&a, &c| smooth(a).total_cmp(&smooth(c)))
                 .unwrap_or(lo) as f64
         })
         .collect();
