@@ -97,6 +97,25 @@ fn n4sid_refuses_bad_csv_nan_wrong_dimensions_and_unexciting_data() {
         "the unmodified record must identify: {}",
         String::from_utf8_lossy(&ok.stderr)
     );
+    // The spatially reduced path takes the same record.
+    let cd_out = dir.join("good-cd.toml");
+    let cd = ident(&[
+        "n4sid",
+        "--data",
+        dir.join("good.csv").to_str().unwrap(),
+        "--out",
+        cd_out.to_str().unwrap(),
+        "--block-rows",
+        "3",
+        "--cd",
+        "--fir-lags",
+        "6",
+    ]);
+    assert!(
+        cd.status.success() && cd_out.exists(),
+        "--cd: {}",
+        String::from_utf8_lossy(&cd.stderr)
+    );
     let cases: Vec<(&str, String, Vec<&str>)> = vec![
         (
             "text.csv",

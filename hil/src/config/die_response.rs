@@ -158,3 +158,31 @@ pub(super) fn validate_line(l: &RawLine) -> Result<LineConfig, KeyReason> {
         line_speed_m_s,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::config::{ConfigError, LineModelConfig, PlantConfig};
+
+    fn parse(neck_in: &str) -> Result<PlantConfig, ConfigError> {
+        let text = format!(
+            "[line]\nmodel = \"die-response\"\nzones = 20\nlanes = 100\nneck_in_lanes = {neck_in}\n"
+        );
+        PlantConfig::parse(&text, "plant.toml")
+    }
+
+    #[test]
+    fn neck_in_key_is_read_and_range_checked() {
+        let cfg = parse("3.0").unwrap();
+        let LineModelConfig::DieResponse(p) = cfg.line.model else {
+            panic!("die-response expected")
+        };
+        assert_eq!(p.neck_in_lanes, 3.0);
+        // (lanes − 1)/2 = 49.5 lanes: the limit is 16.5, beyond it centres would cross.
+        for bad in ["16.5", "-20.0", "nan", "inf"] {
+            match parse(bad) {
+                Err(ConfigError::Invalid { key, .. }) => assert_eq!(key, "line.neck_in_lanes"),
+                other => panic!("{bad}: {other:?}"),
+            }
+        }
+    }
+}
