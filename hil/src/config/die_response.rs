@@ -127,8 +127,22 @@ pub(super) fn validate_line(l: &RawLine) -> Result<LineConfig, KeyReason> {
         sigma2,
         centre_offset,
     };
+    let neck_in_lanes = finite("line.neck_in_lanes", l.neck_in_lanes.unwrap_or(0.0))?;
+    // Centres stay in order while the map lane ↦ lane − neck_in·ξ³ is increasing: its slope
+    // 1 − 3·neck_in·ξ²/half-width must stay positive.
+    let half = (lanes as f64 - 1.0) / 2.0;
+    if 3.0 * neck_in_lanes.abs() >= half.max(1.0) {
+        return Err((
+            "line.neck_in_lanes".into(),
+            format!(
+                "must be smaller than a third of the half-width ({:.2} lanes) so zone centres stay in order, got {neck_in_lanes}",
+                half.max(1.0) / 3.0
+            ),
+        ));
+    }
     let params = DieResponseParams {
         spatial,
+        neck_in_lanes,
         kp,
         time_constant_s,
         delay_s,
@@ -143,4 +157,32 @@ pub(super) fn validate_line(l: &RawLine) -> Result<LineConfig, KeyReason> {
         model: LineModelConfig::DieResponse(params),
         line_speed_m_s,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::config::{ConfigError, LineModelConfig, PlantConfig};
+
+    fn parse(neck_in: &str) -> Result<PlantConfig, ConfigError> {
+        let text = format!(
+            "[line]\nmodel = \"die-response\"\nzones = 20\nlanes = 100\nneck_in_lanes = {neck_in}\n"
+        );
+        PlantConfig::parse(&text, "plant.toml")
+    }
+
+    #[test]
+    fn neck_in_key_is_read_and_range_checked() {
+        let cfg = parse("3.0").unwrap();
+        let LineModelConfig::DieResponse(p) = cfg.line.model else {
+            panic!("die-response expected")
+        };
+        assert_eq!(p.neck_in_lanes, 3.0);
+        // (lanes − 1)/2 = 49.5 lanes: the limit is 16.5, beyond it centres would cross.
+        for bad in ["16.5", "-20.0", "nan", "inf"] {
+            match parse(bad) {
+                Err(ConfigError::Invalid { key, .. }) => assert_eq!(key, "line.neck_in_lanes"),
+                other => panic!("{bad}: {other:?}"),
+            }
+        }
+    }
 }

@@ -20,6 +20,11 @@ use super::{InputError, LineModel, SheetProfile, StepError, check_multiplier, ch
 pub struct DieResponseParams {
     /// Zones N, lanes M, lanes per zone c, σ² and zone centring (thesis Eq. 4.2).
     pub spatial: SpatialResponse,
+    /// Neck-in of the zone centres, lanes: zone n acts at
+    /// `centre_lane(n) − neck_in_lanes · ξ_n³`, ξ_n ∈ [−1, 1] its position across the lanes, so
+    /// the edge zones are pulled inwards by up to this much and the middle barely moves (a
+    /// non-linear zone → lane map, as film necking gives). 0 = the linear map of Eq. 4.2.
+    pub neck_in_lanes: f64,
     /// Process gain kp: % thickness per % heater output at the zone centre (thesis: 0.15).
     pub kp: f64,
     /// Time constant τ of the first-order lag g, s.
@@ -41,9 +46,40 @@ pub struct DieResponseParams {
 impl DieResponseParams {
     /// The thesis' real-life line (49 zones, 245 lanes, kp 0.15, σ² 5.5) with the shipped
     /// config's assumed timing and disturbances.
+    /// Lane (0-based, fractional) at which zone `n` peaks, neck-in included.
+    pub fn zone_centre_lane(&self, n: usize) -> f64 {
+        let linear = self.spatial.centre_lane(n);
+        let half = (self.spatial.lanes as f64 - 1.0) / 2.0;
+        let xi = if half > 0.0 {
+            ((linear - half) / half).clamp(-1.0, 1.0)
+        } else {
+            0.0
+        };
+        linear - self.neck_in_lanes * xi * xi * xi
+    }
+
+    /// kp·Gr (M × N, row-major): the Gaussian of Eq. 4.2 around each zone's (necked-in) centre,
+    /// each column's mean removed (Eq. 4.4).
+    pub fn kp_gr(&self) -> Vec<f64> {
+        let (zones, lanes) = (self.spatial.zones, self.spatial.lanes);
+        let mut g = vec![0.0; lanes * zones];
+        for n in 0..zones {
+            let c = self.zone_centre_lane(n);
+            let col =
+                (0..lanes).map(|m| (-(m as f64 - c).powi(2) / (2.0 * self.spatial.sigma2)).exp());
+            let col: Vec<f64> = col.collect();
+            let mean = col.iter().sum::<f64>() / lanes as f64;
+            for (m, v) in col.iter().enumerate() {
+                g[m * zones + n] = self.kp * (v - mean);
+            }
+        }
+        g
+    }
+
     pub fn thesis_49() -> Self {
         Self {
             spatial: SpatialResponse::thesis_49(),
+            neck_in_lanes: 0.0,
             kp: 0.15,
             time_constant_s: 120.0,
             delay_s: 60.0,
@@ -97,11 +133,7 @@ impl DieResponseLine {
     /// Build the line at rest: every zone has applied `reference_pct` for ever (flat die response).
     pub fn new(p: DieResponseParams) -> Self {
         let (zones, lanes) = (p.spatial.zones, p.spatial.lanes);
-        let gr = p.spatial.gr();
-        let kp_gr = (0..lanes)
-            .flat_map(|m| (0..zones).map(move |n| (m, n)))
-            .map(|(m, n)| p.kp * gr[(m, n)])
-            .collect();
+        let kp_gr = p.kp_gr();
         let mut input = vec![p.reference_pct; zones + 1];
         input[zones] = 1.0;
         let delay = DelayLine::new(p.delay_s, &input);
@@ -246,5 +278,43 @@ impl LineModel for DieResponseLine {
         stuck_zones.iter().for_each(|&z| self.stuck[z] = true);
         self.refresh_profile();
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn neck_in_pulls_edge_zones_inwards_and_zero_keeps_eq_4_2() {
+        let p = DieResponseParams::thesis_49();
+        let gr = p.spatial.gr();
+        let kp_gr = p.kp_gr();
+        let (zones, lanes) = (p.spatial.zones, p.spatial.lanes);
+        for m in 0..lanes {
+            for n in 0..zones {
+                assert!((kp_gr[m * zones + n] - p.kp * gr[(m, n)]).abs() < 1e-12);
+            }
+        }
+        let necked = DieResponseParams {
+            neck_in_lanes: 3.0,
+            ..p.clone()
+        };
+        let first = necked.zone_centre_lane(0) - p.zone_centre_lane(0);
+        let last = necked.zone_centre_lane(zones - 1) - p.zone_centre_lane(zones - 1);
+        let middle = necked.zone_centre_lane(zones / 2) - p.zone_centre_lane(zones / 2);
+        assert!(first > 2.5 && first <= 3.0, "zone 0 moved {first}");
+        assert!((-3.0..-2.5).contains(&last), "last zone moved {last}");
+        assert!(middle.abs() < 1e-9, "middle zone moved {middle}");
+        // Every column of kp·Gr stays mean-free (Eq. 4.4) and peaks at its necked-in centre.
+        let k = necked.kp_gr();
+        for n in 0..zones {
+            let col: Vec<f64> = (0..lanes).map(|m| k[m * zones + n]).collect();
+            assert!(col.iter().sum::<f64>().abs() < 1e-9);
+            let peak = (0..lanes)
+                .max_by(|&a, &b| col[a].total_cmp(&col[b]))
+                .unwrap_or(0);
+            assert!((peak as f64 - necked.zone_centre_lane(n)).abs() <= 0.5);
+        }
     }
 }
