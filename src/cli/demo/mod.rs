@@ -2,6 +2,7 @@
 //! open loop for a few traverses, closes the loop, and reports the CD 2σ against the best the
 //! actuators can reach.
 
+mod setpoints;
 mod summary;
 
 use std::path::{Path, PathBuf};
@@ -11,7 +12,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use clap::Args;
 use filmcd::ipc::Ipc;
-use filmcd::shm::{Command, LaneProfile, Stats, WriterStatus, topic};
+use filmcd::shm::{Command, LaneProfile, Setpoints, Stats, WriterStatus, topic};
 
 pub use summary::Summary;
 
@@ -50,6 +51,15 @@ pub struct DemoArgs {
     /// Keep the work folder (configs, logs, truth log) here instead of a temporary one.
     #[arg(long)]
     pub work_dir: Option<PathBuf>,
+    /// Model-plant mismatch, %: the plant's response width σ and gain kp are this much larger
+    /// than the controllers' model (negative: smaller), as in thesis §5.3. −50..=50.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub plant_mismatch: f64,
+    /// Process time the steady-state window starts, s (default: the last 20 % of the closed
+    /// loop). Bound hits and the operating mean are counted from the earlier of this and the
+    /// middle of the closed loop.
+    #[arg(long)]
+    pub steady_from: Option<f64>,
 }
 
 fn free_port(udp: bool) -> anyhow::Result<u16> {
@@ -120,6 +130,17 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     if a.zones < 5 || a.zones > 300 {
         bail!("--zones: must be between 5 and 300, got {}", a.zones);
     }
+    if !(a.plant_mismatch.is_finite() && (-50.0..=50.0).contains(&a.plant_mismatch)) {
+        bail!(
+            "--plant-mismatch: must be a percentage in -50..=50, got {}",
+            a.plant_mismatch
+        );
+    }
+    if let Some(t) = a.steady_from
+        && !(t.is_finite() && t >= 0.0 && t < a.duration)
+    {
+        bail!("--steady-from: must be in 0..duration ({}), got {t}", a.duration);
+    }
     let lanes = a.zones * 5;
     let tmp;
     let work = match &a.work_dir {
@@ -180,6 +201,13 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
             &["line", "width_mm"],
             (100.0 * a.zones as f64).into(),
         )?;
+        // Mismatch against the controllers' model: width σ and gain kp scaled by 1 + p.
+        let f = 1.0 + a.plant_mismatch / 100.0;
+        let m = &cfg.control.model;
+        set(&mut pl, &["line", "kp"], (m.kp * f).into())?;
+        set(&mut pl, &["line", "sigma2"], (m.sigma2 * f * f).into())?;
+    } else if a.plant_mismatch != 0.0 {
+        bail!("--plant-mismatch: only for the die-response plant");
     }
     set(&mut pl, &["line", "seed"], (a.seed as i64).into())?;
     set(&mut pl, &["time", "scale"], a.time_scale.into())?;
@@ -233,10 +261,12 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let profiles = ipc.subscriber::<LaneProfile>(topic::LANE_PROFILE)?;
     let writer = ipc.subscriber::<WriterStatus>(topic::WRITER_STATUS)?;
     let stats_sub = ipc.subscriber::<Stats>(topic::STATS)?;
-    let (mut lp, mut ws, mut stats) = (
+    let setpoints = ipc.subscriber::<Setpoints>(topic::SETPOINTS)?;
+    let (mut lp, mut ws, mut stats, mut sp) = (
         Box::<LaneProfile>::default(),
         Box::<WriterStatus>::default(),
         Box::<Stats>::default(),
+        Box::<Setpoints>::default(),
     );
     let all = |id, kind| Command {
         id,
@@ -263,12 +293,26 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let mut s = Summary::new(&a, &cfg, &plant_cfg);
     let mut last_profiles = 0;
     let mut closed_at: Option<f64> = None;
+    let mut last_steps = 0;
+    let n = a.zones;
     loop {
         if let Ok(Some(_)) = plant.0.try_wait() {
             break;
         }
         profiles.latest(&mut lp)?;
         stats_sub.latest(&mut stats)?;
+        // What the runtime sent once the loop is closed: every control step's targets (a step
+        // takes at least one traverse, far longer than this poll) and the writer's values.
+        if closed_at.is_some() {
+            let now = plant_t0.elapsed().as_secs_f64() * a.time_scale;
+            if setpoints.latest(&mut sp)? > 0 && sp.initialised != 0 && sp.steps != last_steps {
+                last_steps = sp.steps;
+                s.setpoints.on_step(now, &sp.target_pct[..n]);
+            }
+            if writer.latest(&mut ws)? > 0 {
+                s.setpoints.on_sent(&ws.sent_pct[..n]);
+            }
+        }
         if lp.profiles > last_profiles {
             last_profiles = lp.profiles;
             let closed = closed_at.is_some();

@@ -13,6 +13,7 @@ use filmcd_plant::config::{LineModelConfig, PlantConfig};
 use serde::Serialize;
 
 use super::DemoArgs;
+use super::setpoints::{SetpointFigures, SetpointLog};
 
 #[derive(Debug, Serialize)]
 pub struct Summary {
@@ -28,8 +29,20 @@ pub struct Summary {
     pub measured_open_loop_2sigma_pct: f64,
     pub measured_closed_loop_2sigma_pct: f64,
     pub traverses: u64,
+    /// Plant width and gain off the controllers' model, %.
+    pub plant_mismatch_pct: f64,
+    /// Start of the steady-state window and of the settled period, process s.
+    pub steady_from_s: f64,
+    pub settled_from_s: f64,
+    pub operating_mean_pct: f64,
+    #[serde(flatten)]
+    pub setpoint_figures: Option<SetpointFigures>,
     #[serde(skip)]
     pub open_traverses: u64,
+    #[serde(skip)]
+    pub setpoints: SetpointLog,
+    #[serde(skip)]
+    steady_from: Option<f64>,
     #[serde(skip)]
     measured: Vec<(bool, f64)>,
     #[serde(skip)]
@@ -91,7 +104,14 @@ impl Summary {
             measured_open_loop_2sigma_pct: f64::NAN,
             measured_closed_loop_2sigma_pct: f64::NAN,
             traverses: 0,
+            plant_mismatch_pct: a.plant_mismatch,
+            steady_from_s: f64::NAN,
+            settled_from_s: f64::NAN,
+            operating_mean_pct: cfg.control.imc.operating_mean_pct,
+            setpoint_figures: None,
             open_traverses: 0,
+            setpoints: SetpointLog::default(),
+            steady_from: a.steady_from,
             measured: Vec::new(),
             plant_model,
             reference_pct,
@@ -143,7 +163,18 @@ impl Summary {
         }
         let close = closed_at.unwrap_or(f64::INFINITY);
         let t_end = series.last().map_or(0.0, |x| x.0);
-        let t_start = close + 0.8 * (t_end - close);
+        let t_start = self
+            .steady_from
+            .unwrap_or(close + 0.8 * (t_end - close));
+        let settled = t_start.min(close + 0.5 * (t_end - close));
+        self.steady_from_s = t_start;
+        self.settled_from_s = settled;
+        let auto: Vec<bool> = self.roles.iter().map(|r| !r.is_held()).collect();
+        self.setpoint_figures = Some(self.setpoints.figures(
+            &auto,
+            self.operating_mean_pct,
+            settled,
+        ));
         self.open_loop_2sigma_pct = mean(series.iter().filter(|x| x.0 < close).map(|x| x.1));
         self.closed_loop_2sigma_pct = mean(series.iter().filter(|x| x.0 >= t_start).map(|x| x.1));
         self.optimal_2sigma_pct = self.optimum(&model, &d, &mask)?;
@@ -196,6 +227,12 @@ impl Summary {
         match self.traverses_to_half {
             Some(t) => println!("traverses to halve    {t}"),
             None => println!("traverses to halve    not reached"),
+        }
+        if let Some(f) = &self.setpoint_figures {
+            println!(
+                "setpoints sent        {:.2} … {:.2} %, mean off by ≤ {:.4} %, bound hits ≤ {} per zone",
+                f.setpoint_min_pct, f.setpoint_max_pct, f.mean_deviation_max_pct, f.bound_hits_max
+            );
         }
         println!("overruns              {}", self.overruns);
         println!("start latency p99     {:.1} µs", self.start_latency_p99_us);

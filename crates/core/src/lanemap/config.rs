@@ -35,6 +35,12 @@ pub struct LaneMapConfigRaw {
     pub filter_alpha: f64,
     /// Pole of the slower filter that learns the CD tilt apart from the MD trend.
     pub tilt_alpha: f64,
+    /// σ of the Gaussian low-pass in time of the MD level along a traverse, s (module `md`);
+    /// 0 removes only the traverse mean and the MD slope.
+    pub md_filter_s: f64,
+    /// Pole of the per-lane average that hands a repeated (CD) part of the MD estimate back to
+    /// the CD profile.
+    pub md_persist_alpha: f64,
     /// Linear lane→zone map: lanes outside the actuated width on the left.
     pub zone_left_offset_lanes: f64,
     /// Linear lane→zone map: lanes outside the actuated width on the right.
@@ -62,6 +68,8 @@ impl Default for LaneMapConfigRaw {
             max_hole_lanes: 3,
             filter_alpha: 0.7,
             tilt_alpha: 0.8,
+            md_filter_s: 0.0,
+            md_persist_alpha: 0.8,
             zone_left_offset_lanes: 0.0,
             zone_right_offset_lanes: 0.0,
             zone_centre_lanes: None,
@@ -113,6 +121,8 @@ pub struct LaneMapConfig {
     pub max_hole_lanes: usize,
     pub filter_alpha: f64,
     pub tilt_alpha: f64,
+    pub md_filter_s: f64,
+    pub md_persist_alpha: f64,
     pub zone_map: ZoneMap,
     pub invalid_fraction_max: f64,
     pub stats_block: usize,
@@ -245,6 +255,20 @@ impl LaneMapConfig {
             0.99,
             "a number in 0..=0.99",
         )?;
+        let md_filter_s = in_range(
+            "md_filter_s",
+            raw.md_filter_s,
+            0.0,
+            60.0,
+            "a time in 0..=60 s (0 = off)",
+        )?;
+        let md_persist_alpha = in_range(
+            "md_persist_alpha",
+            raw.md_persist_alpha,
+            0.0,
+            0.999,
+            "a number in 0..=0.999",
+        )?;
         let m = raw.lanes as f64;
         let zone_map = match &raw.zone_centre_lanes {
             Some(c) => {
@@ -321,6 +345,8 @@ impl LaneMapConfig {
             max_hole_lanes: raw.max_hole_lanes,
             filter_alpha,
             tilt_alpha,
+            md_filter_s,
+            md_persist_alpha,
             zone_map,
             invalid_fraction_max,
             stats_block: raw.stats_block,

@@ -8,6 +8,7 @@
 
 mod bin;
 pub mod config;
+mod md;
 mod separate;
 pub mod stats;
 mod zones;
@@ -20,7 +21,7 @@ pub use zones::zone_centres;
 
 use crate::wire::gauge::{Direction, GaugeSample, SampleFlags};
 use bin::{BinFailure, Binner};
-use separate::Separator;
+use separate::{SeparationTuning, Separator};
 use stats::RollingBlock;
 
 /// Why a completed traverse is not usable for control.
@@ -48,6 +49,8 @@ pub struct TraverseStats {
     pub filtered_range_pct: f64,
     /// MD slope removed from this traverse, % per second.
     pub md_slope_pct_s: f64,
+    /// 2σ of the MD level divided out beyond the slope (`md_filter_s`), %.
+    pub md_level_2sigma_pct: f64,
     pub valid_lanes: usize,
     pub samples_used: usize,
     pub duplicates_removed: usize,
@@ -317,8 +320,12 @@ impl LaneMapper {
             &b.lane_um,
             &b.lane_t,
             &b.lane_ok,
-            self.cfg.filter_alpha,
-            self.cfg.tilt_alpha,
+            &SeparationTuning {
+                filter_alpha: self.cfg.filter_alpha,
+                tilt_alpha: self.cfg.tilt_alpha,
+                md_filter_s: self.cfg.md_filter_s,
+                md_persist_alpha: self.cfg.md_persist_alpha,
+            },
         ) else {
             p.status = TraverseStatus::NoSheet;
             return p.status;
@@ -336,6 +343,7 @@ impl LaneMapper {
         let (filt2s, range) = stats::two_sigma_and_range(&p.lane_pct, &p.lane_valid);
         p.stats.mean_um = sep.mean_um;
         p.stats.md_slope_pct_s = sep.md_slope_pct_s;
+        p.stats.md_level_2sigma_pct = sep.md_level_2sigma_pct;
         p.stats.raw_2sigma_pct = raw2s;
         p.stats.filtered_2sigma_pct = filt2s;
         p.stats.filtered_range_pct = range;

@@ -19,7 +19,18 @@
 //! Both filters start as running averages (pole min(α, (n−1)/n)) so the first profile does not
 //! linger with weight αⁿ.
 
+use super::md::MdLevel;
 use crate::wire::gauge::Direction;
+
+/// Tuning of the separation and the profile filter (from `[lanemap]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct SeparationTuning {
+    pub filter_alpha: f64,
+    pub tilt_alpha: f64,
+    /// σ of the MD-level low-pass in time, s; 0 = straight-line MD removal only.
+    pub md_filter_s: f64,
+    pub md_persist_alpha: f64,
+}
 
 #[derive(Debug, Clone)]
 pub(crate) struct Separator {
@@ -33,6 +44,7 @@ pub(crate) struct Separator {
     /// Exponentially filtered CD profile, %.
     pub filtered_pct: Vec<f64>,
     tau: Vec<f64>,
+    md: MdLevel,
 }
 
 /// Per-traverse quantities the separation found.
@@ -41,6 +53,8 @@ pub(crate) struct Separated {
     pub mean_um: f64,
     /// MD slope removed from this traverse, %/s.
     pub md_slope_pct_s: f64,
+    /// 2σ of the MD level divided out beyond the slope (`md`), %; 0 when off.
+    pub md_level_2sigma_pct: f64,
 }
 
 impl Separator {
@@ -53,6 +67,7 @@ impl Separator {
             raw_pct: vec![0.0; lanes],
             filtered_pct: vec![0.0; lanes],
             tau: vec![0.0; lanes],
+            md: MdLevel::new(lanes),
         }
     }
 
@@ -61,7 +76,6 @@ impl Separator {
         self.prev = None;
     }
 
-    #[allow(clippy::too_many_arguments)]
     pub(crate) fn update(
         &mut self,
         traverse: u32,
@@ -69,9 +83,9 @@ impl Separator {
         lane_um: &[f64],
         lane_t: &[f64],
         lane_ok: &[bool],
-        filter_alpha: f64,
-        tilt_alpha: f64,
+        tuning: &SeparationTuning,
     ) -> Option<Separated> {
+        let (filter_alpha, tilt_alpha) = (tuning.filter_alpha, tuning.tilt_alpha);
         let (mut n, mut hsum, mut tsum) = (0usize, 0.0, 0.0);
         for ((&h, &t), _) in lane_um
             .iter()
@@ -121,22 +135,42 @@ impl Separator {
         } else {
             0.0
         };
-        self.filt_n = self.filt_n.saturating_add(1);
-        let a = filter_alpha.min(f64::from(self.filt_n - 1) / f64::from(self.filt_n));
-        let lanes = self
+        for ((raw, &tau), _) in self
             .raw_pct
             .iter_mut()
-            .zip(&mut self.filtered_pct)
             .zip(&self.tau)
-            .zip(lane_ok);
-        for (((raw, filt), &tau), _) in lanes.filter(|(_, ok)| **ok) {
+            .zip(lane_ok)
+            .filter(|(_, ok)| **ok)
+        {
             *raw -= md_slope * tau;
+        }
+        let md_level_2sigma_pct = if tuning.md_filter_s > 0.0 {
+            self.md.remove(
+                &mut self.raw_pct,
+                lane_t,
+                lane_ok,
+                tuning.md_filter_s,
+                tuning.md_persist_alpha,
+            )
+        } else {
+            0.0
+        };
+        self.filt_n = self.filt_n.saturating_add(1);
+        let a = filter_alpha.min(f64::from(self.filt_n - 1) / f64::from(self.filt_n));
+        for ((raw, filt), _) in self
+            .raw_pct
+            .iter()
+            .zip(&mut self.filtered_pct)
+            .zip(lane_ok)
+            .filter(|(_, ok)| **ok)
+        {
             *filt = a * *filt + (1.0 - a) * *raw;
         }
         self.prev = Some((traverse, mean, t_mean));
         Some(Separated {
             mean_um: mean,
             md_slope_pct_s: md_slope,
+            md_level_2sigma_pct,
         })
     }
 }
