@@ -34,6 +34,8 @@ static A: Counting = Counting;
 fn mapping_traverses_does_not_allocate_after_new() {
     let raw = LaneMapConfigRaw {
         max_samples_per_traverse: 3000,
+        // The MD level separation runs per traverse too.
+        md_filter_s: 1.0,
         ..Default::default()
     };
     let cfg = LaneMapConfig::from_raw(&raw).unwrap();

@@ -165,3 +165,84 @@ fn traverse_without_sheet_is_invalid_and_keeps_the_filter() {
     assert_eq!(m.profile().lane_pct, before);
     assert_eq!(m.counters().traverses_invalid, 1);
 }
+
+/// Thickness with a CD profile `c(cd)` and an MD bow in time inside each traverse.
+fn bowed_traverse(k: u32, c: &dyn Fn(f64) -> f64, bow_pct: f64) -> Vec<GaugeSample> {
+    let mut s = traverse(k, &|cd| 40.0 * (1.0 + c(cd) / 100.0));
+    let n = s.len() as f64;
+    // Alternating bows, so they do not average to a fixed CD shape.
+    let sign = if (k / 2).is_multiple_of(2) { 1.0 } else { -1.0 };
+    for (i, x) in s.iter_mut().enumerate() {
+        let u = 2.0 * i as f64 / (n - 1.0) - 1.0;
+        let md = 1.0 + sign * bow_pct / 100.0 * (u * u - 1.0 / 3.0);
+        if x.flags == SampleFlags::NONE {
+            x.value_um = (f64::from(x.value_um) * md) as f32;
+        }
+    }
+    s
+}
+
+fn worst_error_after(m: &mut LaneMapper, c: &dyn Fn(f64) -> f64, bow_pct: f64) -> f64 {
+    let mut worst: f64 = 0.0;
+    for k in 0..24 {
+        run(m, &bowed_traverse(k, c, bow_pct));
+        let p = m.profile();
+        assert!(p.is_valid());
+        if k >= 16 {
+            // Lane j's centre at cd = 100 + (j + 0.5)·10 mm; compare zero-mean shapes.
+            let truth: Vec<f64> = (0..100).map(|j| c(105.0 + 10.0 * j as f64)).collect();
+            let mt = truth.iter().sum::<f64>() / 100.0;
+            let mp = p.lane_raw_pct.iter().sum::<f64>() / 100.0;
+            for (t, y) in truth.iter().zip(&p.lane_raw_pct) {
+                worst = worst.max(((t - mt) - (y - mp)).abs());
+            }
+        }
+    }
+    worst
+}
+
+#[test]
+fn md_level_separation_removes_an_md_bow_and_keeps_the_cd_profile() {
+    let c = |cd: f64| 0.8 * (cd / 1000.0 * std::f64::consts::PI * 3.0).sin();
+    let off = worst_error_after(&mut LaneMapper::new(&cfg(|_| {})), &c, 1.0);
+    let on = worst_error_after(
+        &mut LaneMapper::new(&cfg(|r| {
+            r.md_filter_s = 0.5;
+            r.md_persist_alpha = 0.9;
+        })),
+        &c,
+        1.0,
+    );
+    // Without it the bow (±0.67 %) lands in the CD profile; with it most of it is gone.
+    assert!(off > 0.3, "the bow should alias without MD separation: {off}");
+    assert!(on < 0.4 * off, "MD separation left {on} % (without: {off} %)");
+    // No MD: the separation must not bend a static CD profile beyond what binning does.
+    let binning = worst_error_after(&mut LaneMapper::new(&cfg(|_| {})), &c, 0.0);
+    let clean = worst_error_after(
+        &mut LaneMapper::new(&cfg(|r| r.md_filter_s = 0.5)),
+        &c,
+        0.0,
+    );
+    assert!(
+        clean < binning + 0.01,
+        "static CD profile off by {clean} % (binning alone: {binning} %)"
+    );
+}
+
+#[test]
+fn md_filter_keys_are_range_checked() {
+    for bad in [-1.0, 61.0, f64::NAN] {
+        let raw = LaneMapConfigRaw {
+            md_filter_s: bad,
+            ..Default::default()
+        };
+        let e = LaneMapConfig::from_raw(&raw).unwrap_err().to_string();
+        assert!(e.starts_with("lanemap.md_filter_s:"), "{e}");
+    }
+    let raw = LaneMapConfigRaw {
+        md_persist_alpha: 1.0,
+        ..Default::default()
+    };
+    let e = LaneMapConfig::from_raw(&raw).unwrap_err().to_string();
+    assert!(e.starts_with("lanemap.md_persist_alpha:"), "{e}");
+}

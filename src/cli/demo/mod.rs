@@ -139,7 +139,10 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     if let Some(t) = a.steady_from
         && !(t.is_finite() && t >= 0.0 && t < a.duration)
     {
-        bail!("--steady-from: must be in 0..duration ({}), got {t}", a.duration);
+        bail!(
+            "--steady-from: must be in 0..duration ({}), got {t}",
+            a.duration
+        );
     }
     let lanes = a.zones * 5;
     let tmp;

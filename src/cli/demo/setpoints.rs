@@ -55,7 +55,12 @@ impl SetpointLog {
 
     /// `auto[z]`: zone z is driven by the controller. Steps from `settled_s` on count for the
     /// mean and the bound hits; every step counts for min and max.
-    pub fn figures(&self, auto: &[bool], operating_mean_pct: f64, settled_s: f64) -> SetpointFigures {
+    pub fn figures(
+        &self,
+        auto: &[bool],
+        operating_mean_pct: f64,
+        settled_s: f64,
+    ) -> SetpointFigures {
         let (mut lo, mut hi) = if self.sent_seen {
             (self.sent_min, self.sent_max)
         } else {
@@ -65,8 +70,16 @@ impl SetpointLog {
         let mut dev_max: f64 = 0.0;
         for (t, u) in &self.steps {
             for &v in u {
-                lo = if v.is_nan() || lo.is_nan() { f64::NAN } else { lo.min(v) };
-                hi = if v.is_nan() || hi.is_nan() { f64::NAN } else { hi.max(v) };
+                lo = if v.is_nan() || lo.is_nan() {
+                    f64::NAN
+                } else {
+                    lo.min(v)
+                };
+                hi = if v.is_nan() || hi.is_nan() {
+                    f64::NAN
+                } else {
+                    hi.max(v)
+                };
             }
             if *t < settled_s {
                 continue;
@@ -83,7 +96,11 @@ impl SetpointLog {
             }
             if n > 0 {
                 let dev = (sum / n as f64 - operating_mean_pct).abs();
-                dev_max = if dev.is_nan() || dev_max.is_nan() { f64::NAN } else { dev_max.max(dev) };
+                dev_max = if dev.is_nan() || dev_max.is_nan() {
+                    f64::NAN
+                } else {
+                    dev_max.max(dev)
+                };
             }
         }
         SetpointFigures {

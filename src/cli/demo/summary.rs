@@ -163,9 +163,7 @@ impl Summary {
         }
         let close = closed_at.unwrap_or(f64::INFINITY);
         let t_end = series.last().map_or(0.0, |x| x.0);
-        let t_start = self
-            .steady_from
-            .unwrap_or(close + 0.8 * (t_end - close));
+        let t_start = self.steady_from.unwrap_or(close + 0.8 * (t_end - close));
         let settled = t_start.min(close + 0.5 * (t_end - close));
         self.steady_from_s = t_start;
         self.settled_from_s = settled;

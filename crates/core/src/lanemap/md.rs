@@ -59,7 +59,11 @@ impl MdLevel {
     ) -> f64 {
         let m = profile_pct.len();
         for j in 0..m {
-            self.frac[j] = if lane_ok[j] { profile_pct[j] / 100.0 } else { 0.0 };
+            self.frac[j] = if lane_ok[j] {
+                profile_pct[j] / 100.0
+            } else {
+                0.0
+            };
         }
         self.low_pass(lane_t, lane_ok, filter_s);
         let first = self.cd_smooth_n == 0;
@@ -69,7 +73,11 @@ impl MdLevel {
         let a = persist_alpha.min((n - 1.0) / n);
         let (mut sum, mut sum2, mut count) = (0.0, 0.0, 0usize);
         for j in (0..m).filter(|&j| lane_ok[j]) {
-            let c = if first { self.level[j] } else { self.cd_smooth[j] };
+            let c = if first {
+                self.level[j]
+            } else {
+                self.cd_smooth[j]
+            };
             let md = (self.level[j] - c) / (1.0 + c);
             let y = ((1.0 + self.frac[j]) / (1.0 + md) - 1.0) * 100.0;
             // A non-finite result (a lane near −100 %) leaves the lane as it was.
