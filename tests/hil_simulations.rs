@@ -37,15 +37,15 @@ struct Sim {
 const SIM1: Sim = Sim {
     name: "sim1",
     scenario: "sim1-steady.toml",
-    duration_s: 1200.0,
-    time_scale: 50.0,
+    duration_s: 2400.0,
+    time_scale: 100.0,
     steady_from_s: None,
 };
 const SIM2: Sim = Sim {
     name: "sim2",
     scenario: "sim2-fastnip.toml",
-    duration_s: 1200.0,
-    time_scale: 50.0,
+    duration_s: 2400.0,
+    time_scale: 100.0,
     steady_from_s: None,
 };
 /// Mass flow varies from 3000 s; the steady state is judged from 3600 s, 10 min after.
@@ -53,7 +53,7 @@ const SIM3: Sim = Sim {
     name: "sim3",
     scenario: "sim3-massflow.toml",
     duration_s: 4500.0,
-    time_scale: 75.0,
+    time_scale: 100.0,
     steady_from_s: Some(3600.0),
 };
 

@@ -214,15 +214,17 @@ fn md_level_separation_removes_an_md_bow_and_keeps_the_cd_profile() {
         1.0,
     );
     // Without it the bow (±0.67 %) lands in the CD profile; with it most of it is gone.
-    assert!(off > 0.3, "the bow should alias without MD separation: {off}");
-    assert!(on < 0.4 * off, "MD separation left {on} % (without: {off} %)");
+    assert!(
+        off > 0.3,
+        "the bow should alias without MD separation: {off}"
+    );
+    assert!(
+        on < 0.4 * off,
+        "MD separation left {on} % (without: {off} %)"
+    );
     // No MD: the separation must not bend a static CD profile beyond what binning does.
     let binning = worst_error_after(&mut LaneMapper::new(&cfg(|_| {})), &c, 0.0);
-    let clean = worst_error_after(
-        &mut LaneMapper::new(&cfg(|r| r.md_filter_s = 0.5)),
-        &c,
-        0.0,
-    );
+    let clean = worst_error_after(&mut LaneMapper::new(&cfg(|r| r.md_filter_s = 0.5)), &c, 0.0);
     assert!(
         clean < binning + 0.01,
         "static CD profile off by {clean} % (binning alone: {binning} %)"
