@@ -185,16 +185,29 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         work.join("control.sock").display().to_string().into(),
     )?;
     set(&mut rt, &["socket", "persist_path"], "".into())?;
+    // A step's result takes effect `solve_deadline_ms` (wall) after its traverse; the next
+    // traverse is not stepped while one is pending. Sped up, a traverse can be shorter than the
+    // shipped 500 ms, and the loop would act on every second or third traverse only, against a
+    // model whose α and d count every traverse. Keep the deadline within a quarter traverse.
+    let traverse_wall_ms =
+        traverse_s(&a.config_dir, first_principles_plant(&a), a.zones)? / a.time_scale * 1e3;
+    let deadline_ms = rt
+        .get("control")
+        .and_then(|c| c.get("solve_deadline_ms"))
+        .and_then(|v| v.as_float())
+        .unwrap_or(500.0)
+        .min(traverse_wall_ms / 4.0);
+    set(
+        &mut rt,
+        &["control", "solve_deadline_ms"],
+        deadline_ms.into(),
+    )?;
     let rt_path = work.join("line.toml");
     std::fs::write(&rt_path, toml::to_string(&rt)?)?;
     let cfg = filmcd::config::RuntimeConfig::load(&rt_path).map_err(|e| anyhow::anyhow!("{e}"))?;
 
-    let first_principles = a.plant == "first-principles";
-    let plant_file = if first_principles {
-        "plant-fp-sc1.toml"
-    } else {
-        "plant-die-response.toml"
-    };
+    let first_principles = first_principles_plant(&a);
+    let plant_file = plant_file(first_principles);
     let mut pl = read_table(&a.config_dir.join(plant_file))?;
     set(&mut pl, &["line", "zones"], (a.zones as i64).into())?;
     set(&mut pl, &["line", "lanes"], (lanes as i64).into())?;
@@ -351,6 +364,43 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         summary.print();
     }
     Ok(())
+}
+
+fn first_principles_plant(a: &DemoArgs) -> bool {
+    a.plant == "first-principles"
+}
+
+fn plant_file(first_principles: bool) -> &'static str {
+    if first_principles {
+        "plant-fp-sc1.toml"
+    } else {
+        "plant-die-response.toml"
+    }
+}
+
+/// One gauge traverse in process seconds, from the plant file's `[gauge]` (its defaults where a
+/// key is left out) over the demo's sheet width (100 mm per zone on the die-response plant).
+fn traverse_s(config_dir: &Path, first_principles: bool, zones: usize) -> anyhow::Result<f64> {
+    let pl = read_table(&config_dir.join(plant_file(first_principles)))?;
+    let g = pl.get("gauge").and_then(|g| g.as_table());
+    let key = |k: &str, default: f64| {
+        g.and_then(|g| g.get(k))
+            .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+            .unwrap_or(default)
+    };
+    let width_mm = if first_principles {
+        pl.get("line")
+            .and_then(|l| l.get("width_mm"))
+            .and_then(|v| v.as_float())
+            .unwrap_or(100.0 * zones as f64)
+    } else {
+        100.0 * zones as f64
+    };
+    let speed = key("speed_m_s", 0.25);
+    if !(speed.is_finite() && speed > 0.0) {
+        bail!("gauge.speed_m_s: must be a positive number, got {speed}");
+    }
+    Ok((width_mm + 2.0 * key("margin_mm", 100.0)) / (speed * 1000.0) + key("dwell_s", 1.0))
 }
 
 fn tempdir() -> anyhow::Result<PathBuf> {

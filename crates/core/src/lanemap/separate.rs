@@ -22,6 +22,13 @@
 use super::md::MdLevel;
 use crate::wire::gauge::Direction;
 
+/// Tilt innovations beyond this many running mean sizes are clipped.
+const TILT_CLIP: f64 = 2.5;
+/// Pole of the running mean size of the tilt innovations.
+const TILT_DEV_POLE: f64 = 0.9;
+/// Smallest innovation scale, %/s of scan: 0.001 %/s is a 0.02 % tilt over a 20 s scan.
+const TILT_DEV_FLOOR: f64 = 1e-3;
+
 /// Tuning of the separation and the profile filter (from `[lanemap]`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct SeparationTuning {
@@ -38,6 +45,8 @@ pub(crate) struct Separator {
     prev: Option<(u32, f64, f64)>,
     tilt: f64,
     tilt_n: u32,
+    /// Running mean |innovation| of the tilt observations, %/s (robust scale for clipping).
+    tilt_dev: f64,
     filt_n: u32,
     /// This traverse's CD profile, % (MD removed, unfiltered).
     pub raw_pct: Vec<f64>,
@@ -63,12 +72,29 @@ impl Separator {
             prev: None,
             tilt: 0.0,
             tilt_n: 0,
+            tilt_dev: 0.0,
             filt_n: 0,
             raw_pct: vec![0.0; lanes],
             filtered_pct: vec![0.0; lanes],
             tau: vec![0.0; lanes],
             md: MdLevel::new(lanes),
         }
+    }
+
+    /// Huber-clips a tilt innovation at `TILT_CLIP`× its running mean size. A kink in the MD
+    /// (a new speed or mass-flow knot) between two traverses makes the lagged slope d wrong for
+    /// one or two observations, by far more than usual; clipped, it cannot throw the tilt off,
+    /// while a real tilt change (consistent innovations) still gets through as the scale adapts.
+    fn clip_tilt_innovation(&mut self, innovation: f64) -> f64 {
+        if self.tilt_n <= 2 {
+            self.tilt_dev = innovation.abs().max(TILT_DEV_FLOOR);
+            return innovation;
+        }
+        let lim = TILT_CLIP * self.tilt_dev;
+        let clipped = innovation.clamp(-lim, lim);
+        self.tilt_dev = (TILT_DEV_POLE * self.tilt_dev + (1.0 - TILT_DEV_POLE) * clipped.abs())
+            .max(TILT_DEV_FLOOR);
+        clipped
     }
 
     /// Forget the previous traverse (after an invalid or missing one) without losing the filters.
@@ -127,7 +153,8 @@ impl Separator {
                 let d = (mean - m_prev) / mean * 100.0 / dt;
                 self.tilt_n = self.tilt_n.saturating_add(1);
                 let a = tilt_alpha.min(f64::from(self.tilt_n - 1) / f64::from(self.tilt_n));
-                self.tilt = a * self.tilt + (1.0 - a) * sign * (sigma - d);
+                let innovation = sign * (sigma - d) - self.tilt;
+                self.tilt += (1.0 - a) * self.clip_tilt_innovation(innovation);
             }
         }
         let md_slope = if self.tilt_n > 0 {
