@@ -23,7 +23,7 @@ use super::md::MdLevel;
 use crate::wire::gauge::Direction;
 
 /// Tilt innovations beyond this many running mean sizes are clipped.
-const TILT_CLIP: f64 = 2.5;
+const TILT_CLIP: f64 = 4.0;
 /// Pole of the running mean size of the tilt innovations.
 const TILT_DEV_POLE: f64 = 0.9;
 /// Smallest innovation scale, %/s of scan: 0.001 %/s is a 0.02 % tilt over a 20 s scan.
