@@ -2,6 +2,7 @@
 //! open loop for a few traverses, closes the loop, and reports the CD 2σ against the best the
 //! actuators can reach.
 
+mod setpoints;
 mod summary;
 
 use std::path::{Path, PathBuf};
@@ -11,7 +12,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use clap::Args;
 use filmcd::ipc::Ipc;
-use filmcd::shm::{Command, LaneProfile, Stats, WriterStatus, topic};
+use filmcd::shm::{Command, LaneProfile, Setpoints, Stats, WriterStatus, topic};
 
 pub use summary::Summary;
 
@@ -50,6 +51,15 @@ pub struct DemoArgs {
     /// Keep the work folder (configs, logs, truth log) here instead of a temporary one.
     #[arg(long)]
     pub work_dir: Option<PathBuf>,
+    /// Model-plant mismatch, %: the plant's response width σ and gain kp are this much larger
+    /// than the controllers' model (negative: smaller), as in thesis §5.3. −50..=50.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub plant_mismatch: f64,
+    /// Process time the steady-state window starts, s (default: the last 20 % of the closed
+    /// loop). Bound hits and the operating mean are counted from the earlier of this and the
+    /// middle of the closed loop.
+    #[arg(long)]
+    pub steady_from: Option<f64>,
 }
 
 fn free_port(udp: bool) -> anyhow::Result<u16> {
@@ -120,6 +130,20 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     if a.zones < 5 || a.zones > 300 {
         bail!("--zones: must be between 5 and 300, got {}", a.zones);
     }
+    if !(a.plant_mismatch.is_finite() && (-50.0..=50.0).contains(&a.plant_mismatch)) {
+        bail!(
+            "--plant-mismatch: must be a percentage in -50..=50, got {}",
+            a.plant_mismatch
+        );
+    }
+    if let Some(t) = a.steady_from
+        && !(t.is_finite() && t >= 0.0 && t < a.duration)
+    {
+        bail!(
+            "--steady-from: must be in 0..duration ({}), got {t}",
+            a.duration
+        );
+    }
     let lanes = a.zones * 5;
     let tmp;
     let work = match &a.work_dir {
@@ -161,7 +185,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         work.join("control.sock").display().to_string().into(),
     )?;
     set(&mut rt, &["socket", "persist_path"], "".into())?;
-    if a.plant == "first-principles" {
+    if first_principles_plant(&a) {
         overlay_fp_model(
             &mut rt,
             &a.config_dir.join("model-fp-sc1.toml"),
@@ -169,16 +193,29 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
             lanes,
         )?;
     }
+    // A step's result takes effect `solve_deadline_ms` (wall) after its traverse; the next
+    // traverse is not stepped while one is pending. Sped up, a traverse can be shorter than the
+    // shipped 500 ms, and the loop would act on every second or third traverse only, against a
+    // model whose α and d count every traverse. Keep the deadline within a quarter traverse.
+    let traverse_wall_ms =
+        traverse_s(&a.config_dir, first_principles_plant(&a), a.zones)? / a.time_scale * 1e3;
+    let deadline_ms = rt
+        .get("control")
+        .and_then(|c| c.get("solve_deadline_ms"))
+        .and_then(|v| v.as_float())
+        .unwrap_or(500.0)
+        .min(traverse_wall_ms / 4.0);
+    set(
+        &mut rt,
+        &["control", "solve_deadline_ms"],
+        deadline_ms.into(),
+    )?;
     let rt_path = work.join("line.toml");
     std::fs::write(&rt_path, toml::to_string(&rt)?)?;
     let cfg = filmcd::config::RuntimeConfig::load(&rt_path).map_err(|e| anyhow::anyhow!("{e}"))?;
 
-    let first_principles = a.plant == "first-principles";
-    let plant_file = if first_principles {
-        "plant-fp-sc1.toml"
-    } else {
-        "plant-die-response.toml"
-    };
+    let first_principles = first_principles_plant(&a);
+    let plant_file = plant_file(first_principles);
     let mut pl = read_table(&a.config_dir.join(plant_file))?;
     set(&mut pl, &["line", "zones"], (a.zones as i64).into())?;
     set(&mut pl, &["line", "lanes"], (lanes as i64).into())?;
@@ -188,6 +225,13 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
             &["line", "width_mm"],
             (100.0 * a.zones as f64).into(),
         )?;
+        // Mismatch against the controllers' model: width σ and gain kp scaled by 1 + p.
+        let f = 1.0 + a.plant_mismatch / 100.0;
+        let m = &cfg.control.model;
+        set(&mut pl, &["line", "kp"], (m.kp * f).into())?;
+        set(&mut pl, &["line", "sigma2"], (m.sigma2 * f * f).into())?;
+    } else if a.plant_mismatch != 0.0 {
+        bail!("--plant-mismatch: only for the die-response plant");
     }
     set(&mut pl, &["line", "seed"], (a.seed as i64).into())?;
     set(&mut pl, &["time", "scale"], a.time_scale.into())?;
@@ -241,10 +285,12 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let profiles = ipc.subscriber::<LaneProfile>(topic::LANE_PROFILE)?;
     let writer = ipc.subscriber::<WriterStatus>(topic::WRITER_STATUS)?;
     let stats_sub = ipc.subscriber::<Stats>(topic::STATS)?;
-    let (mut lp, mut ws, mut stats) = (
+    let setpoints = ipc.subscriber::<Setpoints>(topic::SETPOINTS)?;
+    let (mut lp, mut ws, mut stats, mut sp) = (
         Box::<LaneProfile>::default(),
         Box::<WriterStatus>::default(),
         Box::<Stats>::default(),
+        Box::<Setpoints>::default(),
     );
     let all = |id, kind| Command {
         id,
@@ -271,12 +317,26 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let mut s = Summary::new(&a, &cfg, &plant_cfg);
     let mut last_profiles = 0;
     let mut closed_at: Option<f64> = None;
+    let mut last_steps = 0;
+    let n = a.zones;
     loop {
         if let Ok(Some(_)) = plant.0.try_wait() {
             break;
         }
         profiles.latest(&mut lp)?;
         stats_sub.latest(&mut stats)?;
+        // What the runtime sent once the loop is closed: every control step's targets (a step
+        // takes at least one traverse, far longer than this poll) and the writer's values.
+        if closed_at.is_some() {
+            let now = plant_t0.elapsed().as_secs_f64() * a.time_scale;
+            if setpoints.latest(&mut sp)? > 0 && sp.initialised != 0 && sp.steps != last_steps {
+                last_steps = sp.steps;
+                s.setpoints.on_step(now, &sp.target_pct[..n]);
+            }
+            if writer.latest(&mut ws)? > 0 {
+                s.setpoints.on_sent(&ws.sent_pct[..n]);
+            }
+        }
         if lp.profiles > last_profiles {
             last_profiles = lp.profiles;
             let closed = closed_at.is_some();
@@ -345,6 +405,43 @@ fn overlay_fp_model(
         }
     }
     Ok(())
+}
+
+fn first_principles_plant(a: &DemoArgs) -> bool {
+    a.plant == "first-principles"
+}
+
+fn plant_file(first_principles: bool) -> &'static str {
+    if first_principles {
+        "plant-fp-sc1.toml"
+    } else {
+        "plant-die-response.toml"
+    }
+}
+
+/// One gauge traverse in process seconds, from the plant file's `[gauge]` (its defaults where a
+/// key is left out) over the demo's sheet width (100 mm per zone on the die-response plant).
+fn traverse_s(config_dir: &Path, first_principles: bool, zones: usize) -> anyhow::Result<f64> {
+    let pl = read_table(&config_dir.join(plant_file(first_principles)))?;
+    let g = pl.get("gauge").and_then(|g| g.as_table());
+    let key = |k: &str, default: f64| {
+        g.and_then(|g| g.get(k))
+            .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+            .unwrap_or(default)
+    };
+    let width_mm = if first_principles {
+        pl.get("line")
+            .and_then(|l| l.get("width_mm"))
+            .and_then(|v| v.as_float())
+            .unwrap_or(100.0 * zones as f64)
+    } else {
+        100.0 * zones as f64
+    };
+    let speed = key("speed_m_s", 0.25);
+    if !(speed.is_finite() && speed > 0.0) {
+        bail!("gauge.speed_m_s: must be a positive number, got {speed}");
+    }
+    Ok((width_mm + 2.0 * key("margin_mm", 100.0)) / (speed * 1000.0) + key("dwell_s", 1.0))
 }
 
 fn tempdir() -> anyhow::Result<PathBuf> {
