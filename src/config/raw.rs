@@ -125,7 +125,7 @@ impl Default for RawCan {
             transport: "cannelloni".into(),
             address: "127.0.0.1:20000".into(),
             interface: "can0".into(),
-            zones_per_node: 4,
+            zones_per_node: 8,
             first_node_id: 1,
         }
     }
@@ -182,7 +182,7 @@ impl Default for RawControl {
             model_file: None,
             model: RawControlModel::default(),
             industrial: filmcd_core::control::IndustrialTuning {
-                k: 0.5,
+                k: 0.15,
                 beta: 0.7,
                 gamma: 0.05,
                 mu: 0.02,
@@ -191,7 +191,7 @@ impl Default for RawControl {
                 operating_mean_pct: 50.0,
                 max_move_pct: Some(5.0),
                 bending_limit_pct: None,
-                filter_beta: 0.5,
+                filter_beta: 0.9,
                 max_iter: 100,
                 time_limit_ms: 200.0,
             },
@@ -217,8 +217,8 @@ impl Default for RawControlModel {
             sigma2: 5.5,
             lanes_per_zone: 5.0,
             centre_offset: -2.0,
-            alpha: 0.5,
-            delay: 1,
+            alpha: 0.83,
+            delay: 3,
         }
     }
 }

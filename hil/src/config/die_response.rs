@@ -15,7 +15,7 @@ pub(super) fn validate_line(l: &RawLine) -> Result<LineConfig, KeyReason> {
     let line_speed_m_s = positive("line.line_speed_m_s", l.line_speed_m_s.unwrap_or(2.5))?;
     match (l.model.as_str(), &l.fp) {
         ("die-response", None) => {}
-        ("first-principles", Some(fp)) => return validate_fp(l, fp, line_speed_m_s),
+        ("first-principles", Some(fp)) => return validate_fp(l, fp),
         ("first-principles", None) => {
             return Err((
                 "line.fp".into(),

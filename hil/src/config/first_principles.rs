@@ -5,11 +5,7 @@ use super::raw::{RawFp, RawLine};
 use super::{KeyReason, LineConfig, LineModelConfig};
 use crate::line::fp::FpParams;
 
-pub(super) fn validate_fp(
-    l: &RawLine,
-    fp: &RawFp,
-    line_speed_m_s: f64,
-) -> Result<LineConfig, KeyReason> {
+pub(super) fn validate_fp(l: &RawLine, fp: &RawFp) -> Result<LineConfig, KeyReason> {
     let zones = count("line.zones", l.zones.unwrap_or(10), 1, 4096)?;
     let lanes = count(
         "line.lanes",
@@ -66,6 +62,11 @@ pub(super) fn validate_fp(
     p.die.delay_s = non_negative(
         "line.fp.die_delay_s",
         fp.die_delay_s.unwrap_or(p.die.delay_s),
+    )?;
+    // The film leaves the line at the fast-nip / stenter speed of the preset.
+    let line_speed_m_s = positive(
+        "line.line_speed_m_s",
+        l.line_speed_m_s.unwrap_or(p.fast_speed_m_s),
     )?;
     let seed = l.seed.unwrap_or(1);
     Ok(LineConfig {

@@ -1,0 +1,140 @@
+//! The shipped config files say every key is shown with its default: each value written there
+//! must be the value the code takes when the key is left out. Guards against a default changed in
+//! one place only (one definition per key).
+
+use std::path::{Path, PathBuf};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Every leaf key path of a table (arrays count as leaves).
+fn leaves(t: &toml::Table, prefix: &mut Vec<String>, out: &mut Vec<Vec<String>>) {
+    for (k, v) in t {
+        prefix.push(k.clone());
+        match v {
+            toml::Value::Table(sub) => leaves(sub, prefix, out),
+            _ => out.push(prefix.clone()),
+        }
+        prefix.pop();
+    }
+}
+
+fn without(t: &toml::Table, path: &[String]) -> toml::Table {
+    let mut t = t.clone();
+    let mut cur = &mut t;
+    for k in &path[..path.len() - 1] {
+        cur = cur.get_mut(k).and_then(|v| v.as_table_mut()).unwrap();
+    }
+    cur.remove(&path[path.len() - 1]);
+    t
+}
+
+/// For each key of `file`: leave it out, load the rest through `load` and compare with the whole
+/// file. Keys without a default (loading fails) are listed apart, and must be few.
+/// `optional` keys are limits that are off when left out (the file says so).
+fn check(
+    file: &str,
+    load: impl Fn(&Path) -> Result<String, String>,
+    max_required: usize,
+    optional: &[&str],
+) {
+    let path = repo().join(file);
+    let text = std::fs::read_to_string(&path).unwrap();
+    let table: toml::Table = toml::from_str(&text).unwrap();
+    let whole = load(&path).unwrap_or_else(|e| panic!("{file}: {e}"));
+    let mut keys = Vec::new();
+    leaves(&table, &mut Vec::new(), &mut keys);
+    assert!(keys.len() > 10, "{file}: only {} keys", keys.len());
+    // Same folder as the shipped file, so relative paths inside it resolve alike; one name per
+    // file, as the tests run in parallel.
+    let tmp = path.parent().unwrap().join(format!(
+        ".defaults-{}-{}",
+        std::process::id(),
+        path.file_name().unwrap().to_string_lossy()
+    ));
+    let mut required = Vec::new();
+    let mut differ = Vec::new();
+    for key in &keys {
+        std::fs::write(&tmp, toml::to_string(&without(&table, key)).unwrap()).unwrap();
+        match load(&tmp) {
+            Ok(_) if optional.contains(&key.join(".").as_str()) => {}
+            Ok(cfg) if cfg != whole => {
+                let at = cfg
+                    .bytes()
+                    .zip(whole.bytes())
+                    .position(|(a, b)| a != b)
+                    .unwrap_or(cfg.len().min(whole.len()));
+                let from = at.saturating_sub(60);
+                differ.push(format!(
+                    "{} (default …{}… where the file has …{}…)",
+                    key.join("."),
+                    &cfg[from..(at + 20).min(cfg.len())],
+                    &whole[from..(at + 20).min(whole.len())]
+                ));
+            }
+            Ok(_) => {}
+            Err(_) => required.push(key.join(".")),
+        }
+    }
+    let _ = std::fs::remove_file(&tmp);
+    assert!(
+        differ.is_empty(),
+        "{file}: these keys' shipped values are not their defaults: {differ:?}"
+    );
+    assert!(
+        required.len() <= max_required,
+        "{file}: keys without a default: {required:?}"
+    );
+}
+
+#[test]
+fn line_toml_shows_every_key_with_its_default() {
+    check(
+        "runtime-config/line.toml",
+        |p| {
+            filmcd::config::RuntimeConfig::load(p)
+                .map(|mut c| {
+                    c.file = PathBuf::new(); // where it was read from, not a key
+                    format!("{c:?}")
+                })
+                .map_err(|e| e.to_string())
+        },
+        9, // line.id, and the keys of a written [control.industrial] / [control.imc]
+        &["control.imc.max_move_pct"],
+    );
+}
+
+#[test]
+fn plant_files_show_every_key_with_its_default() {
+    for file in [
+        "runtime-config/plant-die-response.toml",
+        "runtime-config/plant-fp-sc1.toml",
+        "runtime-config/plant-fp-sc2.toml",
+    ] {
+        check(
+            file,
+            |p| {
+                let c = filmcd_plant::config::PlantConfig::load(p).map_err(|e| e.to_string())?;
+                // [can] and [gauge] are kept as written and read by the process: take their
+                // defaults the way it does.
+                let can: filmcd_plant::process::PlantCanRaw =
+                    c.can.clone().try_into().map_err(|e| format!("can: {e}"))?;
+                let mut gauge = c.gauge.clone();
+                let send_to = gauge
+                    .remove("send_to")
+                    .map_or("127.0.0.1:47800".to_string(), |v| {
+                        v.to_string().replace('"', "")
+                    });
+                let gauge: filmcd_plant::gauge::GaugeEmulatorConfigRaw =
+                    gauge.try_into().map_err(|e| format!("gauge: {e}"))?;
+                Ok(format!(
+                    "{:?} {:?} {can:?} {gauge:?} {send_to}",
+                    c.line, c.time
+                ))
+            },
+            2, // line.model, line.fp.preset
+            &[],
+        );
+    }
+}
