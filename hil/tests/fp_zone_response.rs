@@ -217,7 +217,12 @@ fn model_of(fits: &[ZoneFit]) -> FpModel {
         centre_offset: line.offset - line.pitch + 1.0,
         alpha: median(inner.iter().map(|f| f.alpha).collect()),
         delay: median(delays).round() as usize,
-        centres: fits.iter().map(|f| f.centre).collect(),
+        // An edge zone's response is cut by the sheet edge, so its fitted centre is loose and
+        // may fall just off the sheet; the lane map takes lanes on the sheet only.
+        centres: fits
+            .iter()
+            .map(|f| f.centre.clamp(0.0, (LANES - 1) as f64))
+            .collect(),
     }
 }
 
