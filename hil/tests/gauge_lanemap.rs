@@ -11,6 +11,22 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+/// These tests exercise the profile filter (pole 0.7), the tilt pole 0.8 and a one-lane edge
+/// trim, which a line may configure; the shipped line.toml runs the filter off (α 0, tilt 0.5,
+/// no trim), tuned for the closed loop of the simulations.
+fn filtered_raw() -> LaneMapConfigRaw {
+    LaneMapConfigRaw {
+        filter_alpha: 0.7,
+        tilt_alpha: 0.8,
+        edge_trim_lanes: Some(1.0),
+        ..Default::default()
+    }
+}
+
+fn filtered_cfg() -> LaneMapConfig {
+    LaneMapConfig::from_raw(&filtered_raw()).unwrap()
+}
+
 const WIDTH: f64 = 4000.0;
 const MEAN: f64 = 100.0;
 
@@ -106,7 +122,7 @@ fn known_cd_profile_without_noise_maps_to_true_lane_averages() {
         md_period_s: 1.0,
         md_phase: 0.0,
     };
-    let cfg = LaneMapConfig::default();
+    let cfg = filtered_cfg();
     let (_, profiles) = map_all(&cfg, &scan(&sheet, 0.0, 4, 1));
     assert_eq!(profiles.len(), 4);
     let truth = true_lane_pct(&sheet, &cfg);
@@ -135,7 +151,7 @@ fn detected_edges_are_within_one_lane_of_the_sheet_edges() {
     for mode in ["no_sheet_flag", "thickness_drop"] {
         let raw = LaneMapConfigRaw {
             edge_detection: mode.into(),
-            ..Default::default()
+            ..filtered_raw()
         };
         let cfg = LaneMapConfig::from_raw(&raw).unwrap();
         let lane_mm = WIDTH / cfg.lanes as f64;
@@ -159,7 +175,7 @@ fn detected_edges_are_within_one_lane_of_the_sheet_edges() {
 
 #[test]
 fn md_sinusoid_of_3_to_10_traverses_stays_out_of_the_cd_profile() {
-    let cfg = LaneMapConfig::default();
+    let cfg = filtered_cfg();
     for period in [3.0, 4.0, 5.0, 7.0, 10.0] {
         for phase in [0.0, 1.0, 2.0, 3.0, 4.0, 5.0] {
             let sheet = Sheet {
@@ -190,7 +206,7 @@ fn traverse_with_a_long_scan_gap_is_invalid_and_a_short_one_is_not() {
         md_period_s: 1.0,
         md_phase: 0.0,
     };
-    let cfg = LaneMapConfig::default(); // invalid_fraction_max 0.2
+    let cfg = filtered_cfg(); // invalid_fraction_max 0.2
     let traverse_s = cycle_s() - GaugeEmulatorConfig::default().dwell_s;
     for (gap_fraction, expect_valid) in [(0.1, true), (0.35, false)] {
         let mut g = emulator(0.2, 4);
@@ -241,7 +257,7 @@ fn frame_loss_reordering_and_duplication_are_tolerated() {
         md_phase: 0.3,
     };
     let samples = scan(&sheet, 0.2, 6, 5);
-    let cfg = LaneMapConfig::default();
+    let cfg = filtered_cfg();
     let (_, clean) = map_all(&cfg, &samples);
     // Frames of 40 samples; drop 3 %, duplicate 5 %, swap neighbours 10 % (not across the frame
     // carrying the end-of-traverse sample, which would legitimately close the traverse early).
@@ -299,7 +315,7 @@ fn same_samples_in_any_order_give_bit_identical_profiles() {
         md_phase: 0.0,
     };
     let samples = scan(&sheet, 0.2, 4, 6);
-    let cfg = LaneMapConfig::default();
+    let cfg = filtered_cfg();
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let (mut in_order, mut shuffled) = (Vec::new(), Vec::new());
     for k in 0..4 {
@@ -336,7 +352,7 @@ fn replayed_and_out_of_order_traverses_are_dropped_and_counted() {
         md_phase: 0.0,
     };
     let samples = scan(&sheet, 0.2, 4, 8);
-    let cfg = LaneMapConfig::default();
+    let cfg = filtered_cfg();
     let (mut m, profiles) = map_all(&cfg, &samples);
     assert_eq!(profiles.len(), 4);
     let before = m.profile().clone();

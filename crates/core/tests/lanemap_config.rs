@@ -11,7 +11,7 @@ fn default_config_is_valid_and_linear() {
     let c = LaneMapConfig::from_raw(&LaneMapConfigRaw::default()).unwrap();
     assert_eq!((c.lanes, c.zones), (245, 49));
     assert!(matches!(c.zone_map, ZoneMap::Linear { .. }));
-    assert_eq!(c.edge_trim, EdgeTrim::Lanes(1.0));
+    assert_eq!(c.edge_trim, EdgeTrim::Lanes(0.0));
 }
 
 #[test]
