@@ -4,7 +4,8 @@
 //!
 //! Run: `cargo bench -p filmcd --bench cycle_latency -- --period-us 1000 --cycles 20000
 //! --priority 80` (`--priority 0` keeps the normal scheduler; `--cpu N` pins the cycle thread;
-//! `--stats-every N` is the scheduler's `stats_publish_every`, default 100 as in the config).
+//! `--stats-every N` is the scheduler's `stats_publish_every`, default 100 as in the config;
+//! `--raw FILE` writes every cycle's start latency in ns, one per line, for pooling runs).
 //!
 //! The clock is wrapped so that every wake-up is logged raw, in a log allocated before the run:
 //! `wake − deadline` right after the absolute `clock_nanosleep` returns (the quantity cyclictest
@@ -32,6 +33,7 @@ struct Args {
     priority: i32,
     cpu: Option<usize>,
     stats_every: u64,
+    raw: Option<std::path::PathBuf>,
 }
 
 fn parse_args() -> anyhow::Result<Args> {
@@ -41,6 +43,7 @@ fn parse_args() -> anyhow::Result<Args> {
         priority: 80,
         cpu: None,
         stats_every: 100,
+        raw: None,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -51,10 +54,12 @@ fn parse_args() -> anyhow::Result<Args> {
             "--priority" => a.priority = value()?.parse().context("--priority")?,
             "--cpu" => a.cpu = Some(value()?.parse().context("--cpu")?),
             "--stats-every" => a.stats_every = value()?.parse().context("--stats-every")?,
+            "--raw" => a.raw = Some(value()?.into()),
             // `cargo bench` passes `--bench` to harness-less benches.
             "--bench" => {}
             other => bail!(
-                "unknown argument {other}; use --period-us, --cycles, --priority, --cpu, --stats-every"
+                "unknown argument {other}; use --period-us, --cycles, --priority, --cpu, \
+                 --stats-every, --raw"
             ),
         }
     }
@@ -207,6 +212,10 @@ fn main() -> anyhow::Result<()> {
 
     let n = log.wakes.load(Ordering::Relaxed).min(a.cycles as usize);
     let late = CycleLog::take(&log.late_ns, n);
+    if let Some(path) = &a.raw {
+        let text: String = late.iter().map(|ns| format!("{ns}\n")).collect();
+        std::fs::write(path, text).with_context(|| format!("--raw {}", path.display()))?;
+    }
     let busy = CycleLog::take(&log.busy_ns, n.saturating_sub(1));
     // Cycle i (0-based) is the (i+1)-th executed one; the scheduler refreshes one histogram's
     // p99 in each of the cycles `p99_refresh_due` names (the 10 before and including each

@@ -5,8 +5,15 @@
 # markdown tables; raw outputs go to $OUT.
 #
 # Usage (as root, from anywhere): benches/run-core-benches.sh
-# Environment: PRIO (default 80; 0 = normal scheduler), CYCLES_1MS (20000), CYCLES_10MS (3000),
-#              HOPS (100000), OUT (target/core-benches), MODE (back-to-back | concurrent).
+# Environment: PRIO (default 80; 0 = normal scheduler), CYCLES_1MS (5000), CYCLES_10MS (1000),
+#              HOPS (100000), OUT (target/core-benches), MODE (back-to-back | concurrent),
+#              REPS (8: repetitions per setting; back to back they alternate who runs first).
+#
+# Statistic: this VM stalls one vCPU at a time for a second or two now and then (hundreds of
+# wake-ups at 10-1000 µs); whichever side sits on that vCPU then gets a p99 several times its
+# usual one, in either mode. A pooled p99 over all repetitions mostly says whether such a stall
+# hit, so the ratio is taken between the medians of the per-repetition p99s, which a stall in
+# fewer than half the repetitions does not move. Pooled percentiles are printed alongside.
 #
 # Method: for each (period, load) our bench and cyclictest run back to back (ours first) by
 # default, so neither disturbs the other; MODE=concurrent runs them side by side instead, so
@@ -20,11 +27,12 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 PRIO=${PRIO:-80}
-CYCLES_1MS=${CYCLES_1MS:-20000}
-CYCLES_10MS=${CYCLES_10MS:-3000}
+CYCLES_1MS=${CYCLES_1MS:-5000}
+CYCLES_10MS=${CYCLES_10MS:-1000}
 HOPS=${HOPS:-100000}
 OUT=${OUT:-target/core-benches}
 MODE=${MODE:-back-to-back}
+REPS=${REPS:-8}
 [[ $MODE == back-to-back || $MODE == concurrent ]] || { echo "MODE must be back-to-back or concurrent" >&2; exit 2; }
 mkdir -p "$OUT"
 
@@ -71,6 +79,8 @@ steal_pct() {
     STEAL_LAST=$now
 }
 load1() { cut -d' ' -f1 /proc/loadavg; }
+# Median of numbers on stdin (mean of the middle two for an even count).
+median() { sort -g | awk '{v[NR]=$1} END { if (NR % 2) print v[(NR+1)/2]; else printf "%.2f\n", (v[NR/2]+v[NR/2+1])/2 }'; }
 
 if [[ -w /dev/cpu_dma_latency ]]; then
     exec 3>/dev/cpu_dma_latency
@@ -96,41 +106,68 @@ for period in 1000 10000; do
     for load in none stress; do
         tag="p${period}-${load}"
         if [[ $load == stress ]]; then
-            stress-ng --cpu 2 --timeout 900s >"$OUT/stress-$tag.log" 2>&1 &
+            stress-ng --cpu 2 --timeout 1800s >"$OUT/stress-$tag.log" 2>&1 &
             STRESS_PID=$!
             sleep 2
         fi
         steal_pct >/dev/null
-        ours=("$CYCLE_EXE" --period-us "$period" --cycles "$cycles" --priority "$PRIO")
-        ct=(cyclictest -t1 -p "$PRIO" -i "$period" -l "$cycles" -m -q -N -v)
-        if [[ $MODE == concurrent ]]; then
-            "${ours[@]}" >"$OUT/ours-$tag.txt" 2>&1 &
-            OURS_PID=$!
-            "${ct[@]}" >"$OUT/cyclictest-$tag.txt" 2>&1
-            wait "$OURS_PID"
-        else
-            "${ours[@]}" >"$OUT/ours-$tag.txt" 2>&1
-            "${ct[@]}" >"$OUT/cyclictest-$tag.txt" 2>&1
-        fi
+        : >"$OUT/ours-$tag.ns"
+        : >"$OUT/cyclictest-$tag.ns"
+        REP_RATIOS=()
+        O99S=()
+        C99S=()
+        for rep in $(seq 1 "$REPS"); do
+            ours=("$CYCLE_EXE" --period-us "$period" --cycles "$cycles" --priority "$PRIO"
+                --raw "$OUT/ours-$tag-r$rep.ns")
+            ct=(cyclictest -t1 -p "$PRIO" -i "$period" -l "$cycles" -m -q -N -v)
+            if [[ $MODE == concurrent ]]; then
+                "${ours[@]}" >"$OUT/ours-$tag-r$rep.txt" 2>&1 &
+                OURS_PID=$!
+                "${ct[@]}" >"$OUT/cyclictest-$tag-r$rep.txt" 2>&1
+                wait "$OURS_PID"
+            elif (( rep % 2 == 1 )); then
+                "${ours[@]}" >"$OUT/ours-$tag-r$rep.txt" 2>&1
+                "${ct[@]}" >"$OUT/cyclictest-$tag-r$rep.txt" 2>&1
+            else
+                # Alternate the order so neither side always runs first after a load change.
+                "${ct[@]}" >"$OUT/cyclictest-$tag-r$rep.txt" 2>&1
+                "${ours[@]}" >"$OUT/ours-$tag-r$rep.txt" 2>&1
+            fi
+            awk -F: 'NF==3 {print $3+0}' "$OUT/cyclictest-$tag-r$rep.txt" >"$OUT/cyclictest-$tag-r$rep.ns"
+            cat "$OUT/ours-$tag-r$rep.ns" >>"$OUT/ours-$tag.ns"
+            cat "$OUT/cyclictest-$tag-r$rep.ns" >>"$OUT/cyclictest-$tag.ns"
+            read -r _ o99 _ < <(quantiles <"$OUT/ours-$tag-r$rep.ns")
+            read -r _ c99 _ < <(quantiles <"$OUT/cyclictest-$tag-r$rep.ns")
+            O99S+=("$o99")
+            C99S+=("$c99")
+            REP_RATIOS+=("$(awk -v a="$o99" -v b="$c99" 'BEGIN { if (b > 0) printf "%.2f", a/b; else print "n/a" }')")
+        done
         steal=$(steal_pct)
         la=$(load1)
         if [[ $load == stress ]]; then cleanup; STRESS_PID=""; fi
 
-        res=$(grep '^RESULT' "$OUT/ours-$tag.txt")
+        # Pooled percentiles over all repetitions (same nearest-rank rule on both sides); the
+        # scheduler-overhead figures are from the first repetition.
+        res=$(grep '^RESULT' "$OUT/ours-$tag-r1.txt")
         get() { sed -n "s/.* $1=\([^ ]*\).*/\1/p" <<<"$res"; }
-        read -r c50 c99 c999 cmax cn < <(awk -F: 'NF==3 {print $3+0}' "$OUT/cyclictest-$tag.txt" | quantiles)
-        ratio=$(awk -v a="$(get p99_us)" -v b="$c99" 'BEGIN { if (b > 0) printf "%.2f", a/b; else print "n/a" }')
-        ROWS+=("| $((period / 1000)) ms | $load | $la | $steal | $(get cycles)/$cn | $(get p50_us) | $(get p99_us) | $(get p999_us) | $(get max_us) | $c50 | $c99 | $c999 | $cmax | $ratio | $(get overruns) |")
+        read -r o50 o99 o999 omax on < <(quantiles <"$OUT/ours-$tag.ns")
+        read -r c50 c99 c999 cmax cn < <(quantiles <"$OUT/cyclictest-$tag.ns")
+        o99med=$(printf '%s\n' "${O99S[@]}" | median)
+        c99med=$(printf '%s\n' "${C99S[@]}" | median)
+        ratio=$(awk -v a="$o99med" -v b="$c99med" 'BEGIN { if (b > 0) printf "%.2f", a/b; else print "n/a" }')
+        overruns=$(cat "$OUT"/ours-"$tag"-r*.txt | sed -n 's/^RESULT.* overruns=\([0-9]*\).*/\1/p' | awk '{s += $1} END {print s + 0}')
+        ROWS+=("| $((period / 1000)) ms | $load | $la | $steal | $on/$cn | $o50 | $o99med | $o99 | $o999 | $omax | $c50 | $c99med | $c99 | $c999 | $cmax | **$ratio** | ${REP_RATIOS[*]} | $overruns |")
         OVH+=("| $((period / 1000)) ms | $load | $(get plain_p50_us) | $(get plain_p99_us) | $(get refresh_p50_us) | $(get refresh_max_us) | $(get busy_p99_us) |")
     done
 done
 
-echo "## Cycle start latency, µs (SCHED_FIFO $PRIO, $MODE; ct = cyclictest)"
+echo "## Cycle start latency, µs (SCHED_FIFO $PRIO, $MODE, $REPS repetitions; ct = cyclictest)"
 echo
-echo "load: none = only the other users of the machine, stress = plus stress-ng --cpu 2; load1 and steal % over the pair of runs"
+echo "load: none = only the other users of the machine, stress = plus stress-ng --cpu 2; load1 and steal % over the repetitions;"
+echo "p99 med = median of the per-repetition p99s; the other percentiles are pooled over all repetitions"
 echo
-echo "| period | stress-ng | load1 | steal % | cycles ours/ct | ours p50 | ours p99 | ours p99.9 | ours max | ct p50 | ct p99 | ct p99.9 | ct max | p99 ours/ct | our overruns |"
-echo "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+echo "| period | stress-ng | load1 | steal % | samples ours/ct | ours p50 | ours p99 med | ours p99 pooled | ours p99.9 | ours max | ct p50 | ct p99 med | ct p99 pooled | ct p99.9 | ct max | p99 med ours/ct | per repetition | our overruns |"
+echo "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
 printf '%s\n' "${ROWS[@]}"
 echo
 echo "## Scheduler time per cycle with four empty tasks, µs (wake → next sleep)"
