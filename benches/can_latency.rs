@@ -80,7 +80,6 @@ fn runtime_config(period_ms: f64, line_id: &str) -> anyhow::Result<RuntimeConfig
 /// The plant's heater nodes for `map`, all starting at 50 % applied.
 fn heater_nodes(map: &ZoneMap) -> anyhow::Result<HeaterNodes> {
     let raw = HeaterNodesConfigRaw {
-        zones: map.zones(),
         zones_per_node: map.zones_per_node(),
         first_node_id: map.first_node_id(),
         heartbeat_period_s: 0.1,
@@ -89,7 +88,7 @@ fn heater_nodes(map: &ZoneMap) -> anyhow::Result<HeaterNodes> {
         output_tau_s: 1.0,
         initial_applied_pct: 50.0,
     };
-    Ok(HeaterNodes::new(raw.validate("bench.heaters")?))
+    Ok(HeaterNodes::new(raw.validate(map.zones(), "bench.heaters")?))
 }
 
 /// Plant loop: serve the heaters and timestamp every RPDO whose zone-0 value changed.

@@ -64,7 +64,6 @@ fn cannelloni_throughput(secs: f64) {
         let (hub, stop, received) = (hub.clone(), stop.clone(), received.clone());
         thread::spawn(move || {
             let raw = HeaterNodesConfigRaw {
-                zones: ZONES,
                 zones_per_node: 16,
                 first_node_id: 1,
                 heartbeat_period_s: 0.1,
@@ -73,7 +72,7 @@ fn cannelloni_throughput(secs: f64) {
                 output_tau_s: 1.0,
                 initial_applied_pct: 50.0,
             };
-            let mut heaters = HeaterNodes::new(raw.validate("bench").unwrap());
+            let mut heaters = HeaterNodes::new(raw.validate(ZONES, "bench").unwrap());
             let mut out = Vec::with_capacity(4 * ZONES);
             let mut last = Instant::now();
             while !stop.load(Ordering::Relaxed) {

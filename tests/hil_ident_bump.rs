@@ -21,28 +21,15 @@ const LANES: usize = 100;
 const SCALE: f64 = 50.0;
 const STEP: f64 = 10.0;
 
-/// A line for identification: the runtime with its control task external (the ident command
-/// takes its place), the profile and tilt filters off (so α is the plant's), setpoints applied within a
-/// cycle; the plant with fast heater nodes, so the die's own delay is what the test measures.
 fn ident_bench(tag: &str, neck_in_lanes: f64) -> Hil {
-    let mut hil = Hil::new(tag, 10.0, SCALE);
-    set(&mut hil.rt, "line.zones", ZONES as i64);
-    set(&mut hil.rt, "line.lanes", LANES as i64);
-    set(&mut hil.rt, "tasks.control.process", "external");
-    set(&mut hil.rt, "writer.write_period_ms", 10.0);
-    set(&mut hil.rt, "writer.max_move_pct", 20.0);
-    set(&mut hil.rt, "lanemap.filter_alpha", 0.0);
-    set(&mut hil.rt, "lanemap.tilt_alpha", 0.0);
-    set(&mut hil.plant, "line.zones", ZONES as i64);
-    set(&mut hil.plant, "line.lanes", LANES as i64);
-    set(&mut hil.plant, "line.width_mm", 100.0 * ZONES as f64);
-    set(&mut hil.plant, "line.time_constant_s", 20.0);
-    set(&mut hil.plant, "line.delay_s", 14.0);
-    set(&mut hil.plant, "line.neck_in_lanes", neck_in_lanes);
-    set(&mut hil.plant, "can.rate_limit_pct_per_s", 100.0);
-    set(&mut hil.plant, "can.output_tau_s", 0.5);
-    hil.write();
-    hil
+    let line = IdentLine {
+        zones: ZONES,
+        lanes: LANES,
+        scale: SCALE,
+        delay_s: 14.0,
+        neck_in_lanes,
+    };
+    Hil::ident_line(tag, &line)
 }
 
 /// The plant's true values in the controllers' terms.
@@ -89,31 +76,29 @@ fn bump(hil: &Hil) -> std::path::PathBuf {
     let _plant = hil.start_plant(&[]);
     let _rt = hil.start_runtime(&["run"], "runtime");
     let out = hil.path("model.toml");
-    let t0 = std::time::Instant::now();
-    let status = Command::new(filmcd_bin())
-        .args(["ident", "bump", "--config"])
-        .arg(&hil.runtime_cfg)
-        .arg("--out")
-        .arg(&out)
-        .args(["--step", &STEP.to_string(), "--spacing", "4"])
-        .args(["--baseline", "3", "--hold", "12", "--settle", "10"])
-        .args(["--traverse-timeout", "20"])
-        .stdout(std::fs::File::create(hil.path("ident.log")).unwrap())
-        .stderr(std::fs::File::create(hil.path("ident.err")).unwrap())
-        .status()
-        .unwrap();
-    assert!(
-        status.success(),
-        "ident bump failed: {}\n{}\nruntime: {}",
-        hil.read("ident.err"),
-        hil.read("ident.log"),
-        hil.read("runtime.err")
-    );
-    eprintln!(
-        "bump test took {:.1} s wall\n{}{}",
-        t0.elapsed().as_secs_f64(),
-        hil.read("ident.err"),
-        hil.read("ident.log")
+    let (config, model) = (hil.runtime_cfg.to_str().unwrap(), out.to_str().unwrap());
+    let step = STEP.to_string();
+    hil.run_ident(
+        &[
+            "bump",
+            "--config",
+            config,
+            "--out",
+            model,
+            "--step",
+            &step,
+            "--spacing",
+            "4",
+            "--baseline",
+            "3",
+            "--hold",
+            "12",
+            "--settle",
+            "10",
+            "--traverse-timeout",
+            "20",
+        ],
+        "ident",
     );
     out
 }

@@ -274,7 +274,10 @@ fn model_file_key_loads_the_model_and_names_file_and_key_on_errors() {
     );
     let missing = MODEL.replace("delay = 3\n", "");
     let e = line_with_model(&dir, &missing, "").unwrap_err();
-    assert!(e.contains(&model_path) && e.contains("delay"), "{e}");
+    assert!(
+        e.contains(&model_path) && e.contains("control.model.delay") && e.contains("missing"),
+        "{e}"
+    );
     let bent = MODEL.replace("12.0, 16.5", "16.5, 12.0");
     let e = line_with_model(&dir, &bent, "").unwrap_err();
     assert!(

@@ -15,8 +15,6 @@
 
 mod common;
 
-use std::process::Command;
-
 use common::*;
 use filmcd_core::ident::{IdentifiedModel, ModelFile, record};
 
@@ -25,45 +23,44 @@ const TRAVERSES: usize = 600;
 
 #[test]
 fn prbs_record_of_the_plant_gives_an_8x8_n4sid_model_fitting_above_90_percent() {
-    let mut hil = Hil::new("prbs", 10.0, 100.0);
-    set(&mut hil.rt, "line.zones", ZONES as i64);
-    set(&mut hil.rt, "line.lanes", 5 * ZONES as i64);
-    set(&mut hil.rt, "tasks.control.process", "external");
-    set(&mut hil.rt, "writer.write_period_ms", 10.0);
-    set(&mut hil.rt, "writer.max_move_pct", 20.0);
-    set(&mut hil.rt, "lanemap.filter_alpha", 0.0);
-    set(&mut hil.rt, "lanemap.tilt_alpha", 0.0);
-    set(&mut hil.plant, "line.zones", ZONES as i64);
-    set(&mut hil.plant, "line.lanes", 5 * ZONES as i64);
-    set(&mut hil.plant, "line.width_mm", 100.0 * ZONES as f64);
-    set(&mut hil.plant, "line.time_constant_s", 20.0);
-    set(&mut hil.plant, "line.delay_s", 2.0);
-    set(&mut hil.plant, "can.rate_limit_pct_per_s", 100.0);
-    set(&mut hil.plant, "can.output_tau_s", 0.5);
-    hil.write();
+    let line = IdentLine {
+        zones: ZONES,
+        lanes: 5 * ZONES,
+        scale: 100.0,
+        delay_s: 2.0,
+        neck_in_lanes: 0.0,
+    };
+    let hil = Hil::ident_line("prbs", &line);
     let _plant = hil.start_plant(&[]);
     let _rt = hil.start_runtime(&["run"], "runtime");
 
     let csv = hil.path("prbs.csv");
-    let t0 = std::time::Instant::now();
-    let status = Command::new(filmcd_bin())
-        .args(["ident", "prbs", "--config"])
-        .arg(&hil.runtime_cfg)
-        .arg("--out")
-        .arg(&csv)
-        .args(["--order", "7", "--clock-period", "8", "--amplitude", "5"])
-        .args(["--traverses", &TRAVERSES.to_string(), "--outputs", "zones"])
-        .args(["--edge-zones", "1", "--traverse-timeout", "20"])
-        .stderr(std::fs::File::create(hil.path("prbs.err")).unwrap())
-        .status()
-        .unwrap();
-    assert!(
-        status.success(),
-        "ident prbs failed: {}\nruntime: {}",
-        hil.read("prbs.err"),
-        hil.read("runtime.err")
+    let (config, csv_path) = (hil.runtime_cfg.to_str().unwrap(), csv.to_str().unwrap());
+    let traverses = TRAVERSES.to_string();
+    hil.run_ident(
+        &[
+            "prbs",
+            "--config",
+            config,
+            "--out",
+            csv_path,
+            "--order",
+            "7",
+            "--clock-period",
+            "8",
+            "--amplitude",
+            "5",
+            "--traverses",
+            &traverses,
+            "--outputs",
+            "zones",
+            "--edge-zones",
+            "1",
+            "--traverse-timeout",
+            "20",
+        ],
+        "prbs",
     );
-    eprintln!("PRBS experiment: {:.1} s wall", t0.elapsed().as_secs_f64());
 
     // The record: a documented header and 8 × 8 channels, one row per traverse.
     let text = std::fs::read_to_string(&csv).unwrap();
@@ -91,22 +88,20 @@ fn prbs_record_of_the_plant_gives_an_8x8_n4sid_model_fitting_above_90_percent() 
     }
 
     let model_path = hil.path("n4sid.toml");
-    let t1 = std::time::Instant::now();
-    let out = Command::new(filmcd_bin())
-        .args(["ident", "n4sid", "--data"])
-        .arg(&csv)
-        .arg("--out")
-        .arg(&model_path)
-        .args(["--block-rows", "6", "--order", "16"])
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "ident n4sid failed: {}{stdout}",
-        String::from_utf8_lossy(&out.stderr)
+    hil.run_ident(
+        &[
+            "n4sid",
+            "--data",
+            csv_path,
+            "--out",
+            model_path.to_str().unwrap(),
+            "--block-rows",
+            "6",
+            "--order",
+            "16",
+        ],
+        "n4sid",
     );
-    eprintln!("N4SID: {:.2} s wall\n{stdout}", t1.elapsed().as_secs_f64());
 
     let file: ModelFile = toml::from_str(&std::fs::read_to_string(&model_path).unwrap()).unwrap();
     let model = IdentifiedModel::from_file(file).unwrap();

@@ -115,22 +115,12 @@ fn plant_files_show_every_key_with_its_default() {
         check(
             file,
             |p| {
-                let c = filmcd_plant::config::PlantConfig::load(p).map_err(|e| e.to_string())?;
-                // [can] and [gauge] are kept as written and read by the process: take their
-                // defaults the way it does.
-                let can: filmcd_plant::process::PlantCanRaw =
-                    c.can.clone().try_into().map_err(|e| format!("can: {e}"))?;
-                let mut gauge = c.gauge.clone();
-                let send_to = gauge
-                    .remove("send_to")
-                    .map_or("127.0.0.1:47800".to_string(), |v| {
-                        v.to_string().replace('"', "")
-                    });
-                let gauge: filmcd_plant::gauge::GaugeEmulatorConfigRaw =
-                    gauge.try_into().map_err(|e| format!("gauge: {e}"))?;
+                // [can] and [gauge] are read by the process: take their defaults as it does.
+                let s = filmcd_plant::process::PlantSetup::load(p, None)
+                    .map_err(|e| e.to_string())?;
                 Ok(format!(
-                    "{:?} {:?} {can:?} {gauge:?} {send_to}",
-                    c.line, c.time
+                    "{:?} {:?} {:?} {} {:?} {}",
+                    s.cfg.line, s.cfg.time, s.can, s.can_listen, s.gauge, s.gauge_to
                 ))
             },
             2, // line.model, line.fp.preset

@@ -10,17 +10,20 @@
 //! [`HeaterNodes::step`] with the elapsed time and transmit what it appends.
 
 use filmcd_core::wire::can::CanFrame;
-use filmcd_core::wire::diebolt::{DieBoltMessage, FaultBits, NmtState, ZoneMap, ZoneStatus};
+use filmcd_core::wire::diebolt::{
+    DieBoltMessage, FaultBits, NmtState, ZoneMap, ZoneMapError, ZoneStatus,
+};
 use serde::Deserialize;
 use thiserror::Error;
 
 /// CANopen NMT command COB-ID (master → nodes), payload [command, node id or 0 = all].
 pub const NMT_COMMAND_COB_ID: u32 = 0x000;
 
+/// The heater nodes' part of the plant config's `[can]` (all of it but the hub's `listen`);
+/// the zones are the line's. Periods are as the runtime sees them on the wire.
 #[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct HeaterNodesConfigRaw {
-    pub zones: usize,
     pub zones_per_node: usize,
     pub first_node_id: u8,
     pub heartbeat_period_s: f64,
@@ -30,6 +33,20 @@ pub struct HeaterNodesConfigRaw {
     /// Time constant of the heater output following the applied setpoint.
     pub output_tau_s: f64,
     pub initial_applied_pct: f64,
+}
+
+impl Default for HeaterNodesConfigRaw {
+    fn default() -> Self {
+        Self {
+            zones_per_node: 8,
+            first_node_id: 1,
+            heartbeat_period_s: 0.1,
+            status_period_s: 0.05,
+            rate_limit_pct_per_s: 2.0,
+            output_tau_s: 5.0,
+            initial_applied_pct: 50.0,
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -51,13 +68,24 @@ pub struct HeaterNodesConfig {
 }
 
 impl HeaterNodesConfigRaw {
-    pub fn validate(&self, prefix: &str) -> Result<HeaterNodesConfig, HeaterConfigError> {
+    /// Validates for a line of `zones` zones; keys are named under `prefix`.
+    pub fn validate(
+        &self,
+        zones: usize,
+        prefix: &str,
+    ) -> Result<HeaterNodesConfig, HeaterConfigError> {
         let err = |field: &str, reason: String| HeaterConfigError {
             key: format!("{prefix}.{field}"),
             reason,
         };
-        let zone_map = ZoneMap::new(self.zones, self.zones_per_node, self.first_node_id)
-            .map_err(|e| err("zones", e.to_string()))?;
+        let zone_map =
+            ZoneMap::new(zones, self.zones_per_node, self.first_node_id).map_err(|e| {
+                let field = match e {
+                    ZoneMapError::FirstNodeId(_) => "first_node_id",
+                    _ => "zones_per_node",
+                };
+                err(field, e.to_string())
+            })?;
         for (field, v) in [
             ("heartbeat_period_s", self.heartbeat_period_s),
             ("status_period_s", self.status_period_s),
@@ -331,7 +359,6 @@ mod tests {
 
     fn raw() -> HeaterNodesConfigRaw {
         HeaterNodesConfigRaw {
-            zones: 6,
             zones_per_node: 4,
             first_node_id: 1,
             heartbeat_period_s: 0.5,
@@ -343,7 +370,7 @@ mod tests {
     }
 
     fn nodes() -> HeaterNodes {
-        HeaterNodes::new(raw().validate("plant.heaters").unwrap())
+        HeaterNodes::new(raw().validate(6, "plant.heaters").unwrap())
     }
 
     fn command(h: &mut HeaterNodes, pct: &[f64]) {
@@ -365,7 +392,7 @@ mod tests {
     fn config_errors_name_the_key() {
         let mut r = raw();
         r.rate_limit_pct_per_s = -1.0;
-        let e = r.validate("plant.heaters").unwrap_err();
+        let e = r.validate(6, "plant.heaters").unwrap_err();
         assert_eq!(
             e.to_string(),
             "plant.heaters.rate_limit_pct_per_s: must be a positive number, got -1"

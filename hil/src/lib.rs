@@ -2,6 +2,7 @@
 
 pub mod bus;
 pub mod config;
+pub mod file;
 pub mod gauge;
 pub mod heaters;
 pub mod line;

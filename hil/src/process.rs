@@ -10,44 +10,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use filmcd_core::wire::gauge::{GaugeSample, MAX_FRAME_LEN, MAX_SAMPLES_PER_FRAME, encode_frame};
-use serde::Deserialize;
 
 use crate::bus::{CanHub, HubConfig};
 use crate::config::PlantConfig;
 use crate::gauge::{GaugeEmulator, GaugeEmulatorConfig, GaugeEmulatorConfigRaw};
 use crate::heaters::{HeaterNodes, HeaterNodesConfigRaw};
 use crate::scenario::Scenario;
-
-/// `[can]` of the plant config: where the hub listens and how the heater nodes behave.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct PlantCanRaw {
-    pub listen: String,
-    pub zones_per_node: usize,
-    pub first_node_id: u8,
-    /// Heartbeat and status periods, in wall seconds (what the runtime's timeouts see).
-    pub heartbeat_period_s: f64,
-    pub status_period_s: f64,
-    /// How fast a heater's applied setpoint follows its command, % per process second.
-    pub rate_limit_pct_per_s: f64,
-    pub output_tau_s: f64,
-    pub initial_applied_pct: f64,
-}
-
-impl Default for PlantCanRaw {
-    fn default() -> Self {
-        Self {
-            listen: "127.0.0.1:20000".into(),
-            zones_per_node: 8,
-            first_node_id: 1,
-            heartbeat_period_s: 0.1,
-            status_period_s: 0.05,
-            rate_limit_pct_per_s: 2.0,
-            output_tau_s: 5.0,
-            initial_applied_pct: 50.0,
-        }
-    }
-}
 
 #[derive(Debug, thiserror::Error)]
 pub enum PlantError {
@@ -70,7 +38,8 @@ pub enum PlantError {
 /// Everything the process needs, validated.
 pub struct PlantSetup {
     pub cfg: PlantConfig,
-    pub can: PlantCanRaw,
+    /// `[can]` less `listen`: the heater nodes.
+    pub can: HeaterNodesConfigRaw,
     pub can_listen: SocketAddr,
     pub gauge: GaugeEmulatorConfig,
     pub gauge_to: SocketAddr,
@@ -90,20 +59,25 @@ impl PlantSetup {
             key: key.into(),
             reason,
         };
-        let can: PlantCanRaw = cfg
-            .can
-            .clone()
+        let mut can_table = cfg.can.clone();
+        let can_listen = match can_table.remove("listen") {
+            Some(toml::Value::String(s)) => s.parse().map_err(|_| {
+                key(
+                    "can.listen",
+                    format!("must be an address like 127.0.0.1:20000, got {s:?}"),
+                )
+            })?,
+            Some(other) => {
+                return Err(key(
+                    "can.listen",
+                    format!("must be a string address, got {other}"),
+                ));
+            }
+            None => SocketAddr::from(([127, 0, 0, 1], 20000)),
+        };
+        let can: HeaterNodesConfigRaw = can_table
             .try_into()
             .map_err(|e: toml::de::Error| key("can", e.message().into()))?;
-        let can_listen = can.listen.parse().map_err(|_| {
-            key(
-                "can.listen",
-                format!(
-                    "must be an address like 127.0.0.1:20000, got {:?}",
-                    can.listen
-                ),
-            )
-        })?;
         let mut gauge_table = cfg.gauge.clone();
         let gauge_to = match gauge_table.remove("send_to") {
             Some(toml::Value::String(s)) => s
@@ -159,20 +133,11 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
         .map_err(|e| PlantError::Config(e.to_string()))?;
     let zones = line.zones();
     let lanes = line.lanes();
-    let s = &setup.can;
     // Heater timing is in wall seconds on the wire; the plant steps heaters in process time.
-    let hcfg = HeaterNodesConfigRaw {
-        zones,
-        zones_per_node: s.zones_per_node,
-        first_node_id: s.first_node_id,
-        heartbeat_period_s: s.heartbeat_period_s * scale,
-        status_period_s: s.status_period_s * scale,
-        rate_limit_pct_per_s: s.rate_limit_pct_per_s,
-        output_tau_s: s.output_tau_s,
-        initial_applied_pct: s.initial_applied_pct,
-    }
-    .validate("can")
-    .map_err(|e| PlantError::Key {
+    let mut hraw = setup.can.clone();
+    hraw.heartbeat_period_s *= scale;
+    hraw.status_period_s *= scale;
+    let hcfg = hraw.validate(zones, "can").map_err(|e| PlantError::Key {
         file: setup.file.clone(),
         key: e.key,
         reason: e.reason,

@@ -15,22 +15,7 @@ use std::path::Path;
 use serde::Deserialize;
 
 /// Why a scenario file was refused: always names the file, and the key path where it can.
-#[derive(Debug, thiserror::Error)]
-pub enum ScenarioError {
-    #[error("{file}: cannot read: {source}")]
-    Io {
-        file: String,
-        source: std::io::Error,
-    },
-    #[error("{file}: {reason}")]
-    Parse { file: String, reason: String },
-    #[error("{file}: {key}: {reason}")]
-    Invalid {
-        file: String,
-        key: String,
-        reason: String,
-    },
-}
+pub type ScenarioError = crate::file::FileError;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -131,38 +116,26 @@ impl Default for ScenarioState {
 impl Scenario {
     /// Read and validate a scenario file.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, ScenarioError> {
-        let path = path.as_ref();
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
-            file: file.clone(),
-            source,
-        })?;
-        Self::parse(&text, &file)
+        crate::file::read(path.as_ref(), Self::parse)
     }
 
     /// Parse and validate scenario text; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<Self, ScenarioError> {
-        let raw: RawScenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
-            file: file.to_string(),
-            reason: e.to_string(),
-        })?;
-        let events = raw
-            .event
-            .iter()
-            .enumerate()
-            .map(|(i, e)| {
-                validate_event(e).map_err(|(key, reason)| ScenarioError::Invalid {
-                    file: file.to_string(),
-                    key: format!("event[{i}].{key}"),
-                    reason,
+        crate::file::parse(text, file, |raw: RawScenario| {
+            let events = raw
+                .event
+                .iter()
+                .enumerate()
+                .map(|(i, e)| {
+                    validate_event(e).map_err(|(key, reason)| (format!("event[{i}].{key}"), reason))
                 })
+                .collect::<Result<Vec<_>, _>>()?;
+            Ok(Self {
+                name: raw.name,
+                description: raw.description,
+                seed: raw.seed,
+                events,
             })
-            .collect::<Result<Vec<_>, _>>()?;
-        Ok(Self {
-            name: raw.name,
-            description: raw.description,
-            seed: raw.seed,
-            events,
         })
     }
 

@@ -5,9 +5,10 @@
 
 use std::path::{Path, PathBuf};
 
+use filmcd_core::control::ModelSection;
 use filmcd_core::ident::LineModelFile;
 
-use super::raw::{RawControlModel, RawRuntime};
+use super::raw::RawRuntime;
 use super::{ConfigError, FieldError, parse_toml};
 
 /// Where the model keys came from.
@@ -45,6 +46,7 @@ pub(super) fn apply(
         .in_file(path)
     })?;
     let m: LineModelFile = parse_toml(&file, &model_text)?;
+    require_every_model_key(&file, &model_text)?;
 
     let table: toml::Table = text.parse().unwrap_or_default();
     let section = |s: &str| table.get(s).and_then(|v| v.as_table());
@@ -80,20 +82,34 @@ pub(super) fn apply(
         }
     }
 
-    let s = m.control.model;
-    raw.control.model = RawControlModel {
-        kp: s.kp,
-        sigma2: s.sigma2,
-        lanes_per_zone: s.lanes_per_zone,
-        centre_offset: s.centre_offset,
-        alpha: s.alpha,
-        delay: s.delay,
-    };
+    raw.control.model = m.control.model;
     let sets_lanemap = m.lanemap.is_some();
     if let Some(lm) = m.lanemap {
         raw.lanemap.zone_centre_lanes = Some(lm.zone_centre_lanes);
     }
     Ok(Some(ModelSource { file, sets_lanemap }))
+}
+
+/// `[control.model]` takes defaults in `line.toml`; in a model file every key must be written.
+/// The key names come from the struct itself, so there is no second list of them.
+fn require_every_model_key(file: &Path, text: &str) -> Result<(), ConfigError> {
+    let table: toml::Table = text.parse().unwrap_or_default();
+    let written = table
+        .get("control")
+        .and_then(|c| c.get("model"))
+        .and_then(|m| m.as_table());
+    let keys = toml::Table::try_from(ModelSection::default()).unwrap_or_default();
+    match keys
+        .keys()
+        .find(|k| !written.is_some_and(|w| w.contains_key(k.as_str())))
+    {
+        Some(k) => Err(ConfigError {
+            file: file.to_path_buf(),
+            key: format!("control.model.{k}"),
+            reason: "missing: a model file must set every key of [control.model]".into(),
+        }),
+        None => Ok(()),
+    }
 }
 
 /// A validation error, in the model file when its key came from there.

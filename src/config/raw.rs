@@ -169,7 +169,8 @@ pub struct RawControl {
     /// A model file from `filmcd ident bump` whose `[control.model]` (and `[lanemap]
     /// zone_centre_lanes`) replace this file's; relative paths are from this file's folder.
     pub model_file: Option<String>,
-    pub model: RawControlModel,
+    /// The controllers' internal model (thesis Eq. 5.1–5.2); zones and lanes come from `[line]`.
+    pub model: filmcd_core::control::ModelSection,
     pub industrial: filmcd_core::control::IndustrialTuning,
     pub imc: filmcd_core::control::ImcTuning,
 }
@@ -180,7 +181,7 @@ impl Default for RawControl {
             edge_zones: 1,
             solve_deadline_ms: 500.0,
             model_file: None,
-            model: RawControlModel::default(),
+            model: filmcd_core::control::ModelSection::default(),
             industrial: filmcd_core::control::IndustrialTuning {
                 k: 0.15,
                 beta: 0.7,
@@ -195,30 +196,6 @@ impl Default for RawControl {
                 max_iter: 100,
                 time_limit_ms: 200.0,
             },
-        }
-    }
-}
-
-/// The controllers' internal model (thesis Eq. 5.1–5.2); zones and lanes come from `[line]`.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct RawControlModel {
-    pub kp: f64,
-    pub sigma2: f64,
-    pub lanes_per_zone: f64,
-    pub centre_offset: f64,
-    pub alpha: f64,
-    pub delay: i64,
-}
-impl Default for RawControlModel {
-    fn default() -> Self {
-        Self {
-            kp: 0.15,
-            sigma2: 5.5,
-            lanes_per_zone: 5.0,
-            centre_offset: -2.0,
-            alpha: 0.83,
-            delay: 3,
         }
     }
 }

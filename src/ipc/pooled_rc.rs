@@ -94,12 +94,55 @@ impl SlotPool {
 
 thread_local!(static POOL: SlotPool = const { SlotPool::new() });
 
-static UNFIT: AtomicU64 = AtomicU64::new(0);
-static EXHAUSTED: AtomicU64 = AtomicU64::new(0);
-static FOREIGN: AtomicU64 = AtomicU64::new(0);
-static UNFIT_LOGGED: AtomicBool = AtomicBool::new(false);
-static EXHAUSTED_LOGGED: AtomicBool = AtomicBool::new(false);
-static FOREIGN_LOGGED: AtomicBool = AtomicBool::new(false);
+/// One way a state can miss its pool slot: a process-wide count and a once-only log line.
+struct Fallback {
+    count: AtomicU64,
+    logged: AtomicBool,
+    what: &'static str,
+    /// Warn (a state the design expects to be pooled) rather than debug.
+    warn: bool,
+}
+
+impl Fallback {
+    const fn new(what: &'static str, warn: bool) -> Self {
+        Self {
+            count: AtomicU64::new(0),
+            logged: AtomicBool::new(false),
+            what,
+            warn,
+        }
+    }
+
+    fn record(&self, type_name: &'static str) {
+        self.count.fetch_add(1, Ordering::Relaxed);
+        if self.logged.swap(true, Ordering::Relaxed) {
+            return;
+        }
+        let what = self.what;
+        if self.warn {
+            tracing::warn!(
+                state = type_name,
+                "iceoryx2 state on the heap: {what} (logged once)"
+            );
+        } else {
+            tracing::debug!(
+                state = type_name,
+                "iceoryx2 state on the heap: {what} (logged once)"
+            );
+        }
+    }
+
+    fn count(&self) -> u64 {
+        self.count.load(Ordering::Relaxed)
+    }
+}
+
+static UNFIT: Fallback = Fallback::new("larger than a pool slot", false);
+static EXHAUSTED: Fallback = Fallback::new("this thread's slot pool is exhausted", true);
+static FOREIGN: Fallback = Fallback::new(
+    "released on a thread that does not own its slot (slot leaked)",
+    true,
+);
 
 /// Process-wide counts of states that did not come from a pool.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -115,31 +158,15 @@ pub struct Fallbacks {
 
 pub fn fallbacks() -> Fallbacks {
     Fallbacks {
-        unfit: UNFIT.load(Ordering::Relaxed),
-        exhausted: EXHAUSTED.load(Ordering::Relaxed),
-        foreign_releases: FOREIGN.load(Ordering::Relaxed),
+        unfit: UNFIT.count(),
+        exhausted: EXHAUSTED.count(),
+        foreign_releases: FOREIGN.count(),
     }
 }
 
 /// Slots of the calling thread's pool in use now.
 pub fn slots_in_use() -> usize {
     POOL.try_with(SlotPool::in_use).unwrap_or(0)
-}
-
-fn note_once(flag: &AtomicBool, warn: bool, what: &'static str, type_name: &'static str) {
-    if !flag.swap(true, Ordering::Relaxed) {
-        if warn {
-            tracing::warn!(
-                state = type_name,
-                "iceoryx2 state on the heap: {what} (logged once)"
-            );
-        } else {
-            tracing::debug!(
-                state = type_name,
-                "iceoryx2 state on the heap: {what} (logged once)"
-            );
-        }
-    }
 }
 
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -171,26 +198,15 @@ impl<T> PooledRc<T> {
     }
 
     pub fn new(value: T) -> Self {
+        let type_name = core::any::type_name::<T>();
         let slot = if Self::FITS {
             let slot = POOL.try_with(SlotPool::take).ok().flatten();
             if slot.is_none() {
-                EXHAUSTED.fetch_add(1, Ordering::Relaxed);
-                note_once(
-                    &EXHAUSTED_LOGGED,
-                    true,
-                    "this thread's slot pool is exhausted",
-                    core::any::type_name::<T>(),
-                );
+                EXHAUSTED.record(type_name);
             }
             slot
         } else {
-            UNFIT.fetch_add(1, Ordering::Relaxed);
-            note_once(
-                &UNFIT_LOGGED,
-                false,
-                "larger than a pool slot",
-                core::any::type_name::<T>(),
-            );
+            UNFIT.record(type_name);
             None
         };
         let inner = match slot {
@@ -232,13 +248,7 @@ impl<T> PooledRc<T> {
             Origin::Pool => {
                 let p = inner.as_ptr().cast::<u8>();
                 if !POOL.try_with(|pool| pool.give_back(p)).unwrap_or(false) {
-                    FOREIGN.fetch_add(1, Ordering::Relaxed);
-                    note_once(
-                        &FOREIGN_LOGGED,
-                        true,
-                        "released on a thread that does not own its slot (slot leaked)",
-                        core::any::type_name::<T>(),
-                    );
+                    FOREIGN.record(core::any::type_name::<T>());
                 }
             }
         }

@@ -3,6 +3,10 @@
 //! processes, as deployed. Children are killed when the harness is dropped.
 #![allow(dead_code)]
 
+mod ident;
+#[allow(unused_imports)] // only the identification tests use it
+pub use ident::IdentLine;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};

@@ -17,22 +17,7 @@ use crate::line::{DieResponseLine, DieResponseParams, LineModel};
 use raw::RawPlantConfig;
 
 /// Why a plant config was refused.
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    #[error("{file}: cannot read: {source}")]
-    Io {
-        file: String,
-        source: std::io::Error,
-    },
-    #[error("{file}: {reason}")]
-    Parse { file: String, reason: String },
-    #[error("{file}: {key}: {reason}")]
-    Invalid {
-        file: String,
-        key: String,
-        reason: String,
-    },
-}
+pub type ConfigError = crate::file::FileError;
 
 /// The validated plant config.
 #[derive(Debug, Clone, PartialEq)]
@@ -88,32 +73,17 @@ impl LineConfig {
     }
 }
 
-/// A failed check: the key path and the reason.
-type KeyReason = (String, String);
+use crate::file::KeyReason;
 
 impl PlantConfig {
     /// Read and validate a plant config file.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
-        let path = path.as_ref();
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            file: file.clone(),
-            source,
-        })?;
-        Self::parse(&text, &file)
+        crate::file::read(path.as_ref(), Self::parse)
     }
 
     /// Parse and validate config text; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<Self, ConfigError> {
-        let raw: RawPlantConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            file: file.to_string(),
-            reason: e.to_string(),
-        })?;
-        validate(raw).map_err(|(key, reason)| ConfigError::Invalid {
-            file: file.to_string(),
-            key,
-            reason,
-        })
+        crate::file::parse(text, file, validate)
     }
 }
 

@@ -240,6 +240,18 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         &["can", "listen"],
         format!("127.0.0.1:{can_port}").into(),
     )?;
+    // The heater nodes group the zones as the runtime's writer does: a different grouping
+    // would put every setpoint on the wrong zone.
+    set(
+        &mut pl,
+        &["can", "zones_per_node"],
+        i64::from(cfg.can.zones_per_node).into(),
+    )?;
+    set(
+        &mut pl,
+        &["can", "first_node_id"],
+        i64::from(cfg.can.first_node_id).into(),
+    )?;
     set(
         &mut pl,
         &["gauge", "send_to"],

@@ -3,7 +3,7 @@
 //! The structs deserialise with `deny_unknown_fields`; `validate()` must be called before use
 //! (the controllers' constructors call it) and names the failing key and the reason.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::response::{FirstOrderDelay, SpatialResponse};
 
@@ -62,6 +62,42 @@ pub struct ControlModel {
     pub alpha: f64,
     /// Pure delay d in traverses (≥ 1: the traverse that computes u cannot already show it).
     pub delay: usize,
+}
+
+/// `[control.model]` as written in a file: [`ControlModel`] without the line's size (zones and
+/// lanes come from `[line]`). The one definition of these keys for both files that carry them:
+/// `line.toml`, where a key left out takes the default below (the shipped file's value), and
+/// the model file `filmcd ident bump` writes, where the runtime's loader requires every key
+/// (an identified model that silently took a default would not be identified).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelSection {
+    /// Process gain kp (% thickness per % setpoint at the zone centre).
+    pub kp: f64,
+    /// Gaussian width σ² of Eq. 4.2, lanes².
+    pub sigma2: f64,
+    /// Slope of the zone → lane line (lanes per zone).
+    pub lanes_per_zone: f64,
+    /// Its offset in the convention of `SpatialResponse::centre_offset`.
+    pub centre_offset: f64,
+    /// Pole α of g(z⁻¹) of Eq. 5.2, per traverse.
+    pub alpha: f64,
+    /// Delay d in traverses; signed so that a negative value in a file is reported, not
+    /// rejected by the parser as a type error.
+    pub delay: i64,
+}
+
+impl Default for ModelSection {
+    fn default() -> Self {
+        Self {
+            kp: 0.15,
+            sigma2: 5.5,
+            lanes_per_zone: 5.0,
+            centre_offset: -2.0,
+            alpha: 0.83,
+            delay: 3,
+        }
+    }
 }
 
 impl ControlModel {

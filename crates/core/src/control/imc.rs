@@ -20,7 +20,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::config::{ConfigError, ControlModel, ImcTuning};
-use super::lanes::{lane_weights, lanes_needed};
+use super::lanes::step_weights;
 use super::qp::{CdQp, HELD_BAND_PCT, QpBuildError, QpData};
 use super::{
     CdController, ControlInput, HoldReason, StepStatus, ZoneRole, check_input, hold, sane_pct,
@@ -163,24 +163,13 @@ impl Imc {
             self.qp.set_roles(&self.roles).map_err(HoldReason::Solver)?;
             self.roles_set = true;
         }
-        if self.roles.iter().all(|r| r.is_held()) {
-            return Err(HoldReason::NoAutoZones);
-        }
-        let (usable, controlled) = lane_weights(
+        step_weights(
             &self.model,
             &self.roles,
             input.lane_profile_pct,
             input.lane_valid,
             &mut self.weights,
-        );
-        let needed = lanes_needed(controlled);
-        if usable < needed {
-            return Err(HoldReason::TooFewValidLanes {
-                valid: usable,
-                controlled,
-                needed,
-            });
-        }
+        )?;
         self.compensate(input.lane_profile_pct);
         let max_move = self.tuning.max_move_pct.unwrap_or(100.0);
         for j in 0..n {

@@ -29,7 +29,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::config::{ConfigError, ControlModel, IndustrialTuning};
-use super::lanes::{controlled_lanes, lane_weights, lanes_needed};
+use super::lanes::{controlled_lanes, step_weights};
 use super::{
     CdController, ControlInput, HoldReason, StepStatus, ZoneRole, check_input, hold, sane_pct,
 };
@@ -181,24 +181,13 @@ impl Industrial {
         if !self.roles_set || self.roles.as_slice() != input.roles {
             self.set_roles(input.roles)?;
         }
-        if self.roles.iter().all(|r| r.is_held()) {
-            return Err(HoldReason::NoAutoZones);
-        }
-        let (usable, controlled) = lane_weights(
+        step_weights(
             &self.model,
             &self.roles,
             input.lane_profile_pct,
             input.lane_valid,
             &mut self.weights,
-        );
-        let needed = lanes_needed(controlled);
-        if usable < needed {
-            return Err(HoldReason::TooFewValidLanes {
-                valid: usable,
-                controlled,
-                needed,
-            });
-        }
+        )?;
         // Unusable lanes read as on target.
         for (lane, y) in self.y_used.iter_mut().enumerate() {
             *y = if self.weights[lane] > 0.0 {

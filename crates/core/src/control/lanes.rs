@@ -1,7 +1,7 @@
 //! Which lanes take part in the fit, and the CD 2σ figure of merit.
 
-use super::ZoneRole;
 use super::config::ControlModel;
+use super::{HoldReason, ZoneRole};
 
 /// Zone whose response peaks nearest to lane `lane` (0-based), from the centre rule of
 /// [`crate::response::SpatialResponse::centre_lane`].
@@ -45,9 +45,29 @@ pub(crate) fn lane_weights(
     (usable, controlled)
 }
 
-/// Fewest usable lanes for a step: half of the controlled ones (rounded up), at least one.
-pub(crate) fn lanes_needed(controlled: usize) -> usize {
-    controlled.div_ceil(2).max(1)
+/// The fit weights of a controller step ([`lane_weights`]), or why the step must hold: no zone
+/// is automatic, or fewer than half of the controlled lanes (rounded up, at least one) are
+/// usable.
+pub(crate) fn step_weights(
+    model: &ControlModel,
+    roles: &[ZoneRole],
+    profile: &[f64],
+    valid: &[bool],
+    weights: &mut [f64],
+) -> Result<(), HoldReason> {
+    if roles.iter().all(|r| r.is_held()) {
+        return Err(HoldReason::NoAutoZones);
+    }
+    let (usable, controlled) = lane_weights(model, roles, profile, valid, weights);
+    let needed = controlled.div_ceil(2).max(1);
+    if usable < needed {
+        return Err(HoldReason::TooFewValidLanes {
+            valid: usable,
+            controlled,
+            needed,
+        });
+    }
+    Ok(())
 }
 
 /// CD 2σ: twice the standard deviation (about their own mean) of the masked lanes, or `None`

@@ -21,7 +21,7 @@ mod lanes;
 mod optimal;
 mod qp;
 
-pub use config::{ConfigError, ControlModel, ImcTuning, IndustrialTuning};
+pub use config::{ConfigError, ControlModel, ImcTuning, IndustrialTuning, ModelSection};
 pub use imc::{Imc, ImcBuildError};
 pub use industrial::{Industrial, IndustrialBuildError};
 pub use lanes::{controlled_lanes, owner_zone, two_sigma};

@@ -3,30 +3,14 @@
 //! map's non-linear zone → lane table, and how they were identified.
 //!
 //! Its sections use the runtime config's own key names (`[control.model]`, `[lanemap]`), so a
-//! reader can compare it with `line.toml` line by line; every key is required (a model file that
-//! silently took a default would not be an identified model).
+//! reader can compare it with `line.toml` line by line, and `[control.model]` is the very struct
+//! `line.toml` uses ([`ModelSection`]). Every key is required; the runtime's loader checks that,
+//! since the struct itself gives `line.toml` its defaults.
 
 use serde::{Deserialize, Serialize};
 
 use super::bump::Shape;
-
-/// `[control.model]` of a model file: the keys of `line.toml`'s section, all required.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ModelSection {
-    /// Process gain kp (% thickness per % setpoint at the zone centre).
-    pub kp: f64,
-    /// Gaussian width σ² of Eq. 4.2, lanes².
-    pub sigma2: f64,
-    /// Slope of the least-squares zone → lane line (lanes per zone).
-    pub lanes_per_zone: f64,
-    /// Its offset in the convention of `SpatialResponse::centre_offset`.
-    pub centre_offset: f64,
-    /// Pole α of g(z⁻¹) of Eq. 5.2, per traverse.
-    pub alpha: f64,
-    /// Delay d in traverses.
-    pub delay: i64,
-}
+pub use crate::control::ModelSection;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
