@@ -88,7 +88,9 @@ fn heater_nodes(map: &ZoneMap) -> anyhow::Result<HeaterNodes> {
         output_tau_s: 1.0,
         initial_applied_pct: 50.0,
     };
-    Ok(HeaterNodes::new(raw.validate(map.zones(), "bench.heaters")?))
+    Ok(HeaterNodes::new(
+        raw.validate(map.zones(), "bench.heaters")?,
+    ))
 }
 
 /// Plant loop: serve the heaters and timestamp every RPDO whose zone-0 value changed.

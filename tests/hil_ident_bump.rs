@@ -187,8 +187,9 @@ fn bump_test_recovers_gain_width_alignment_and_delay_of_a_necked_in_plant() {
 }
 
 #[test]
-fn imc_closes_the_loop_on_a_bump_identified_model() {
-    let hil = ident_bench("bumpimc", 0.0);
+fn imc_closes_the_loop_on_a_bump_identified_model_of_a_necked_in_plant() {
+    // Necked in: the controllers need the identified centre table, not only the straight line.
+    let hil = ident_bench("bumpimc", 3.0);
     let out = bump(&hil);
 
     // `filmcd demo` with the shipped line.toml, its [control.model] replaced by the model file,

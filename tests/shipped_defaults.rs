@@ -116,8 +116,8 @@ fn plant_files_show_every_key_with_its_default() {
             file,
             |p| {
                 // [can] and [gauge] are read by the process: take their defaults as it does.
-                let s = filmcd_plant::process::PlantSetup::load(p, None)
-                    .map_err(|e| e.to_string())?;
+                let s =
+                    filmcd_plant::process::PlantSetup::load(p, None).map_err(|e| e.to_string())?;
                 Ok(format!(
                     "{:?} {:?} {:?} {} {:?} {}",
                     s.cfg.line, s.cfg.time, s.can, s.can_listen, s.gauge, s.gauge_to

@@ -320,7 +320,12 @@ fn validate(_path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldEr
     lm.zones = zones;
     let lanemap = filmcd_core::lanemap::LaneMapConfig::from_raw(&lm)
         .map_err(|e| FieldError::new(e.key.clone(), e.reason.clone()))?;
-    let control = control(&raw.control, zones, lanes, scheduler.period)?;
+    // The controllers' Gr peaks where the lane map puts each zone: one map for both.
+    let zone_centres = match &lanemap.zone_map {
+        filmcd_core::lanemap::ZoneMap::Table(t) => Some(t.clone()),
+        _ => None,
+    };
+    let control = control(&raw.control, zones, lanes, zone_centres, scheduler.period)?;
     let socket = raw
         .socket
         .map(crate::control_socket::validate)
@@ -396,6 +401,7 @@ fn control(
     c: &raw::RawControl,
     zones: usize,
     lanes: usize,
+    zone_centres: Option<Vec<f64>>,
     period: Duration,
 ) -> Result<ControlConfig, FieldError> {
     use crate::tasks::solver::ControllerKind;
@@ -425,6 +431,7 @@ fn control(
         centre_offset: m.centre_offset,
         alpha: m.alpha,
         delay: check::int_in_range("control.model.delay", m.delay, 1, 1000)? as usize,
+        zone_centres,
     };
     let prefixed = |e: filmcd_core::control::ConfigError| {
         let text = e.to_string();

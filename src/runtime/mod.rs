@@ -161,7 +161,7 @@ fn build<C: Clock>(
     }
     if wanted(cfg, opts, TaskId::Control) {
         let c = &cfg.control;
-        let link = SolverLink::start(c.model, c.industrial, c.imc)
+        let link = SolverLink::start(c.model.clone(), c.industrial, c.imc)
             .map_err(|e| RuntimeError::Build(e.to_string()))?;
         let settings = ControlSettings {
             zones: cfg.zones,

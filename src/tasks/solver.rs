@@ -97,7 +97,8 @@ impl SolverLink {
         industrial: IndustrialTuning,
         imc: ImcTuning,
     ) -> Result<Self, WorkerError> {
-        let mut ind = Industrial::new(model, industrial)
+        let (zones, lanes) = (model.zones, model.lanes);
+        let mut ind = Industrial::new(model.clone(), industrial)
             .map_err(|e| WorkerError::Industrial(e.to_string()))?;
         let mut imcc = Imc::new(model, imc).map_err(|e| WorkerError::Imc(e.to_string()))?;
         let (mut free_tx, free) = rtrb::RingBuffer::new(POOL);
@@ -105,7 +106,7 @@ impl SolverLink {
         let (jobs, mut jobs_rx) = rtrb::RingBuffer::<Box<Job>>::new(POOL);
         let (mut results_tx, results) = rtrb::RingBuffer::new(POOL);
         for _ in 0..POOL {
-            let _ = free_tx.push(Job::new(model.zones, model.lanes));
+            let _ = free_tx.push(Job::new(zones, lanes));
         }
         let handle = std::thread::Builder::new()
             .name("filmcd-controller".into())

@@ -64,7 +64,7 @@ fn time_steps(ctrl: &mut dyn CdController, m: &ControlModel, steps: usize) -> (f
     let roles = roles(m.zones);
     let mut applied = vec![50.0; m.zones];
     applied[m.zones / 3] = 47.0;
-    let kp_gr: DMatrix<f64> = m.spatial().gr() * m.kp;
+    let kp_gr: DMatrix<f64> = m.gr() * m.kp;
     let dist = disturbance(m.lanes);
     let valid = vec![true; m.lanes];
     let mut w = DVector::from_column_slice(&applied);
@@ -122,7 +122,7 @@ fn main() {
     for (zones, steps) in [(49, 300), (300, 60)] {
         let m = model(zones);
         let t = tuning();
-        let mut imc = Imc::new(m, t).expect("imc");
+        let mut imc = Imc::new(m.clone(), t).expect("imc");
         let (imc50, imc99) = time_steps(&mut imc, &m, steps);
         let it = IndustrialTuning {
             k: 0.5,
@@ -130,7 +130,7 @@ fn main() {
             gamma: 0.05,
             mu: 0.02,
         };
-        let mut ind = Industrial::new(m, it).expect("industrial");
+        let mut ind = Industrial::new(m.clone(), it).expect("industrial");
         let (ind50, ind99) = time_steps(&mut ind, &m, steps);
 
         let roles = roles(m.zones);

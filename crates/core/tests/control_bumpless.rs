@@ -19,9 +19,9 @@ fn switch_industrial_to_imc_and_back_moves_no_zone_more_than_the_max_move() {
     let model = plant_model();
     let roles = roles(model.zones);
     let u0 = vec![50.0; model.zones];
-    let mut plant = Plant::at_rest(model, &u0, disturbance(model.lanes, 41, 3.0));
+    let mut plant = Plant::at_rest(model.clone(), &u0, disturbance(model.lanes, 41, 3.0));
     let m = mismatched(0.85, 1.15);
-    let mut ind = Industrial::new(m, industrial_tuning()).unwrap();
+    let mut ind = Industrial::new(m.clone(), industrial_tuning()).unwrap();
     let mut imc = Imc::new(m, imc_tuning()).unwrap();
 
     ind.reset_to(&u0);
@@ -47,10 +47,10 @@ fn first_step_after_reset_at_the_optimum_barely_moves() {
     let model = plant_model();
     let roles = roles(model.zones);
     let u0 = vec![50.0; model.zones];
-    let probe = Plant::at_rest(model, &u0, disturbance(model.lanes, 42, 3.0));
+    let probe = Plant::at_rest(model.clone(), &u0, disturbance(model.lanes, 42, 3.0));
     let (_, u_opt) = optimal_two_sigma(&probe, &roles, &u0);
-    let mut plant = Plant::at_rest(model, &u_opt, probe.dist.clone());
-    let mut imc = Imc::new(model, imc_tuning()).unwrap();
+    let mut plant = Plant::at_rest(model.clone(), &u_opt, probe.dist.clone());
+    let mut imc = Imc::new(model.clone(), imc_tuning()).unwrap();
     imc.reset_to(&u_opt);
     let r = run(&mut imc, &mut plant, &roles, &u_opt, 1, 0.0, 4);
     assert!(
@@ -89,7 +89,7 @@ fn optimal_setpoints_recover_a_reachable_profile_exactly() {
         .enumerate()
         .map(|(j, u)| if j == 7 { *u } else { u - auto_mean + 50.0 })
         .collect();
-    let gr = model.spatial().gr() * model.kp;
+    let gr = model.gr() * model.kp;
     let d: Vec<f64> = (&gr
         * nalgebra::DVector::from_iterator(model.zones, u_star.iter().map(|u| -u)))
     .iter()

@@ -4,7 +4,7 @@
 mod control_common;
 
 use control_common::*;
-use filmcd_core::control::{CdController, Imc, Industrial, StepStatus, two_sigma};
+use filmcd_core::control::{CdController, ControlModel, Imc, Industrial, StepStatus, two_sigma};
 
 const STEPS: usize = 120;
 const TAIL: usize = 20;
@@ -13,7 +13,7 @@ fn scenario(seed: u64) -> (Plant, Vec<filmcd_core::control::ZoneRole>, Vec<f64>)
     let model = plant_model();
     let roles = roles(model.zones);
     let u0 = vec![50.0; model.zones];
-    let plant = Plant::at_rest(model, &u0, disturbance(model.lanes, seed, 3.0));
+    let plant = Plant::at_rest(model.clone(), &u0, disturbance(model.lanes, seed, 3.0));
     (plant, roles, u0)
 }
 
@@ -85,4 +85,56 @@ fn industrial_steady_2sigma_within_1_5_of_optimal_with_low_gain_wide_model() {
 #[test]
 fn industrial_steady_2sigma_within_1_5_of_optimal_with_high_gain_narrow_model() {
     check_industrial(1.15, 0.85, 22);
+}
+
+/// A necked-in line: zone n's response peaks `NECK_IN`·ξ³ lanes inward of the straight line
+/// (ξ ∈ [−1, 1] across the sheet, the HIL plant's `line.neck_in_lanes`).
+const NECK_IN: f64 = 4.0;
+
+fn necked_in(model: &ControlModel) -> ControlModel {
+    let half = (model.lanes as f64 - 1.0) / 2.0;
+    let centres = (0..model.zones)
+        .map(|n| {
+            let c = model.centre_lane(n);
+            let xi = (c - half) / half;
+            c - NECK_IN * xi.powi(3)
+        })
+        .collect();
+    ControlModel {
+        zone_centres: Some(centres),
+        ..model.clone()
+    }
+}
+
+/// IMC on a necked-in line, with the controllers' Gr on the straight zone → lane line and on the
+/// measured centre table: the table brings it to the optimum, the straight line does not.
+#[test]
+fn imc_on_a_necked_in_line_reaches_the_optimum_only_with_the_zone_centre_table() {
+    let seed = 31;
+    let line = plant_model();
+    let bent = necked_in(&line);
+    let roles = roles(line.zones);
+    let u0 = vec![50.0; line.zones];
+    let closed = |model: ControlModel| {
+        let mut plant = Plant::at_rest(bent.clone(), &u0, disturbance(line.lanes, seed, 3.0));
+        let mut imc = Imc::new(model, imc_tuning()).unwrap();
+        imc.reset_to(&u0);
+        let r = run(&mut imc, &mut plant, &roles, &u0, STEPS, 0.02, seed + 1);
+        let mask = controlled_mask(&plant.model, &roles);
+        let (optimal, _) = optimal_two_sigma(&plant, &roles, &u0);
+        (tail_two_sigma(&r, &mask, TAIL), optimal)
+    };
+    let (with_table, optimal) = closed(bent.clone());
+    let (with_line, _) = closed(line.clone());
+    eprintln!(
+        "necked-in line: optimum {optimal:.3}, IMC with the table {with_table:.3}, with the straight line {with_line:.3}"
+    );
+    assert!(
+        with_table <= 1.2 * optimal,
+        "with the table {with_table} vs optimum {optimal}"
+    );
+    assert!(
+        with_line > 1.2 * optimal,
+        "the straight line reached {with_line} against the optimum {optimal}: the neck-in is not exercised"
+    );
 }

@@ -11,7 +11,7 @@ use filmcd_core::control::{
 fn controllers() -> Vec<(&'static str, Box<dyn CdController>)> {
     let m = mismatched(1.15, 0.85);
     vec![
-        ("imc", Box::new(Imc::new(m, imc_tuning()).unwrap())),
+        ("imc", Box::new(Imc::new(m.clone(), imc_tuning()).unwrap())),
         (
             "industrial",
             Box::new(Industrial::new(m, industrial_tuning()).unwrap()),
@@ -25,7 +25,7 @@ fn hard_plant() -> (Plant, Vec<ZoneRole>, Vec<f64>) {
     let roles = roles(model.zones);
     let u0 = vec![50.0; model.zones];
     let base = disturbance(model.lanes, 31, 1.0);
-    let probe = Plant::at_rest(model, &u0, base.clone());
+    let probe = Plant::at_rest(model.clone(), &u0, base.clone());
     let (_, u_opt) = optimal_two_sigma(&probe, &roles, &u0);
     let reach = u_opt[1..model.zones - 1]
         .iter()
@@ -33,7 +33,7 @@ fn hard_plant() -> (Plant, Vec<ZoneRole>, Vec<f64>) {
         .fold(0.0, f64::max);
     let scale = 42.0 / reach;
     (
-        Plant::at_rest(model, &u0, base.iter().map(|v| v * scale).collect()),
+        Plant::at_rest(model.clone(), &u0, base.iter().map(|v| v * scale).collect()),
         roles,
         u0,
     )
@@ -97,7 +97,7 @@ fn contradictory_manual_zones_and_bending_hold_and_keep_setpoints() {
         bending_limit_pct: Some(20.0),
         ..imc_tuning()
     };
-    let mut imc = Imc::new(model, tuning).unwrap();
+    let mut imc = Imc::new(model.clone(), tuning).unwrap();
     let mut roles = roles(model.zones);
     let mut applied = vec![50.0; model.zones];
     // Zone 11 (auto) between a manual 100 % zone and manual 0 % zones: |0 − 200 + u11| ≤ 20
@@ -180,7 +180,7 @@ fn manual_zone_stays_exactly_at_its_value_and_returns_to_auto_smoothly() {
         roles[20] = ZoneRole::Manual;
         let mut u0 = vec![50.0; model.zones];
         u0[20] = 37.25;
-        let mut plant = Plant::at_rest(model, &u0, disturbance(model.lanes, 8, 3.0));
+        let mut plant = Plant::at_rest(model.clone(), &u0, disturbance(model.lanes, 8, 3.0));
         c.reset_to(&u0);
         let r = run(c.as_mut(), &mut plant, &roles, &u0, 40, 0.02, 9);
         assert!(
@@ -253,7 +253,7 @@ fn solver_iteration_limit_holds_with_the_reason() {
         max_iter: 1,
         ..imc_tuning()
     };
-    let mut imc = Imc::new(model, tuning).unwrap();
+    let mut imc = Imc::new(model.clone(), tuning).unwrap();
     let roles = roles(model.zones);
     let applied = vec![50.0; model.zones];
     imc.reset_to(&applied);

@@ -51,7 +51,7 @@ fn allocations_in_steps(ctrl: &mut dyn CdController, steps: usize) -> usize {
     let model = plant_model();
     let roles = roles(model.zones);
     let mut applied = vec![50.0; model.zones];
-    let mut plant = Plant::at_rest(model, &applied, disturbance(model.lanes, 51, 3.0));
+    let mut plant = Plant::at_rest(model.clone(), &applied, disturbance(model.lanes, 51, 3.0));
     let valid = vec![true; model.lanes];
     let mut out = vec![0.0; model.zones];
     // Precompute the measured profiles so the loop itself allocates nothing.

@@ -84,12 +84,18 @@ impl Summary {
                     centre_offset: p.spatial.centre_offset,
                     alpha: 0.5,
                     delay: 1,
+                    // The plant's own centres, neck-in included: the optimum is the plant's.
+                    zone_centres: (p.neck_in_lanes != 0.0).then(|| {
+                        (0..p.spatial.zones)
+                            .map(|n| p.zone_centre_lane(n))
+                            .collect()
+                    }),
                 }),
                 p.reference_pct,
             ),
             // The first-principles line has no closed-form Gr: its optimum is taken with the
             // controllers' own response model, against the plant's settled disturbance.
-            LineModelConfig::FirstPrinciples { .. } => (Some(cfg.control.model), 50.0),
+            LineModelConfig::FirstPrinciples { .. } => (Some(cfg.control.model.clone()), 50.0),
         };
         Self {
             controller: a.controller.clone(),
@@ -148,7 +154,7 @@ impl Summary {
             serde_json::from_str(lines.next().context("empty truth log")?)?;
         let d: Vec<f64> = serde_json::from_value(head["disturbance_pct"].clone())?;
         let mut mask = vec![false; self.lanes];
-        let Some(model) = self.plant_model else {
+        let Some(model) = self.plant_model.clone() else {
             bail!("the demo's optimum needs the die-response plant")
         };
         controlled_lanes(&model, &self.roles, &mut mask);
@@ -194,7 +200,7 @@ impl Summary {
 
     /// Best reachable 2σ: min over u of ‖d + kp·Gr·(u − u_ref)‖ under the IMC's constraints.
     fn optimum(&self, model: &ControlModel, d: &[f64], mask: &[bool]) -> anyhow::Result<f64> {
-        let gr = model.spatial().gr();
+        let gr = model.gr();
         let n = model.zones;
         let reference = nalgebra::DVector::from_element(n, self.reference_pct);
         let shift = &gr * reference * model.kp;

@@ -5,6 +5,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use nalgebra::DMatrix;
+
 use crate::response::{FirstOrderDelay, SpatialResponse};
 
 /// A configuration value outside its range.
@@ -43,7 +45,7 @@ fn check(
 
 /// The controllers' internal model `y = z^-d g(z^-1) kp Gr u` (Eq. 5.1–5.2, Gr of Eq. 4.4).
 /// It may differ from the plant's (model–plant mismatch).
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControlModel {
     /// Number of actuator zones N.
@@ -62,6 +64,11 @@ pub struct ControlModel {
     pub alpha: f64,
     /// Pure delay d in traverses (≥ 1: the traverse that computes u cannot already show it).
     pub delay: usize,
+    /// Lane (0-based, fractional, increasing) of each zone's peak where the zone → lane map is
+    /// bent, as on a necked-in line (the table a bump test measures); `None`: the straight line
+    /// of `lanes_per_zone` and `centre_offset`.
+    #[serde(default)]
+    pub zone_centres: Option<Vec<f64>>,
 }
 
 /// `[control.model]` as written in a file: [`ControlModel`] without the line's size (zones and
@@ -113,7 +120,35 @@ impl ControlModel {
             centre_offset: s.centre_offset,
             alpha,
             delay,
+            zone_centres: None,
         }
+    }
+
+    /// Lane (0-based, fractional) at which zone `n` (0-based) has its peak: the table's entry,
+    /// or [`SpatialResponse::centre_lane`] of the straight line.
+    pub fn centre_lane(&self, n: usize) -> f64 {
+        match self.zone_centres.as_ref().and_then(|c| c.get(n)) {
+            Some(&lane) => lane,
+            None => self.lanes_per_zone * (n as f64 + 1.0) + self.centre_offset - 1.0,
+        }
+    }
+
+    /// G of Eq. 4.2 (M × N): the Gaussian of width σ² around each zone's centre lane.
+    pub fn g(&self) -> DMatrix<f64> {
+        DMatrix::from_fn(self.lanes, self.zones, |m, n| {
+            let d = m as f64 - self.centre_lane(n);
+            (-d * d / (2.0 * self.sigma2)).exp()
+        })
+    }
+
+    /// Gr of Eq. 4.4: G with each column's mean removed.
+    pub fn gr(&self) -> DMatrix<f64> {
+        let mut g = self.g();
+        for mut col in g.column_iter_mut() {
+            let mean = col.mean();
+            col.add_scalar_mut(-mean);
+        }
+        g
     }
 
     /// Checks every field.
@@ -161,18 +196,27 @@ impl ControlModel {
             "an integer in 1..=64 traverses",
             self.delay as f64,
             (1..=64).contains(&self.delay),
-        )
-    }
-
-    /// Spatial part as the shared die response model.
-    pub fn spatial(&self) -> SpatialResponse {
-        SpatialResponse {
-            zones: self.zones,
-            lanes: self.lanes,
-            lanes_per_zone: self.lanes_per_zone,
-            sigma2: self.sigma2,
-            centre_offset: self.centre_offset,
+        )?;
+        let Some(centres) = &self.zone_centres else {
+            return Ok(());
+        };
+        check(
+            "model.zone_centres",
+            "one centre lane per zone (length model.zones)",
+            centres.len() as f64,
+            centres.len() == self.zones,
+        )?;
+        let top = self.lanes as f64 - 1.0;
+        for (n, &c) in centres.iter().enumerate() {
+            let after_previous = n == 0 || c > centres[n - 1];
+            check(
+                "model.zone_centres",
+                "finite lanes in 0..=lanes − 1, strictly increasing",
+                c,
+                after_previous && (0.0..=top).contains(&c),
+            )?;
         }
+        Ok(())
     }
 
     /// Temporal part.
@@ -338,6 +382,56 @@ mod tests {
                 .to_string()
                 .contains("industrial.mu")
         );
+    }
+
+    #[test]
+    fn gr_peaks_on_the_zone_centre_table_and_equals_the_line_when_the_table_is_the_line() {
+        let line = ControlModel::thesis_49(0.5, 2);
+        let table: Vec<f64> = (0..49).map(|n| line.centre_lane(n)).collect();
+        let same = ControlModel {
+            zone_centres: Some(table.clone()),
+            ..line.clone()
+        };
+        assert!(same.validate().is_ok());
+        assert!((same.gr() - line.gr()).abs().max() < 1e-15);
+        // A necked-in table: zone 1's centre moves 2.6 lanes inward, and so does its peak.
+        let mut bent = table;
+        bent[1] += 2.6;
+        let bent = ControlModel {
+            zone_centres: Some(bent),
+            ..line
+        };
+        assert!(bent.validate().is_ok());
+        let g = bent.g();
+        let peak = (0..245)
+            .max_by(|&a, &b| g[(a, 1)].total_cmp(&g[(b, 1)]))
+            .unwrap();
+        assert_eq!(peak, 10, "centre {}", bent.centre_lane(1));
+    }
+
+    #[test]
+    fn zone_centre_tables_of_the_wrong_length_out_of_order_or_nan_are_rejected() {
+        let line = ControlModel::thesis_49(0.5, 2);
+        let table: Vec<f64> = (0..49).map(|n| line.centre_lane(n)).collect();
+        let with = |t: Vec<f64>| {
+            ControlModel {
+                zone_centres: Some(t),
+                ..line.clone()
+            }
+            .validate()
+            .unwrap_err()
+            .to_string()
+        };
+        assert!(with(table[..48].to_vec()).contains("length model.zones"));
+        let mut swapped = table.clone();
+        swapped.swap(3, 4);
+        assert!(with(swapped).starts_with("model.zone_centres: must be finite lanes"));
+        let mut nan = table.clone();
+        nan[7] = f64::NAN;
+        assert!(with(nan).contains("got NaN"));
+        let mut outside = table;
+        outside[48] = 245.0;
+        assert!(with(outside).contains("got 245"));
     }
 
     #[test]

@@ -66,7 +66,8 @@ impl Imc {
     pub fn new(model: ControlModel, tuning: ImcTuning) -> Result<Self, ImcBuildError> {
         model.validate()?;
         tuning.validate()?;
-        let (n, m) = (model.zones, model.lanes);
+        let (n, m, d) = (model.zones, model.lanes, model.delay);
+        let kp_gr = model.gr() * model.kp;
         let qp = CdQp::new(
             &model,
             tuning.bending_limit_pct,
@@ -76,11 +77,11 @@ impl Imc {
         let mut me = Self {
             model,
             tuning,
-            kp_gr: model.spatial().gr() * model.kp,
+            kp_gr,
             qp,
             roles: vec![ZoneRole::Auto; n],
             roles_set: false,
-            u_hist: vec![50.0; n * model.delay],
+            u_hist: vec![50.0; n * d],
             ring_head: 0,
             w: DVector::from_element(n, 50.0),
             y_hat: DVector::zeros(m),

@@ -80,15 +80,16 @@ impl Industrial {
     ) -> Result<Self, IndustrialBuildError> {
         model.validate()?;
         tuning.validate()?;
-        let (n, m) = (model.zones, model.lanes);
+        let (n, m, d) = (model.zones, model.lanes, model.delay);
+        let gr = model.gr();
         let mut me = Self {
             model,
             tuning,
-            gr: model.spatial().gr(),
+            gr,
             k_gain: DMatrix::zeros(n, m),
             roles: vec![ZoneRole::Auto; n],
             roles_set: false,
-            p_hist: vec![0.0; n * model.delay],
+            p_hist: vec![0.0; n * d],
             ring_head: 0,
             p_pending: vec![0.0; n],
             e_prev: vec![0.0; n],

@@ -3,10 +3,21 @@
 use super::config::ControlModel;
 use super::{HoldReason, ZoneRole};
 
-/// Zone whose response peaks nearest to lane `lane` (0-based), from the centre rule of
-/// [`crate::response::SpatialResponse::centre_lane`].
+/// Zone whose response peaks nearest to lane `lane` (0-based), from
+/// [`ControlModel::centre_lane`]; a lane half-way between two centres goes to the upper zone.
 pub fn owner_zone(model: &ControlModel, lane: usize) -> usize {
-    let n = (lane as f64 + 1.0 - model.centre_offset) / model.lanes_per_zone - 1.0;
+    let x = lane as f64;
+    if let Some(c) = model.zone_centres.as_deref().filter(|c| !c.is_empty()) {
+        // First centre at or beyond the lane; the nearer of it and the one before.
+        let i = c.partition_point(|&v| v < x);
+        return match i {
+            0 => 0,
+            i if i >= c.len() => c.len() - 1,
+            i if x - c[i - 1] < c[i] - x => i - 1,
+            i => i,
+        };
+    }
+    let n = (x + 1.0 - model.centre_offset) / model.lanes_per_zone - 1.0;
     let n = n.round();
     if n <= 0.0 {
         0
@@ -101,6 +112,37 @@ mod tests {
         assert_eq!(owner_zone(&m, 4), 0);
         assert_eq!(owner_zone(&m, 5), 1);
         assert_eq!(owner_zone(&m, 244), 48);
+    }
+
+    #[test]
+    fn with_a_centre_table_each_lane_belongs_to_the_nearest_centre() {
+        let line = ControlModel::thesis_49(0.5, 2);
+        let mut table: Vec<f64> = (0..49).map(|n| line.centre_lane(n)).collect();
+        let straight = ControlModel {
+            zone_centres: Some(table.clone()),
+            ..line.clone()
+        };
+        for lane in 0..245 {
+            assert_eq!(
+                owner_zone(&straight, lane),
+                owner_zone(&line, lane),
+                "lane {lane}"
+            );
+        }
+        // Necked in: zone 0 at lane 4, zone 1 at 9.5 (zone 2 stays at 12): lane 6 is nearer zone 0,
+        // 7 and 10 zone 1, 11 zone 2.
+        table[0] = 4.0;
+        table[1] = 9.5;
+        let bent = ControlModel {
+            zone_centres: Some(table),
+            ..line
+        };
+        assert_eq!(owner_zone(&bent, 0), 0);
+        assert_eq!(owner_zone(&bent, 6), 0);
+        assert_eq!(owner_zone(&bent, 7), 1);
+        assert_eq!(owner_zone(&bent, 10), 1);
+        assert_eq!(owner_zone(&bent, 11), 2);
+        assert_eq!(owner_zone(&bent, 244), 48);
     }
 
     #[test]

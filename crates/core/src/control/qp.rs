@@ -97,8 +97,7 @@ impl CdQp {
     ) -> Result<Self, QpBuildError> {
         let (n, m) = (model.zones, model.lanes);
         let nx = n + 1 + m;
-        let spatial = model.spatial();
-        let g = spatial.g();
+        let g = model.g();
         let col_mean: Vec<f64> = (0..n).map(|j| g.column(j).mean()).collect();
         let n_bend = if bending.is_some() {
             n.saturating_sub(2)

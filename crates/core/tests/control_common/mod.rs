@@ -97,11 +97,11 @@ pub struct Plant {
 impl Plant {
     pub fn at_rest(model: ControlModel, u0: &[f64], dist: Vec<f64>) -> Self {
         Self {
-            model,
-            kp_gr: model.spatial().gr() * model.kp,
+            kp_gr: model.gr() * model.kp,
             w: DVector::from_column_slice(u0),
             ring: vec![u0.to_vec(); model.delay],
             dist,
+            model,
         }
     }
 
