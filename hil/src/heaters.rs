@@ -78,13 +78,11 @@ impl HeaterNodesConfigRaw {
             key: format!("{prefix}.{field}"),
             reason,
         };
+        // The zones are the line's: a map that does not fit is this section's zones_per_node.
         let zone_map =
-            ZoneMap::new(zones, self.zones_per_node, self.first_node_id).map_err(|e| {
-                let field = match e {
-                    ZoneMapError::FirstNodeId(_) => "first_node_id",
-                    _ => "zones_per_node",
-                };
-                err(field, e.to_string())
+            ZoneMap::new(zones, self.zones_per_node, self.first_node_id).map_err(|e| match e {
+                ZoneMapError::FirstNodeId(_) => err("first_node_id", e.reason()),
+                _ => err("zones_per_node", e.reason()),
             })?;
         for (field, v) in [
             ("heartbeat_period_s", self.heartbeat_period_s),
@@ -396,6 +394,21 @@ mod tests {
         assert_eq!(
             e.to_string(),
             "plant.heaters.rate_limit_pct_per_s: must be a positive number, got -1"
+        );
+        let mut r = raw();
+        r.zones_per_node = 0;
+        let e = r.validate(6, "plant.heaters").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "plant.heaters.zones_per_node: must be 1..=16, got 0"
+        );
+        // 200 zones at one per node need ids beyond 127: the fix is more zones per node.
+        let mut r = raw();
+        r.zones_per_node = 1;
+        let e = r.validate(200, "plant.heaters").unwrap_err().to_string();
+        assert!(
+            e.starts_with("plant.heaters.zones_per_node: 200 zones need node ids up to 200"),
+            "{e}"
         );
     }
 

@@ -1,6 +1,6 @@
 //! Configuration of the die-bolt writer: the raw TOML/serde form and its validated form.
 
-use filmcd_core::wire::diebolt::{ZoneMap, ZoneMapError};
+use filmcd_core::wire::diebolt::ZoneMap;
 use serde::Deserialize;
 use thiserror::Error;
 
@@ -54,20 +54,8 @@ impl BoltWriterConfigRaw {
             },
             reason,
         };
-        let zone_map =
-            ZoneMap::new(self.zones, self.zones_per_node, self.first_node_id).map_err(|e| {
-                let field = match e {
-                    ZoneMapError::NoZones(_) | ZoneMapError::TooManyNodes { .. } => "zones",
-                    ZoneMapError::ZonesPerNode(_) => "zones_per_node",
-                    ZoneMapError::FirstNodeId(_) => "first_node_id",
-                };
-                // The map's message starts with the field name; keep only the reason.
-                let text = e.to_string();
-                let reason = text
-                    .split_once(": ")
-                    .map_or(text.clone(), |(_, r)| r.to_owned());
-                err(field, reason)
-            })?;
+        let zone_map = ZoneMap::new(self.zones, self.zones_per_node, self.first_node_id)
+            .map_err(|e| err(e.key(), e.reason()))?;
         let v = self.max_move_pct_per_write;
         if !(v.is_finite() && v > 0.0 && v <= 100.0) {
             return Err(err(

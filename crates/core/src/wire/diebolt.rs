@@ -92,6 +92,26 @@ pub enum ZoneMapError {
     TooManyNodes { zones: usize, last: usize },
 }
 
+impl ZoneMapError {
+    /// The setting at fault, as named in the message.
+    pub fn key(&self) -> &'static str {
+        match self {
+            Self::NoZones(_) | Self::TooManyNodes { .. } => "zones",
+            Self::ZonesPerNode(_) => "zones_per_node",
+            Self::FirstNodeId(_) => "first_node_id",
+        }
+    }
+
+    /// The message without its leading key, for errors that name the key themselves.
+    pub fn reason(&self) -> String {
+        let text = self.to_string();
+        match text.split_once(": ") {
+            Some((_, reason)) => reason.to_owned(),
+            None => text,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Error)]
 pub enum EncodeError {
     #[error("expected {expected} setpoints, got {got}")]
