@@ -15,14 +15,14 @@
 # hit, so the ratio is taken between the medians of the per-repetition p99s, which a stall in
 # fewer than half the repetitions does not move. Pooled percentiles are printed alongside.
 #
-# Method: for each (period, load) our bench and cyclictest run back to back (ours first) by
-# default, so neither disturbs the other; MODE=concurrent runs them side by side instead, so
-# both see the same host and neighbour disturbances (on a shared VM that is the fairer
-# comparison; each thread sleeps > 97 % of the time, so they barely meet). cyclictest runs with -v -N, which prints every
-# loop's latency in ns, so both sides get exact nearest-rank percentiles over all loops (its
-# -h histogram has 1 µs buckets). Both wake with absolute clock_nanosleep on CLOCK_MONOTONIC
-# and both mlockall. /dev/cpu_dma_latency is held at 0 for the whole script, as cyclictest does
-# on its own, so idle states are the same for both.
+# Method: for each (period, load) our bench and cyclictest run back to back by default (who
+# runs first alternates between repetitions), so neither disturbs the other; MODE=concurrent
+# runs them side by side instead, so both see the same host and neighbour disturbances (each
+# thread sleeps > 97 % of the time, so they barely meet). cyclictest runs with -v -N, which
+# prints every loop's latency in ns, so both sides get exact nearest-rank percentiles over all
+# loops (its -h histogram has 1 µs buckets). Both wake with absolute clock_nanosleep on
+# CLOCK_MONOTONIC and both mlockall. /dev/cpu_dma_latency is held at 0 for the whole script, as
+# cyclictest does on its own, so idle states are the same for both.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -34,6 +34,7 @@ OUT=${OUT:-target/core-benches}
 MODE=${MODE:-back-to-back}
 REPS=${REPS:-8}
 [[ $MODE == back-to-back || $MODE == concurrent ]] || { echo "MODE must be back-to-back or concurrent" >&2; exit 2; }
+[[ $REPS =~ ^[1-9][0-9]*$ ]] || { echo "REPS must be a whole number >= 1, got $REPS" >&2; exit 2; }
 mkdir -p "$OUT"
 
 if ! command -v cyclictest >/dev/null || ! command -v stress-ng >/dev/null; then
@@ -111,6 +112,8 @@ for period in 1000 10000; do
             sleep 2
         fi
         steal_pct >/dev/null
+        # Leftovers of an earlier run with more repetitions must not be counted.
+        rm -f "$OUT"/ours-"$tag"-r*.* "$OUT"/cyclictest-"$tag"-r*.*
         : >"$OUT/ours-$tag.ns"
         : >"$OUT/cyclictest-$tag.ns"
         REP_RATIOS=()

@@ -246,4 +246,8 @@ fn imc_closes_the_loop_on_a_bump_identified_model_of_a_necked_in_plant() {
     assert_eq!(ran.control.model.kp, m.kp);
     assert_eq!(ran.control.model.sigma2, m.sigma2);
     assert_eq!(ran.control.model.alpha, m.alpha);
+    // … and its Gr peaks on the identified centre table, not the straight line.
+    let table = read_model(&out).lanemap.map(|l| l.zone_centre_lanes);
+    assert!(table.is_some(), "the model file has no centre table");
+    assert_eq!(ran.control.model.zone_centres, table);
 }

@@ -20,7 +20,8 @@ use thiserror::Error;
 pub const NMT_COMMAND_COB_ID: u32 = 0x000;
 
 /// The heater nodes' part of the plant config's `[can]` (all of it but the hub's `listen`);
-/// the zones are the line's. Periods are as the runtime sees them on the wire.
+/// the zones are the line's. In the file, periods are wall seconds (what the runtime's timeouts
+/// see); the plant scales them to process seconds before validating.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct HeaterNodesConfigRaw {

@@ -35,7 +35,8 @@ pub enum PlantError {
     Truth(PathBuf, std::io::Error),
 }
 
-/// Everything the process needs, validated.
+/// Everything the process needs: the config validated, `[can]`'s heater settings parsed (they are
+/// validated against the line's zones when the plant starts).
 pub struct PlantSetup {
     pub cfg: PlantConfig,
     /// `[can]` less `listen`: the heater nodes.

@@ -3,7 +3,8 @@
 //! `y(t) = z^-d g(z^-1) kp Gr u(t)`: a Gaussian spatial response per zone, made mean-free
 //! (Gr = G minus its column means, Eq. 4.4) so that the die redistributes the melt but does not
 //! change the mean thickness, and a first-order-plus-delay temporal response
-//! `g(z^-1) = (1 − α) / (1 − α z^-1)`. Shared by the HIL plant and the controllers' internal model.
+//! `g(z^-1) = (1 − α) / (1 − α z^-1)`. Used by the HIL plant; the controllers' `ControlModel` builds
+//! the same G on its straight line or on an identified centre table.
 
 use nalgebra::DMatrix;
 

@@ -393,7 +393,10 @@ mod tests {
             ..line.clone()
         };
         assert!(same.validate().is_ok());
-        assert!((same.gr() - line.gr()).abs().max() < 1e-15);
+        // The shared die response model (the plant's) and the controllers' agree on the line.
+        let shared = SpatialResponse::thesis_49().gr();
+        assert!((line.gr() - &shared).abs().max() < 1e-15);
+        assert!((same.gr() - &shared).abs().max() < 1e-15);
         // A necked-in table: zone 1's centre moves 2.6 lanes inward, and so does its peak.
         let mut bent = table;
         bent[1] += 2.6;

@@ -143,6 +143,14 @@ mod tests {
         assert_eq!(owner_zone(&bent, 10), 1);
         assert_eq!(owner_zone(&bent, 11), 2);
         assert_eq!(owner_zone(&bent, 244), 48);
+        // Half-way between two centres goes to the upper zone, as the straight line rounds.
+        let mut tie = bent.clone();
+        if let Some(c) = tie.zone_centres.as_mut() {
+            c[0] = 4.0;
+            c[1] = 8.0;
+        }
+        assert_eq!(owner_zone(&tie, 6), 1);
+        assert_eq!(owner_zone(&tie, 5), 0);
     }
 
     #[test]
