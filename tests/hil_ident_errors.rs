@@ -260,32 +260,33 @@ fn model_file_key_loads_the_model_and_names_file_and_key_on_errors() {
     );
 
     let model_path = dir.join("model.toml").display().to_string();
+    let refused = |model: &str| line_with_model(&dir, model, "").unwrap_err();
     let bad_kp = MODEL.replace("kp = 0.15", "kp = -1.0");
-    let e = line_with_model(&dir, &bad_kp, "").unwrap_err();
+    let e = refused(&bad_kp);
     assert!(
         e.contains(&model_path) && e.contains("control.model.kp") && e.contains("-1"),
         "{e}"
     );
     let nan = MODEL.replace("alpha = 0.6", "alpha = nan");
-    let e = line_with_model(&dir, &nan, "").unwrap_err();
+    let e = refused(&nan);
     assert!(
         e.contains(&model_path) && e.contains("control.model.alpha"),
         "{e}"
     );
     let missing = MODEL.replace("delay = 3\n", "");
-    let e = line_with_model(&dir, &missing, "").unwrap_err();
+    let e = refused(&missing);
     assert!(
         e.contains(&model_path) && e.contains("control.model.delay") && e.contains("missing"),
         "{e}"
     );
     let bent = MODEL.replace("12.0, 16.5", "16.5, 12.0");
-    let e = line_with_model(&dir, &bent, "").unwrap_err();
+    let e = refused(&bent);
     assert!(
         e.contains("lanemap.zone_centre_lanes[3]") && e.contains("increase"),
         "{e}"
     );
     let other_line = MODEL.replace("zones = 4", "zones = 5");
-    let e = line_with_model(&dir, &other_line, "").unwrap_err();
+    let e = refused(&other_line);
     assert!(e.contains("ident.zones") && e.contains("5 zones"), "{e}");
     // One definition per key.
     let e = line_with_model(&dir, MODEL, "\n[control.model]\nkp = 0.2\n").unwrap_err();

@@ -44,21 +44,35 @@ impl SpatialResponse {
 
     /// G of Eq. 4.2 (M × N).
     pub fn g(&self) -> DMatrix<f64> {
-        DMatrix::from_fn(self.lanes, self.zones, |m, n| {
-            let d = m as f64 - self.centre_lane(n);
-            (-d * d / (2.0 * self.sigma2)).exp()
-        })
+        gaussian_g(self.lanes, self.zones, self.sigma2, |n| self.centre_lane(n))
     }
 
     /// Gr: G with each column's mean removed (Eq. 4.4), so every column sums to zero.
     pub fn gr(&self) -> DMatrix<f64> {
-        let mut g = self.g();
-        for mut col in g.column_iter_mut() {
-            let mean = col.mean();
-            col.add_scalar_mut(-mean);
-        }
-        g
+        mean_free(self.g())
     }
+}
+
+/// G of Eq. 4.2 (M × N): a Gaussian of width σ² per zone, peaking at lane `centre(n)`.
+pub fn gaussian_g(
+    lanes: usize,
+    zones: usize,
+    sigma2: f64,
+    centre: impl Fn(usize) -> f64,
+) -> DMatrix<f64> {
+    DMatrix::from_fn(lanes, zones, |m, n| {
+        let d = m as f64 - centre(n);
+        (-d * d / (2.0 * sigma2)).exp()
+    })
+}
+
+/// Gr of Eq. 4.4 from G: each column's mean removed, so the die redistributes but adds nothing.
+pub fn mean_free(mut g: DMatrix<f64>) -> DMatrix<f64> {
+    for mut col in g.column_iter_mut() {
+        let mean = col.mean();
+        col.add_scalar_mut(-mean);
+    }
+    g
 }
 
 /// First-order-plus-delay dynamics of Eq. 5.1–5.2, in traverses (the controller's sample time).

@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use nalgebra::DMatrix;
 
-use crate::response::{FirstOrderDelay, SpatialResponse};
+use crate::response::{FirstOrderDelay, SpatialResponse, gaussian_g, mean_free};
 
 /// A configuration value outside its range.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -129,26 +129,29 @@ impl ControlModel {
     pub fn centre_lane(&self, n: usize) -> f64 {
         match self.zone_centres.as_ref().and_then(|c| c.get(n)) {
             Some(&lane) => lane,
-            None => self.lanes_per_zone * (n as f64 + 1.0) + self.centre_offset - 1.0,
+            None => self.line().centre_lane(n),
+        }
+    }
+
+    /// The straight zone → lane line of `lanes_per_zone` and `centre_offset`.
+    fn line(&self) -> SpatialResponse {
+        SpatialResponse {
+            zones: self.zones,
+            lanes: self.lanes,
+            lanes_per_zone: self.lanes_per_zone,
+            sigma2: self.sigma2,
+            centre_offset: self.centre_offset,
         }
     }
 
     /// G of Eq. 4.2 (M × N): the Gaussian of width σ² around each zone's centre lane.
     pub fn g(&self) -> DMatrix<f64> {
-        DMatrix::from_fn(self.lanes, self.zones, |m, n| {
-            let d = m as f64 - self.centre_lane(n);
-            (-d * d / (2.0 * self.sigma2)).exp()
-        })
+        gaussian_g(self.lanes, self.zones, self.sigma2, |n| self.centre_lane(n))
     }
 
     /// Gr of Eq. 4.4: G with each column's mean removed.
     pub fn gr(&self) -> DMatrix<f64> {
-        let mut g = self.g();
-        for mut col in g.column_iter_mut() {
-            let mean = col.mean();
-            col.add_scalar_mut(-mean);
-        }
-        g
+        mean_free(self.g())
     }
 
     /// Checks every field.
