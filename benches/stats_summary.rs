@@ -1,4 +1,4 @@
-//! What the timing statistics cost the cycle thread (src/stats.rs), on histograms filled like
+//! What the timing statistics cost the cycle thread (src/stats/), on histograms filled like
 //! a long run's: 10 histograms of `--samples` values spread over 2..2000 µs.
 //!
 //! Rows: the former summary (min, mean, p99, max of each of the 10 HDR histograms, as one cycle

@@ -7,7 +7,6 @@ pub mod can;
 pub mod clock;
 pub mod config;
 pub mod control_socket;
-pub mod gauge;
 pub mod ipc;
 pub mod monitor;
 pub mod persist;

@@ -1,7 +1,7 @@
 //! The cycle path does not allocate in steady state: the full runtime runs against the HIL
 //! plant in this process, with a counting allocator armed on the cycle thread after warm-up,
 //! over 10,000 cycles in which traverses are mapped, the controller steps and the writer sends.
-//! Zero allocations of any size are allowed, iceoryx2's loans included (src/ipc.rs gives them
+//! Zero allocations of any size are allowed, iceoryx2's loans included (src/ipc/ gives them
 //! pooled states, see `LineService`).
 //!
 //! The counter is armed per thread and counts into the counter the arming test chose, so the

@@ -228,7 +228,7 @@ fn budget_overruns_are_counted_per_task() {
     assert!((t.execution.max_us - 3000.0).abs() < 40.0);
 }
 
-/// Guards the spread summary (src/stats.rs): the stats a publication carries, without a final
+/// Guards the spread summary (src/stats/): the stats a publication carries, without a final
 /// `refresh_stats`, are exact for counts, min, mean and max, and their p99 was refreshed in the
 /// cycles just before it.
 #[test]

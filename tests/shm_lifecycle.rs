@@ -44,7 +44,7 @@ fn runtime_killed_with_sigkill_starts_again_and_runs() {
         "restarted runtime did not run: {}",
         hil.read("runtime2.err")
     );
-    // The restart went through iceoryx2's dead-node cleanup (src/ipc.rs logs what it removed).
+    // The restart went through iceoryx2's dead-node cleanup (src/ipc/ logs what it removed).
     let log = hil.read("runtime2.err");
     assert!(
         log.contains("removed shared-memory resources left by dead processes"),

@@ -10,8 +10,6 @@ pub mod memory;
 pub mod socketcan_bus;
 pub mod writer;
 mod writer_config;
-#[cfg(test)]
-mod writer_tests;
 
 pub use filmcd_core::wire::can::CanFrame;
 pub use writer_config::{BoltWriterConfig, BoltWriterConfigError, BoltWriterConfigRaw};

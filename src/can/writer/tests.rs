@@ -1,8 +1,8 @@
 //! Behaviour tests of the die-bolt writer over the in-memory bus.
 
-use super::memory::{MemoryBus, MemoryHub};
-use super::writer::BoltWriter;
-use super::{BoltWriterConfig, BoltWriterConfigRaw, CanBus, CanFrame};
+use crate::can::memory::{MemoryBus, MemoryHub};
+use super::BoltWriter;
+use crate::can::{BoltWriterConfig, BoltWriterConfigRaw, CanBus, CanFrame};
 use filmcd_core::wire::diebolt::{DieBoltMessage, FaultBits, NmtState, ZoneMap, ZoneStatus};
 
 fn raw_cfg() -> BoltWriterConfigRaw {

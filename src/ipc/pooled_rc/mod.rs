@@ -359,5 +359,4 @@ impl<T: Send + Debug + Abandonable> ArcSyncPolicy<T> for PooledRc<T> {
 }
 
 #[cfg(test)]
-#[path = "pooled_rc_tests.rs"]
 mod tests;

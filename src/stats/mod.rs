@@ -140,5 +140,4 @@ pub fn p99_refresh_due(cycles: u64, every: u64) -> Option<usize> {
 }
 
 #[cfg(test)]
-#[path = "stats_tests.rs"]
 mod tests;

@@ -365,3 +365,6 @@ impl BoltWriter {
         }
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -1,1 +1,0 @@
-//! Gauge ingestion I/O (filled by the gauge-path issue).
