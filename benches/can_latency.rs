@@ -20,7 +20,8 @@
 use filmcd::can::cannelloni::{CannelloniBus, CannelloniConfig};
 use filmcd::can::writer::BoltWriter;
 use filmcd::clock::{Clock, MonotonicClock, Nanos};
-use filmcd::config::{RuntimeConfig, TaskId};
+use filmcd::config::RuntimeConfig;
+use filmcd::ids::TaskId;
 use filmcd::ipc::Ipc;
 use filmcd::scheduler::{NoInputs, Scheduler};
 use filmcd::shm::{Setpoints, Stats, WriterStatus, topic};

@@ -6,10 +6,11 @@
 //! frames per write) every cycle, as fast as it can; a plant thread drains the hub, feeds the
 //! heater emulation and sends its status frames back, as in the HIL.
 
+use filmcd::can::CanBus;
 use filmcd::can::cannelloni::{CannelloniBus, CannelloniConfig};
 use filmcd::can::memory::MemoryHub;
 use filmcd::can::writer::BoltWriter;
-use filmcd::can::{BoltWriterConfigRaw, CanBus};
+use filmcd::config::writer::BoltWriterConfigRaw;
 use filmcd_plant::bus::{CanHub, HubConfig};
 use filmcd_plant::heaters::{HeaterNodes, HeaterNodesConfigRaw};
 use std::sync::Arc;

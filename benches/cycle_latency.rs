@@ -21,7 +21,8 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use filmcd::clock::{Clock, MonotonicClock, Nanos};
-use filmcd::config::{Placement, RtConfig, SchedulerConfig, TaskConfig, TaskId};
+use filmcd::config::{Placement, RtConfig, SchedulerConfig, TaskConfig};
+use filmcd::ids::TaskId;
 use filmcd::rt;
 use filmcd::scheduler::{CycleContext, NoInputs, Scheduler, Task};
 use filmcd::stats::p99_refresh_due;

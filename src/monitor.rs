@@ -109,7 +109,7 @@ fn log_stats(s: &Stats) {
         latency_max_us = c.max_us,
         "cycle timing"
     );
-    for id in crate::config::TaskId::ALL {
+    for id in crate::ids::TaskId::ALL {
         let t = &s.tasks[id.index()];
         tracing::info!(
             task = id.name(),

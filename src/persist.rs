@@ -11,8 +11,9 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::control_socket::protocol::{Controller, ZoneMode};
 use crate::shm::MAX_ZONES;
+use filmcd_core::control::ControllerKind;
+use filmcd_core::zone::ZoneMode;
 
 /// Version of the file layout; a file of another version is refused, not guessed at.
 pub const FORMAT: u32 = 1;
@@ -33,7 +34,7 @@ pub struct PersistedState {
     /// Indexed by 0-based zone.
     pub zone_modes: Vec<ZoneMode>,
     pub manual_pct: Vec<f64>,
-    pub controller: Controller,
+    pub controller: ControllerKind,
     pub sent_pct: Vec<f64>,
     pub unacknowledged_alarms: Vec<PersistedAlarm>,
 }

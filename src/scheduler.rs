@@ -8,7 +8,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use crate::clock::{Clock, Nanos};
-use crate::config::{SchedulerConfig, TaskConfig, TaskId};
+use crate::config::{SchedulerConfig, TaskConfig};
+use crate::ids::TaskId;
 use crate::ipc::Pub;
 use crate::shm::{Command, Stamp, Stats};
 use crate::stats::{TaskStats, Timing, p99_refresh_due};

@@ -222,7 +222,7 @@ pub struct Stats {
     pub _pad: [u8; 7],
     pub cycle_start_latency: TimingSummary,
     pub cycle_execution: TimingSummary,
-    /// Indexed by [`crate::config::TaskId::index`].
+    /// Indexed by [`crate::ids::TaskId::index`].
     pub tasks: [TaskTiming; 4],
 }
 

@@ -1,9 +1,10 @@
 //! `BoltWriter::on_cycle` does not allocate after construction (cycle-path rule), over the
 //! in-memory bus, through startup, writes, rx draining, a disconnect and a reconnect.
 
+use filmcd::can::CanBus;
 use filmcd::can::memory::MemoryHub;
 use filmcd::can::writer::BoltWriter;
-use filmcd::can::{BoltWriterConfigRaw, CanBus};
+use filmcd::config::writer::BoltWriterConfigRaw;
 use filmcd_core::wire::diebolt::{FaultBits, NmtState, ZoneStatus};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;

@@ -12,8 +12,8 @@ use std::process::Command;
 
 use common::*;
 use filmcd::config::RuntimeConfig;
-use filmcd_core::ident::LineModelFile;
 use filmcd_core::lanemap::ZoneMap;
+use filmcd_core::model::ControlModelFile;
 use filmcd_plant::config::{LineModelConfig, PlantConfig};
 
 const ZONES: usize = 20;
@@ -103,7 +103,7 @@ fn bump(hil: &Hil) -> std::path::PathBuf {
     out
 }
 
-fn read_model(path: &Path) -> LineModelFile {
+fn read_model(path: &Path) -> ControlModelFile {
     toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 

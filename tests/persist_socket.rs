@@ -6,8 +6,9 @@ use std::time::{Duration, Instant};
 
 use filmcd::alarm;
 use filmcd::control_socket::SetpointLimits;
-use filmcd::control_socket::protocol::{Controller, ZoneMode};
 use filmcd::persist;
+use filmcd_core::control::ControllerKind;
+use filmcd_core::zone::ZoneMode;
 use serde_json::json;
 use socket_common::{start_full, start_with};
 
@@ -41,7 +42,7 @@ fn zone_mode_setpoint_and_controller_changes_are_persisted() {
     h.ask(json!({"cmd": "set-controller", "controller": "imc"}))
         .unwrap();
     let s = wait_file(&f, |s| {
-        s.controller == Controller::Imc && s.manual_pct[6] == 48.5
+        s.controller == ControllerKind::Imc && s.manual_pct[6] == 48.5
     });
     assert_eq!(s.line_id, "test-line");
     assert_eq!(s.zone_modes[6], ZoneMode::Manual);

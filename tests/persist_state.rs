@@ -5,8 +5,9 @@ mod socket_common;
 
 use std::path::PathBuf;
 
-use filmcd::control_socket::protocol::{Controller, ZoneMode};
 use filmcd::persist::{self, FORMAT, PersistError, PersistedAlarm, PersistedState};
+use filmcd_core::control::ControllerKind;
+use filmcd_core::zone::ZoneMode;
 
 fn state(manual7: f64) -> PersistedState {
     let mut zone_modes = vec![ZoneMode::Auto; 49];
@@ -18,7 +19,7 @@ fn state(manual7: f64) -> PersistedState {
         line_id: "line-1".into(),
         zone_modes,
         manual_pct,
-        controller: Controller::Imc,
+        controller: ControllerKind::Imc,
         sent_pct: (0..49).map(|z| 30.0 + z as f64 * 0.5).collect(),
         unacknowledged_alarms: vec![PersistedAlarm {
             name: "gauge-stale".into(),

@@ -7,7 +7,8 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use filmcd::clock::{Clock, VirtualClock};
-use filmcd::config::{Placement, SchedulerConfig, TaskConfig, TaskId};
+use filmcd::config::{Placement, SchedulerConfig, TaskConfig};
+use filmcd::ids::TaskId;
 use filmcd::scheduler::{CycleContext, CycleInputs, Scheduler, Task};
 use filmcd::shm::Command;
 

@@ -29,7 +29,7 @@ fn ctl_as(h: &Harness, uid: u32, gid: u32, args: &[&str]) -> Output {
         .unwrap()
 }
 
-fn start_for(tune: impl FnOnce(&mut filmcd::control_socket::RawSocket)) -> Harness {
+fn start_for(tune: impl FnOnce(&mut filmcd::config::socket::RawSocket)) -> Harness {
     start_with(SetpointLimits::FULL, |r| {
         r.group = NOGROUP.to_string();
         tune(r);

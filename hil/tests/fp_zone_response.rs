@@ -166,7 +166,7 @@ fn measure() -> Vec<ZoneFit> {
             };
             let fit = fit_bump(&exp, &settings).unwrap();
             let sigma2 = match fit.shape {
-                filmcd_core::ident::bump::Shape::Gaussian { sigma2, .. } => sigma2,
+                filmcd_core::response::shape::Shape::Gaussian { sigma2, .. } => sigma2,
                 other => panic!("asked for a Gaussian, got {other:?}"),
             };
             fits[z] = Some(ZoneFit {

@@ -9,10 +9,8 @@ pub mod cannelloni;
 pub mod memory;
 pub mod socketcan_bus;
 pub mod writer;
-mod writer_config;
 
 pub use filmcd_core::wire::can::CanFrame;
-pub use writer_config::{BoltWriterConfig, BoltWriterConfigError, BoltWriterConfigRaw};
 
 use filmcd_core::wire::cannelloni::CannelloniError;
 use thiserror::Error;

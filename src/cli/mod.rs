@@ -11,7 +11,8 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use clap::{Parser, Subcommand};
-use filmcd::config::{RuntimeConfig, TaskId};
+use filmcd::config::RuntimeConfig;
+use filmcd::ids::TaskId;
 use filmcd::runtime::{self, RunOptions};
 
 #[derive(Parser)]
@@ -93,7 +94,7 @@ fn stop_on_signals() -> anyhow::Result<Arc<AtomicBool>> {
 
 /// Restores the operator state (zone modes, manual setpoints, controller) saved by the socket.
 fn restore(cfg: &RuntimeConfig, opts: &mut RunOptions) -> anyhow::Result<()> {
-    use filmcd::control_socket::protocol::{Controller, ZoneMode};
+    use filmcd_core::zone::ZoneMode;
     let Some(path) = cfg.socket.as_ref().and_then(|s| s.persist_path.clone()) else {
         return Ok(());
     };
@@ -107,10 +108,7 @@ fn restore(cfg: &RuntimeConfig, opts: &mut RunOptions) -> anyhow::Result<()> {
         .zip(&state.manual_pct)
         .map(|(m, v)| (*m == ZoneMode::Manual).then_some(*v))
         .collect();
-    opts.start.controller = Some(match state.controller {
-        Controller::Industrial => filmcd::tasks::solver::ControllerKind::Industrial,
-        Controller::Imc => filmcd::tasks::solver::ControllerKind::Imc,
-    });
+    opts.start.controller = Some(state.controller);
     let manual = opts
         .start
         .zones

@@ -4,6 +4,8 @@
 mod error;
 mod model_file;
 pub mod raw;
+pub mod socket;
+pub mod writer;
 
 pub use error::{ConfigError, FieldError, check};
 
@@ -11,42 +13,9 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use crate::ids::TaskId;
 use crate::shm::{MAX_LANES, MAX_ZONES};
-
-/// The four line tasks, in their fixed order inside a cycle.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum TaskId {
-    GaugeIngest,
-    LaneMap,
-    Control,
-    BoltWriter,
-}
-
-impl TaskId {
-    pub const ALL: [TaskId; 4] = [
-        TaskId::GaugeIngest,
-        TaskId::LaneMap,
-        TaskId::Control,
-        TaskId::BoltWriter,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            TaskId::GaugeIngest => "gauge-ingest",
-            TaskId::LaneMap => "lane-map",
-            TaskId::Control => "control",
-            TaskId::BoltWriter => "bolt-writer",
-        }
-    }
-
-    pub fn from_name(s: &str) -> Option<TaskId> {
-        TaskId::ALL.into_iter().find(|t| t.name() == s)
-    }
-
-    pub fn index(self) -> usize {
-        self as usize
-    }
-}
+use filmcd_core::control::ControllerKind;
 
 /// Where a task runs: inside the runtime's cycle thread, or in a process of its own
 /// (`filmcd task <name>`), in which case the runtime skips it.
@@ -99,14 +68,14 @@ pub struct CanConfig {
 
 #[derive(Debug, Clone)]
 pub struct WriterConfig {
-    pub bolt: crate::can::BoltWriterConfig,
+    pub bolt: writer::BoltWriterConfig,
     pub control_timeout_cycles: u64,
     pub connect_timeout: Duration,
 }
 
 #[derive(Debug, Clone)]
 pub struct ControlConfig {
-    pub controller: crate::tasks::solver::ControllerKind,
+    pub controller: ControllerKind,
     pub edge_zones: usize,
     pub due_cycles: u64,
     pub model: filmcd_core::control::ControlModel,
@@ -129,7 +98,7 @@ pub struct RuntimeConfig {
     pub writer: WriterConfig,
     pub lanemap: filmcd_core::lanemap::LaneMapConfig,
     pub control: ControlConfig,
-    pub socket: Option<crate::control_socket::SocketConfig>,
+    pub socket: Option<socket::SocketConfig>,
 }
 
 impl RuntimeConfig {
@@ -326,10 +295,7 @@ fn validate(_path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldEr
         _ => None,
     };
     let control = control(&raw.control, zones, lanes, zone_centres, scheduler.period)?;
-    let socket = raw
-        .socket
-        .map(crate::control_socket::validate)
-        .transpose()?;
+    let socket = raw.socket.map(socket::validate).transpose()?;
 
     Ok(RuntimeConfig {
         file: _path.to_path_buf(),
@@ -364,7 +330,7 @@ fn writer(
     // Checked here so the errors name this file's keys.
     check::in_range("writer.max_move_pct", w.max_move_pct, 0.01, 100.0)?;
     check::in_range("writer.safe_start_pct", w.safe_start_pct, 0.0, 100.0)?;
-    let bolt = crate::can::BoltWriterConfigRaw {
+    let bolt = writer::BoltWriterConfigRaw {
         zones,
         zones_per_node: can.zones_per_node as usize,
         first_node_id: can.first_node_id,
@@ -404,17 +370,12 @@ fn control(
     zone_centres: Option<Vec<f64>>,
     period: Duration,
 ) -> Result<ControlConfig, FieldError> {
-    use crate::tasks::solver::ControllerKind;
-    let controller = match c.controller.as_str() {
-        "imc" => ControllerKind::Imc,
-        "industrial" => ControllerKind::Industrial,
-        other => {
-            return Err(FieldError::new(
-                "control.controller",
-                format!("must be \"imc\" or \"industrial\", got {other:?}"),
-            ));
-        }
-    };
+    let controller = ControllerKind::from_name(&c.controller).ok_or_else(|| {
+        FieldError::new(
+            "control.controller",
+            format!("must be \"imc\" or \"industrial\", got {:?}", c.controller),
+        )
+    })?;
     let edge_zones = check::int_in_range(
         "control.edge_zones",
         c.edge_zones,

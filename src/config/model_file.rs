@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use filmcd_core::control::ModelSection;
-use filmcd_core::ident::LineModelFile;
+use filmcd_core::model::ControlModelFile;
 
 use super::raw::RawRuntime;
 use super::{ConfigError, FieldError, parse_toml};
@@ -45,7 +45,7 @@ pub(super) fn apply(
         )
         .in_file(path)
     })?;
-    let m: LineModelFile = parse_toml(&file, &model_text)?;
+    let m: ControlModelFile = parse_toml(&file, &model_text)?;
     require_every_model_key(&file, &model_text)?;
 
     let table: toml::Table = text.parse().unwrap_or_default();

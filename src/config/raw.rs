@@ -25,7 +25,7 @@ pub struct RawRuntime {
     #[serde(default)]
     pub control: RawControl,
     /// The operator control socket; absent = no socket (tests, task processes).
-    pub socket: Option<crate::control_socket::RawSocket>,
+    pub socket: Option<super::socket::RawSocket>,
 }
 
 #[derive(Debug, Deserialize)]

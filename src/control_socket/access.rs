@@ -2,7 +2,7 @@
 //! uids/gids. Viewers read; operators also change. Root and the runtime's own user are always
 //! operators: they can write the shared memory directly anyway.
 
-use super::config::SocketConfig;
+use crate::config::socket::SocketConfig;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Role {

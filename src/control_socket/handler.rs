@@ -11,9 +11,10 @@ use tokio::sync::Mutex;
 use super::access::{Peer, Role};
 use super::backend::Backend;
 use super::line::Line;
-use super::protocol::{ErrorCode, ProtoError, Request, ZoneMode, ZoneRange};
+use super::protocol::{ErrorCode, ProtoError, Request, ZoneRange};
 use super::views;
 use crate::shm::{Command, ZONE_MANUAL};
+use filmcd_core::zone::ZoneMode;
 
 /// State shared by every connection of one socket thread.
 pub struct Ctx<B: Backend> {

@@ -10,11 +10,12 @@ use tokio::sync::{broadcast, watch};
 use super::SetpointLimits;
 use super::alarms::AlarmLog;
 use super::backend::{Backend, Snapshot};
-use super::protocol::{Controller, ZoneMode};
 use super::views;
 use crate::alarm;
 use crate::persist::{self, PersistedAlarm, PersistedState};
 use crate::shm::{WriterStatus, ZONE_MANUAL};
+use filmcd_core::control::ControllerKind;
+use filmcd_core::zone::ZoneMode;
 
 /// How often a change of the sent setpoints alone is written (modes and alarms go at once).
 const SENT_PERSIST_EVERY: Duration = Duration::from_secs(1);
@@ -191,9 +192,9 @@ impl Persister {
         let controller = snap
             .setpoints
             .as_ref()
-            .and_then(|s| Controller::from_code(s.controller))
+            .and_then(|s| ControllerKind::from_code(s.controller))
             .or(self.last.as_ref().map(|s| s.controller))
-            .unwrap_or(Controller::Industrial);
+            .unwrap_or(ControllerKind::Industrial);
         let state = state_of(line_id, w, controller, alarms);
         if let Err(reason) = state.check() {
             // The writer never publishes such values; saving them would make a file the
@@ -236,7 +237,7 @@ fn same_but_sent(a: &PersistedState, b: &PersistedState) -> bool {
 fn state_of(
     line_id: &str,
     w: &WriterStatus,
-    controller: Controller,
+    controller: ControllerKind,
     alarms: &AlarmLog,
 ) -> PersistedState {
     let n = w.zones as usize;

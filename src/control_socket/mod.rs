@@ -10,7 +10,6 @@ pub mod access;
 pub mod alarms;
 pub mod backend;
 pub mod client;
-pub mod config;
 mod handler;
 mod line;
 pub mod notify;
@@ -26,9 +25,9 @@ use std::rc::Rc;
 use std::thread::JoinHandle;
 
 pub use backend::{Backend, BackendError, IpcBackend, Snapshot};
-pub use config::{RawSocket, SocketConfig, validate};
 
 use crate::config::FieldError;
+use crate::config::socket::SocketConfig;
 use crate::shm::MAX_ZONES;
 
 /// The range an operator may give a manual setpoint, % of heater power (within 0–100).

@@ -69,36 +69,8 @@ impl ProtoError {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ZoneMode {
-    Auto,
-    Manual,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Controller {
-    Industrial,
-    Imc,
-}
-
-impl Controller {
-    /// The value carried in `shm::Command::value` and `shm::Setpoints::controller`.
-    pub fn code(self) -> u8 {
-        match self {
-            Controller::Industrial => 0,
-            Controller::Imc => 1,
-        }
-    }
-    pub fn from_code(c: u8) -> Option<Self> {
-        match c {
-            0 => Some(Controller::Industrial),
-            1 => Some(Controller::Imc),
-            _ => None,
-        }
-    }
-}
+use filmcd_core::control::ControllerKind;
+use filmcd_core::zone::ZoneMode;
 
 /// Zones as written by the operator (1-based, as on the line): `7`, `[3, 4, 9]` or `"3-9"`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -194,7 +166,7 @@ pub struct SetZoneSetpoint {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SetController {
-    pub controller: Controller,
+    pub controller: ControllerKind,
 }
 
 #[derive(Debug, Deserialize)]

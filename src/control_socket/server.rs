@@ -11,9 +11,9 @@ use tokio::sync::broadcast::error::RecvError;
 
 use super::access::{self, Peer};
 use super::backend::Backend;
-use super::config::SocketConfig;
 use super::handler::{self, Ctx};
 use super::protocol::{self, ErrorCode, ProtoError, Request};
+use crate::config::socket::SocketConfig;
 
 enum Read {
     Line,

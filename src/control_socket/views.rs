@@ -1,22 +1,18 @@
 //! Read-only answers: the JSON shapes of `status`, `stats`, `zones`, `profile`, `alarms` and the
 //! subscribers' traverse event, built from the latest payloads.
 
+use filmcd_core::control::ControllerKind;
 use serde_json::{Value, json};
 
 use super::SetpointLimits;
 use super::alarms::AlarmLog;
 use super::backend::Snapshot;
-use super::protocol::Controller;
 use crate::alarm;
-use crate::config::TaskId;
+use crate::ids::TaskId;
 use crate::shm::{TimingSummary, ZONE_MANUAL};
 
 fn controller_name(code: u8) -> Value {
-    match Controller::from_code(code) {
-        Some(Controller::Industrial) => json!("industrial"),
-        Some(Controller::Imc) => json!("imc"),
-        None => Value::Null,
-    }
+    ControllerKind::from_code(code).map_or(Value::Null, |k| json!(k.name()))
 }
 
 fn alarm_names(bits: u64) -> Vec<&'static str> {

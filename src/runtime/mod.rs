@@ -17,7 +17,8 @@ use crate::can::socketcan_bus::SocketCanBus;
 use crate::can::writer::BoltWriter;
 use crate::can::{CanBus, CanBusError, CanFrame};
 use crate::clock::{Clock, MonotonicClock, VirtualClock};
-use crate::config::{CanTransport, Placement, RuntimeConfig, TaskId};
+use crate::config::{CanTransport, Placement, RuntimeConfig};
+use crate::ids::TaskId;
 use crate::ipc::{Ipc, IpcError};
 use crate::record::{Player, Recorder, RecordingError, SharedPlayer};
 use crate::scheduler::{CycleInputs, Scheduler};
@@ -26,8 +27,9 @@ use crate::tasks::busrec::{RecordingBus, ReplayBus, Unrecorded};
 use crate::tasks::control::{ControlSettings, ControlTask};
 use crate::tasks::ingest::{GaugeSource, IngestTask, ReplayGauge, UdpGauge};
 use crate::tasks::lanemap::LaneMapTask;
-use crate::tasks::solver::{ControllerKind, SolverLink};
+use crate::tasks::solver::SolverLink;
 use crate::tasks::writer::{WriterTask, ZoneStart};
+use filmcd_core::control::ControllerKind;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RuntimeError {

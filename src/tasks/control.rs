@@ -2,14 +2,15 @@
 //! current setpoints and the zone roles to the controller worker, and publishes the targets.
 //! It publishes every cycle it runs, so the writer can tell a lost control task from a quiet one.
 
-use filmcd_core::control::{StepStatus, ZoneRole};
+use filmcd_core::control::{StepStatus, ZoneState};
 
 use crate::alarm;
-use crate::config::TaskId;
+use crate::ids::TaskId;
 use crate::ipc::{Pub, Sub};
 use crate::scheduler::{CycleContext, Task};
 use crate::shm::{Command, LaneProfile, Setpoints, Stamp, WriterStatus, ZONE_MANUAL};
-use crate::tasks::solver::{ControllerKind, Job, SolverLink};
+use crate::tasks::solver::{Job, SolverLink};
+use filmcd_core::control::ControllerKind;
 
 pub struct ControlSettings {
     pub zones: usize,
@@ -73,7 +74,7 @@ impl ControlTask {
     fn apply_commands(&mut self, cx: &CycleContext) {
         for c in cx.commands {
             if c.kind == Command::SET_CONTROLLER
-                && let Some(k) = ControllerKind::from_code(c.value)
+                && let Some(k) = ControllerKind::from_value(c.value)
                 && k != self.s.controller
             {
                 self.s.controller = k;
@@ -84,16 +85,16 @@ impl ControlTask {
         }
     }
 
-    fn role(&self, zone: usize) -> ZoneRole {
+    fn role(&self, zone: usize) -> ZoneState {
         let n = self.s.zones;
         if zone < self.s.edge_zones || zone + self.s.edge_zones >= n {
-            ZoneRole::Edge
+            ZoneState::Edge
         } else if self.writer.available[zone] == 0 {
-            ZoneRole::Unavailable
+            ZoneState::Unavailable
         } else if self.writer.mode[zone] == ZONE_MANUAL {
-            ZoneRole::Manual
+            ZoneState::Manual
         } else {
-            ZoneRole::Auto
+            ZoneState::Auto
         }
     }
 
@@ -106,7 +107,7 @@ impl ControlTask {
         }
         for z in 0..n {
             job.roles[z] = self.role(z);
-            job.applied_pct[z] = if job.roles[z] == ZoneRole::Manual {
+            job.applied_pct[z] = if job.roles[z] == ZoneState::Manual {
                 self.writer.manual_pct[z]
             } else {
                 self.writer.sent_pct[z]

@@ -7,7 +7,7 @@ use std::net::UdpSocket;
 use filmcd_core::wire::gauge::{GaugeSample, MAX_FRAME_LEN, MAX_SAMPLES_PER_FRAME, decode_frame};
 
 use crate::alarm;
-use crate::config::TaskId;
+use crate::ids::TaskId;
 use crate::ipc::Pub;
 use crate::record::{Kind, SharedPlayer, Site};
 use crate::scheduler::{CycleContext, Task};

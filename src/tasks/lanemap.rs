@@ -5,7 +5,7 @@ use filmcd_core::lanemap::{LaneMapConfig, LaneMapper, PushOutcome};
 use filmcd_core::wire::gauge::{Direction, GaugeSample, SampleFlags};
 
 use crate::alarm;
-use crate::config::TaskId;
+use crate::ids::TaskId;
 use crate::ipc::{Pub, Sub};
 use crate::scheduler::{CycleContext, Task};
 use crate::shm::{GaugeBatch, LaneProfile, ShmGaugeSample, Stamp};

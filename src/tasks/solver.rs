@@ -7,34 +7,9 @@
 use std::thread::{JoinHandle, Thread};
 
 use filmcd_core::control::{
-    CdController, ControlInput, ControlModel, Imc, ImcTuning, Industrial, IndustrialTuning,
-    StepStatus, ZoneRole,
+    CdController, ControlInput, ControlModel, ControllerKind, Imc, ImcTuning, Industrial,
+    IndustrialTuning, StepStatus, ZoneState,
 };
-
-/// Which controller computes the setpoints.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ControllerKind {
-    Industrial = 0,
-    Imc = 1,
-}
-
-impl ControllerKind {
-    pub fn from_code(v: f64) -> Option<Self> {
-        if v == 0.0 {
-            Some(Self::Industrial)
-        } else if v == 1.0 {
-            Some(Self::Imc)
-        } else {
-            None
-        }
-    }
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Industrial => "industrial",
-            Self::Imc => "imc",
-        }
-    }
-}
 
 /// One controller step's input and, when done, its output. Allocated once, reused forever.
 pub struct Job {
@@ -47,7 +22,7 @@ pub struct Job {
     pub lane_pct: Vec<f64>,
     pub lane_valid: Vec<bool>,
     pub applied_pct: Vec<f64>,
-    pub roles: Vec<ZoneRole>,
+    pub roles: Vec<ZoneState>,
     pub out_pct: Vec<f64>,
     pub status: Option<StepStatus>,
 }
@@ -62,7 +37,7 @@ impl Job {
             lane_pct: vec![0.0; lanes],
             lane_valid: vec![false; lanes],
             applied_pct: vec![0.0; zones],
-            roles: vec![ZoneRole::Auto; zones],
+            roles: vec![ZoneState::Auto; zones],
             out_pct: vec![0.0; zones],
             status: None,
         })

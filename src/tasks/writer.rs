@@ -6,7 +6,7 @@
 use crate::alarm;
 use crate::can::CanBus;
 use crate::can::writer::BoltWriter;
-use crate::config::TaskId;
+use crate::ids::TaskId;
 use crate::ipc::{Pub, Sub};
 use crate::scheduler::{CycleContext, Task};
 use crate::shm::{Command, Setpoints, Stamp, WriterStatus, ZONE_AUTO, ZONE_MANUAL};

@@ -7,10 +7,9 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use filmcd::config::socket::RawSocket;
 use filmcd::control_socket::client::Client;
-use filmcd::control_socket::{
-    self, Backend, BackendError, RawSocket, SetpointLimits, Snapshot, SocketHandle,
-};
+use filmcd::control_socket::{self, Backend, BackendError, SetpointLimits, Snapshot, SocketHandle};
 use filmcd::shm::{Command, LaneProfile, Setpoints, Stats, WriterStatus, ZONE_MANUAL};
 use serde_json::Value;
 
@@ -235,7 +234,7 @@ pub fn start_full(
         ..Default::default()
     };
     tune(&mut raw);
-    let cfg = control_socket::validate(raw).unwrap();
+    let cfg = filmcd::config::socket::validate(raw).unwrap();
     let mut fake = FakeLine::new();
     prep(&mut fake);
     let line = Arc::new(Mutex::new(fake));

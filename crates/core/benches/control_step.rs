@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use filmcd_core::control::{
     CdController, ControlInput, ControlModel, Imc, ImcTuning, Industrial, IndustrialTuning,
-    ZoneRole, controlled_lanes, optimal_setpoints,
+    ZoneState, controlled_lanes, optimal_setpoints,
 };
 use nalgebra::{DMatrix, DVector};
 
@@ -47,11 +47,11 @@ fn disturbance(lanes: usize) -> Vec<f64> {
     d
 }
 
-fn roles(n: usize) -> Vec<ZoneRole> {
-    let mut r = vec![ZoneRole::Auto; n];
-    r[0] = ZoneRole::Edge;
-    r[n - 1] = ZoneRole::Edge;
-    r[n / 3] = ZoneRole::Manual;
+fn roles(n: usize) -> Vec<ZoneState> {
+    let mut r = vec![ZoneState::Auto; n];
+    r[0] = ZoneState::Edge;
+    r[n - 1] = ZoneState::Edge;
+    r[n / 3] = ZoneState::Manual;
     r
 }
 
@@ -170,7 +170,7 @@ fn main() {
             json_array(
                 roles
                     .iter()
-                    .map(|r| if *r == ZoneRole::Auto { 1.0 } else { 0.0 })
+                    .map(|r| if *r == ZoneState::Auto { 1.0 } else { 0.0 })
             ),
             json_array(held.iter().copied()),
             json_array(weights.iter().map(|w| if *w { 1.0 } else { 0.0 })),

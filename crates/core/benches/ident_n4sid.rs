@@ -16,9 +16,10 @@ use filmcd_core::ident::synthetic::{
     DieExperiment, Noise, random_stable_system, white_input_response,
 };
 use filmcd_core::ident::{
-    IdentifiedModel, IoData, ModeSelection, N4sidSettings, OrderSelection, SpatialBasis, Weighting,
-    identify, identify_cd,
+    IoData, ModeSelection, N4sidSettings, OrderSelection, SpatialBasis, Weighting, identify,
+    identify_cd,
 };
+use filmcd_core::model::IdentifiedModel;
 use filmcd_core::response::{FirstOrderDelay, SpatialResponse};
 use nalgebra::Complex;
 

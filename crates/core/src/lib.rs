@@ -6,5 +6,7 @@
 pub mod control;
 pub mod ident;
 pub mod lanemap;
+pub mod model;
 pub mod response;
 pub mod wire;
+pub mod zone;

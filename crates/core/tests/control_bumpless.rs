@@ -3,7 +3,7 @@
 mod control_common;
 
 use control_common::*;
-use filmcd_core::control::{CdController, Imc, Industrial, ZoneRole, optimal_setpoints};
+use filmcd_core::control::{CdController, Imc, Industrial, ZoneState, optimal_setpoints};
 
 const MAX_MOVE: f64 = 5.0; // imc_tuning().max_move_pct
 
@@ -74,8 +74,8 @@ fn first_step_after_reset_at_the_optimum_barely_moves() {
 fn optimal_setpoints_recover_a_reachable_profile_exactly() {
     // d = −kp Gr u* is cancelled completely by u*, which has the operating mean and is interior.
     let model = plant_model();
-    let mut roles = vec![ZoneRole::Auto; model.zones];
-    roles[7] = ZoneRole::Manual;
+    let mut roles = vec![ZoneState::Auto; model.zones];
+    roles[7] = ZoneState::Manual;
     let u_star: Vec<f64> = (0..model.zones)
         .map(|j| 50.0 + 8.0 * (j as f64 * 0.37).sin())
         .collect();

@@ -9,7 +9,7 @@ use filmcd_core::control::{CdController, ControlModel, Imc, Industrial, StepStat
 const STEPS: usize = 120;
 const TAIL: usize = 20;
 
-fn scenario(seed: u64) -> (Plant, Vec<filmcd_core::control::ZoneRole>, Vec<f64>) {
+fn scenario(seed: u64) -> (Plant, Vec<filmcd_core::control::ZoneState>, Vec<f64>) {
     let model = plant_model();
     let roles = roles(model.zones);
     let u0 = vec![50.0; model.zones];

@@ -5,7 +5,7 @@ mod control_common;
 use control_common::*;
 use filmcd_core::control::{
     CdController, ControlInput, HoldReason, Imc, ImcTuning, Industrial, SolverFailure, StepStatus,
-    ZoneRole,
+    ZoneState,
 };
 
 fn controllers() -> Vec<(&'static str, Box<dyn CdController>)> {
@@ -20,7 +20,7 @@ fn controllers() -> Vec<(&'static str, Box<dyn CdController>)> {
 }
 
 /// A disturbance scaled so that the best reachable setpoints come within a few % of 0 or 100.
-fn hard_plant() -> (Plant, Vec<ZoneRole>, Vec<f64>) {
+fn hard_plant() -> (Plant, Vec<ZoneState>, Vec<f64>) {
     let model = plant_model();
     let roles = roles(model.zones);
     let u0 = vec![50.0; model.zones];
@@ -76,7 +76,7 @@ fn imc_holds_the_operating_mean_within_0_01_pct() {
     imc.reset_to(&u0);
     let r = run(&mut imc, &mut plant, &roles, &u0, 60, 0.05, 6);
     let auto: Vec<usize> = (0..roles.len())
-        .filter(|&j| roles[j] == ZoneRole::Auto)
+        .filter(|&j| roles[j] == ZoneState::Auto)
         .collect();
     let mean = |u: &[f64]| auto.iter().map(|&j| u[j]).sum::<f64>() / auto.len() as f64;
     // The mean walks 50 → 45 by at most half the 5 % move limit per traverse.
@@ -103,7 +103,7 @@ fn contradictory_manual_zones_and_bending_hold_and_keep_setpoints() {
     // Zone 11 (auto) between a manual 100 % zone and manual 0 % zones: |0 − 200 + u11| ≤ 20
     // cannot hold.
     for (zone, value) in [(9, 0.0), (10, 100.0), (12, 0.0)] {
-        roles[zone] = ZoneRole::Manual;
+        roles[zone] = ZoneState::Manual;
         applied[zone] = value;
     }
     imc.reset_to(&applied);
@@ -177,7 +177,7 @@ fn manual_zone_stays_exactly_at_its_value_and_returns_to_auto_smoothly() {
     for (name, mut c) in controllers() {
         let model = plant_model();
         let mut roles = roles(model.zones);
-        roles[20] = ZoneRole::Manual;
+        roles[20] = ZoneState::Manual;
         let mut u0 = vec![50.0; model.zones];
         u0[20] = 37.25;
         let mut plant = Plant::at_rest(model.clone(), &u0, disturbance(model.lanes, 8, 3.0));
@@ -188,7 +188,7 @@ fn manual_zone_stays_exactly_at_its_value_and_returns_to_auto_smoothly() {
             "{name}: manual zone moved"
         );
         // Back to automatic: the zone starts from its current setpoint.
-        roles[20] = ZoneRole::Auto;
+        roles[20] = ZoneState::Auto;
         let last = r.u.last().unwrap().clone();
         let r2 = run(c.as_mut(), &mut plant, &roles, &last, 1, 0.0, 10);
         let first_move = (r2.u[0][20] - 37.25).abs();

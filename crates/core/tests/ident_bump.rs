@@ -1,10 +1,10 @@
 //! Bump-test estimation on synthetic die-response data with noise (thesis Eq. 4.1–4.4, 5.2).
 
 use filmcd_core::ident::bump::{
-    Alignment, BumpError, BumpExperiment, BumpSettings, Shape, ShapeKind, ZoneBump, bumped_profile,
-    fit_bump,
+    Alignment, BumpError, BumpExperiment, BumpSettings, ZoneBump, bumped_profile, fit_bump,
 };
 use filmcd_core::ident::synthetic::Noise;
+use filmcd_core::response::shape::{Shape, ShapeKind};
 use nalgebra::DMatrix;
 
 const LANES: usize = 245;

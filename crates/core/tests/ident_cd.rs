@@ -76,7 +76,7 @@ fn check_model(data: &IoData, basis: &SpatialBasis, split: usize) {
         (file.a.len(), file.b[0].len(), file.c.len()),
         (model.meta.order, 49, 245)
     );
-    assert!(filmcd_core::ident::IdentifiedModel::from_file(file).is_ok());
+    assert!(filmcd_core::model::IdentifiedModel::from_file(file).is_ok());
     // Validating it at full size gives the per-lane fits the reduced path reported.
     let direct = validate(&full, &val).unwrap();
     for (a, b) in direct.fit_percent.iter().zip(&model.meta.fit_percent) {

@@ -1,14 +1,15 @@
 //! Subspace identification on systems with known answers.
 
-use filmcd_core::ident::StateSpaceModel;
 use filmcd_core::ident::prbs::PrbsSpec;
 use filmcd_core::ident::synthetic::{
     DieExperiment, Noise, random_stable_system, white_input_response,
 };
 use filmcd_core::ident::{
-    IdentifiedModel, IoData, N4sidError, N4sidSettings, OrderSelection, StabilityEnforcement,
-    Weighting, identify, validate,
+    IoData, N4sidError, N4sidSettings, OrderSelection, StabilityEnforcement, Weighting, identify,
+    validate,
 };
+use filmcd_core::model::IdentifiedModel;
+use filmcd_core::model::StateSpaceModel;
 use filmcd_core::response::{FirstOrderDelay, SpatialResponse};
 use nalgebra::{Complex, DMatrix, DVector};
 
@@ -289,13 +290,14 @@ fn model_file_round_trips_through_toml() {
     )
     .unwrap();
     let text = toml::to_string(&id.to_file()).unwrap();
-    let back: filmcd_core::ident::ModelFile = toml::from_str(&text).unwrap();
+    let back: filmcd_core::model::StateSpaceFile = toml::from_str(&text).unwrap();
     let restored = IdentifiedModel::from_file(back).unwrap();
     assert_eq!(restored, id);
     assert_eq!(id.meta.data_hash.len(), 16);
     // A file with an unknown key or a ragged matrix is refused.
     assert!(
-        toml::from_str::<filmcd_core::ident::ModelFile>(&format!("{text}\nextra = 1\n")).is_err()
+        toml::from_str::<filmcd_core::model::StateSpaceFile>(&format!("{text}\nextra = 1\n"))
+            .is_err()
     );
     let mut ragged = id.to_file();
     ragged.a[0].pop();

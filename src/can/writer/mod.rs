@@ -9,8 +9,8 @@
 //! the per-move limit (the constraints the controller also respects, Ch. 5); the writer
 //! enforces them again so that no upstream fault reaches the heaters.
 
-use super::writer_config::{BoltWriterConfig, BoltWriterConfigError, BoltWriterConfigRaw};
 use super::{CanBus, CanFrame};
+use crate::config::writer::{BoltWriterConfig, BoltWriterConfigError, BoltWriterConfigRaw};
 use filmcd_core::wire::diebolt::{DieBoltMessage, FaultBits, NmtState, ZoneMap};
 
 /// Alarms raised by the writer (current state, not latched).

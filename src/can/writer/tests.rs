@@ -1,8 +1,9 @@
 //! Behaviour tests of the die-bolt writer over the in-memory bus.
 
-use crate::can::memory::{MemoryBus, MemoryHub};
 use super::BoltWriter;
-use crate::can::{BoltWriterConfig, BoltWriterConfigRaw, CanBus, CanFrame};
+use crate::can::memory::{MemoryBus, MemoryHub};
+use crate::can::{CanBus, CanFrame};
+use crate::config::writer::{BoltWriterConfig, BoltWriterConfigRaw};
 use filmcd_core::wire::diebolt::{DieBoltMessage, FaultBits, NmtState, ZoneMap, ZoneStatus};
 
 fn raw_cfg() -> BoltWriterConfigRaw {

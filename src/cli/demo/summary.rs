@@ -7,7 +7,7 @@ use anyhow::{Context, bail};
 use filmcd::config::RuntimeConfig;
 use filmcd::shm::Stats;
 use filmcd_core::control::{
-    ControlModel, ImcTuning, ZoneRole, controlled_lanes, optimal_setpoints, two_sigma,
+    ControlModel, ImcTuning, ZoneState, controlled_lanes, optimal_setpoints, two_sigma,
 };
 use filmcd_plant::config::{LineModelConfig, PlantConfig};
 use serde::Serialize;
@@ -50,7 +50,7 @@ pub struct Summary {
     #[serde(skip)]
     reference_pct: f64,
     #[serde(skip)]
-    roles: Vec<ZoneRole>,
+    roles: Vec<ZoneState>,
     #[serde(skip)]
     imc: ImcTuning,
 }
@@ -67,9 +67,9 @@ impl Summary {
         let roles = (0..n)
             .map(|z| {
                 if z < edge || z + edge >= n {
-                    ZoneRole::Edge
+                    ZoneState::Edge
                 } else {
-                    ZoneRole::Auto
+                    ZoneState::Auto
                 }
             })
             .collect();

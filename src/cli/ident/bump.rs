@@ -5,7 +5,7 @@
 //! operating point (the last `baseline` are the baseline; the last of all triggers the step),
 //! then `hold` traverses with the group stepped by `step` %, then back to the operating point.
 //! Each group is fitted by `filmcd_core::ident::bump::fit_bump`, the groups are combined by
-//! `line_model`, and the model file is written in the runtime's config format.
+//! `control_model_file`, and the model file is written in the runtime's config format.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -13,10 +13,10 @@ use std::time::Duration;
 use clap::Args;
 use filmcd::config::RuntimeConfig;
 use filmcd_core::ident::bump::{
-    BumpDesign, BumpExperiment, BumpSettings, GroupResult, ShapeKind, ZoneBump, fit_bump,
-    line_model,
+    BumpDesign, BumpExperiment, BumpSettings, GroupResult, ZoneBump, control_model_file, fit_bump,
 };
 use filmcd_core::lanemap::zone_centres;
+use filmcd_core::response::shape::ShapeKind;
 use nalgebra::DMatrix;
 
 use super::RESTORE_WAIT;
@@ -214,7 +214,7 @@ pub fn run(a: BumpArgs) -> Result<(), Failure> {
         baseline_traverses: a.baseline,
         response_traverses: hold + 1,
     };
-    let file = line_model(&results, design).map_err(|e| Failure::Run(e.into()))?;
+    let file = control_model_file(&results, design).map_err(|e| Failure::Run(e.into()))?;
     let m = file.control.model;
     println!(
         "kp {:.4}  sigma2 {:.3} lanes²  alpha {:.3}  delay {}  lanes_per_zone {:.3}  centre_offset {:.3}",

@@ -10,7 +10,8 @@
 
 use std::time::{Duration, Instant};
 
-use filmcd::config::{Placement, RuntimeConfig, TaskId};
+use filmcd::config::{Placement, RuntimeConfig};
+use filmcd::ids::TaskId;
 use filmcd::ipc::{Ipc, Pub, Sub};
 use filmcd::shm::{LaneProfile, Setpoints, Stamp, WriterStatus, ZONE_AUTO, topic};
 

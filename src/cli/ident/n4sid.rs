@@ -9,9 +9,9 @@ use std::path::PathBuf;
 use clap::{Args, ValueEnum};
 use filmcd_core::ident::record::{self, Record};
 use filmcd_core::ident::{
-    IdentifiedModel, ModeSelection, N4sidSettings, OrderSelection, SpatialBasis, Weighting,
-    identify, identify_cd,
+    ModeSelection, N4sidSettings, OrderSelection, SpatialBasis, Weighting, identify, identify_cd,
 };
+use filmcd_core::model::IdentifiedModel;
 
 use super::{Failure, write_file};
 

@@ -23,7 +23,7 @@ use super::config::{ConfigError, ControlModel, ImcTuning};
 use super::lanes::step_weights;
 use super::qp::{CdQp, HELD_BAND_PCT, QpBuildError, QpData};
 use super::{
-    CdController, ControlInput, HoldReason, StepStatus, ZoneRole, check_input, hold, sane_pct,
+    CdController, ControlInput, HoldReason, StepStatus, ZoneState, check_input, hold, sane_pct,
 };
 
 /// Error constructing an [`Imc`].
@@ -43,7 +43,7 @@ pub struct Imc {
     tuning: ImcTuning,
     kp_gr: DMatrix<f64>,
     qp: CdQp,
-    roles: Vec<ZoneRole>,
+    roles: Vec<ZoneState>,
     roles_set: bool,
     /// u_applied(t−1) … u_applied(t−d), ring of d rows of N; `ring_head` is t−1.
     u_hist: Vec<f64>,
@@ -79,7 +79,7 @@ impl Imc {
             tuning,
             kp_gr,
             qp,
-            roles: vec![ZoneRole::Auto; n],
+            roles: vec![ZoneState::Auto; n],
             roles_set: false,
             u_hist: vec![50.0; n * d],
             ring_head: 0,

@@ -31,7 +31,7 @@ use nalgebra::{DMatrix, DVector};
 use super::config::{ConfigError, ControlModel, IndustrialTuning};
 use super::lanes::{controlled_lanes, step_weights};
 use super::{
-    CdController, ControlInput, HoldReason, StepStatus, ZoneRole, check_input, hold, sane_pct,
+    CdController, ControlInput, HoldReason, StepStatus, ZoneState, check_input, hold, sane_pct,
 };
 
 /// Error constructing an [`Industrial`].
@@ -51,7 +51,7 @@ pub struct Industrial {
     tuning: IndustrialTuning,
     gr: DMatrix<f64>,
     k_gain: DMatrix<f64>,
-    roles: Vec<ZoneRole>,
+    roles: Vec<ZoneState>,
     roles_set: bool,
     /// p(t−1) … p(t−d), ring of d rows of N; `ring_head` is t−1.
     p_hist: Vec<f64>,
@@ -87,7 +87,7 @@ impl Industrial {
             tuning,
             gr,
             k_gain: DMatrix::zeros(n, m),
-            roles: vec![ZoneRole::Auto; n],
+            roles: vec![ZoneState::Auto; n],
             roles_set: false,
             p_hist: vec![0.0; n * d],
             ring_head: 0,
@@ -103,7 +103,7 @@ impl Industrial {
             weights: vec![0.0; m],
             last: vec![50.0; n],
         };
-        let all_auto = vec![ZoneRole::Auto; n];
+        let all_auto = vec![ZoneState::Auto; n];
         me.set_roles(&all_auto)
             .map_err(|_| IndustrialBuildError::Singular)?;
         me.reset_to(&vec![50.0; n]);
@@ -111,7 +111,7 @@ impl Industrial {
     }
 
     /// Rebuilds K (Eq. 5.7) and Γ for new zone roles. Allocates.
-    fn set_roles(&mut self, roles: &[ZoneRole]) -> Result<(), HoldReason> {
+    fn set_roles(&mut self, roles: &[ZoneState]) -> Result<(), HoldReason> {
         let (n, m) = (self.model.zones, self.model.lanes);
         let auto: Vec<usize> = (0..n).filter(|&j| !roles[j].is_held()).collect();
         let mut lane_on = vec![false; m];
@@ -237,7 +237,7 @@ impl Industrial {
 /// Shifts the automatic zones by one common amount so that, after clamping to 0–100 %, their
 /// sum is `target_sum` (or as close as the bounds allow). The clamped sum is monotone in the
 /// shift, so bisection finds it without allocating.
-fn shift_to_sum_within_range(roles: &[ZoneRole], out: &mut [f64], target_sum: f64) {
+fn shift_to_sum_within_range(roles: &[ZoneState], out: &mut [f64], target_sum: f64) {
     let clamped_sum = |out: &[f64], s: f64| -> f64 {
         out.iter()
             .zip(roles)

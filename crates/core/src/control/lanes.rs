@@ -1,7 +1,7 @@
 //! Which lanes take part in the fit, and the CD 2σ figure of merit.
 
 use super::config::ControlModel;
-use super::{HoldReason, ZoneRole};
+use super::{HoldReason, ZoneState};
 
 /// Zone whose response peaks nearest to lane `lane` (0-based), from
 /// [`ControlModel::centre_lane`]; a lane half-way between two centres goes to the upper zone.
@@ -28,11 +28,11 @@ pub fn owner_zone(model: &ControlModel, lane: usize) -> usize {
 
 /// Marks the controlled lanes: those not owned by an edge zone (the trimmed film edges are left
 /// open-loop, as in thesis §5.3). `out` has one entry per lane.
-pub fn controlled_lanes(model: &ControlModel, roles: &[ZoneRole], out: &mut [bool]) {
+pub fn controlled_lanes(model: &ControlModel, roles: &[ZoneState], out: &mut [bool]) {
     for (lane, o) in out.iter_mut().enumerate() {
         *o = roles
             .get(owner_zone(model, lane))
-            .is_some_and(|r| *r != ZoneRole::Edge);
+            .is_some_and(|r| *r != ZoneState::Edge);
     }
 }
 
@@ -40,14 +40,14 @@ pub fn controlled_lanes(model: &ControlModel, roles: &[ZoneRole], out: &mut [boo
 /// Returns (usable lanes, controlled lanes).
 pub(crate) fn lane_weights(
     model: &ControlModel,
-    roles: &[ZoneRole],
+    roles: &[ZoneState],
     profile: &[f64],
     valid: &[bool],
     weights: &mut [f64],
 ) -> (usize, usize) {
     let (mut usable, mut controlled) = (0, 0);
     for (lane, w) in weights.iter_mut().enumerate() {
-        let is_controlled = roles[owner_zone(model, lane)] != ZoneRole::Edge;
+        let is_controlled = roles[owner_zone(model, lane)] != ZoneState::Edge;
         let ok = is_controlled && valid[lane] && profile[lane].is_finite();
         controlled += usize::from(is_controlled);
         usable += usize::from(ok);
@@ -61,7 +61,7 @@ pub(crate) fn lane_weights(
 /// usable.
 pub(crate) fn step_weights(
     model: &ControlModel,
-    roles: &[ZoneRole],
+    roles: &[ZoneState],
     profile: &[f64],
     valid: &[bool],
     weights: &mut [f64],
@@ -156,9 +156,9 @@ mod tests {
     #[test]
     fn edge_zones_remove_their_lanes_from_control() {
         let m = ControlModel::thesis_49(0.5, 2);
-        let mut roles = vec![ZoneRole::Auto; 49];
-        roles[0] = ZoneRole::Edge;
-        roles[48] = ZoneRole::Edge;
+        let mut roles = vec![ZoneState::Auto; 49];
+        roles[0] = ZoneState::Edge;
+        roles[48] = ZoneState::Edge;
         let mut mask = vec![false; 245];
         controlled_lanes(&m, &roles, &mut mask);
         assert_eq!(mask.iter().filter(|c| **c).count(), 245 - 10);

@@ -17,36 +17,20 @@
 mod config;
 mod imc;
 mod industrial;
+mod kind;
 mod lanes;
 mod optimal;
 mod qp;
 
+/// The zone state the controllers are stepped with (held zones are not moved).
+pub use crate::zone::ZoneState;
 pub use config::{ConfigError, ControlModel, ImcTuning, IndustrialTuning, ModelSection};
 pub use imc::{Imc, ImcBuildError};
 pub use industrial::{Industrial, IndustrialBuildError};
+pub use kind::ControllerKind;
 pub use lanes::{controlled_lanes, owner_zone, two_sigma};
 pub use optimal::{OptimalError, optimal_setpoints};
 pub use qp::SolverFailure;
-
-/// What the runtime has decided about each zone before a step.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ZoneRole {
-    /// Optimised / driven by the controller.
-    Auto,
-    /// Held at the operator's value (given in `applied_pct`); its effect on the profile is known.
-    Manual,
-    /// Actuator out of service: held at its applied value, not optimised.
-    Unavailable,
-    /// Over the trimmed film edge: held, and its lanes are not part of the fit.
-    Edge,
-}
-
-impl ZoneRole {
-    /// True for zones the controller does not move.
-    pub fn is_held(self) -> bool {
-        !matches!(self, ZoneRole::Auto)
-    }
-}
 
 /// One traverse worth of input to a controller.
 #[derive(Debug, Clone, Copy)]
@@ -59,7 +43,7 @@ pub struct ControlInput<'a> {
     /// operator's value here.
     pub applied_pct: &'a [f64],
     /// Role of each zone (N).
-    pub roles: &'a [ZoneRole],
+    pub roles: &'a [ZoneState],
 }
 
 /// Outcome of a step.

@@ -4,7 +4,7 @@
 //! the plant's own model, the box 0–100 %, the operating mean and bending limit, and no move
 //! limit. Used as the yardstick "optimal 2σ".
 
-use super::ZoneRole;
+use super::ZoneState;
 use super::config::{ConfigError, ControlModel, ImcTuning};
 use super::lanes::lane_weights;
 use super::qp::{CdQp, HELD_BAND_PCT, QpBuildError, QpData, SolverFailure};
@@ -51,7 +51,7 @@ pub enum OptimalError {
 pub fn optimal_setpoints(
     model: &ControlModel,
     tuning: &ImcTuning,
-    roles: &[ZoneRole],
+    roles: &[ZoneState],
     held_pct: &[f64],
     disturbance_pct: &[f64],
     lane_valid: &[bool],

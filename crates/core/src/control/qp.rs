@@ -19,7 +19,7 @@ use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 
-use super::ZoneRole;
+use super::ZoneState;
 use super::config::ControlModel;
 
 /// Half-width of the box that pins a held zone to its value, %. Gives the interior-point method
@@ -203,7 +203,7 @@ impl CdQp {
 
     /// Sets the mean row (1/Nₐ on automatic zones) and the bending rows for new zone roles.
     /// A bending row is active when any of its three zones is automatic.
-    pub fn set_roles(&mut self, roles: &[ZoneRole]) -> Result<(), SolverFailure> {
+    pub fn set_roles(&mut self, roles: &[ZoneState]) -> Result<(), SolverFailure> {
         let n_auto = roles.iter().filter(|r| !r.is_held()).count().max(1) as f64;
         for (v, r) in self.mean_val.iter_mut().zip(roles) {
             *v = if r.is_held() { 0.0 } else { 1.0 / n_auto };

@@ -17,9 +17,9 @@ use thiserror::Error;
 use super::data::{IoData, remove_offsets, row_means};
 use super::fit::{self, FitError};
 use super::hash::Fnv1a64;
-use super::model::{ModelError, StateSpaceModel};
-use super::model_file::{IdentMeta, IdentifiedModel};
 use super::n4sid::{self, N4sidError, N4sidSettings, order_rule_name, weighting_name};
+use crate::model::state_space::{ModelError, StateSpaceModel};
+use crate::model::state_space_file::{IdentMeta, IdentifiedModel};
 
 /// Why the reduced identification failed.
 #[derive(Debug, Error, Clone, PartialEq)]

@@ -9,7 +9,7 @@ use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
 
 use super::data::IoData;
-use super::model::{ModelError, StateSpaceModel};
+use crate::model::state_space::{ModelError, StateSpaceModel};
 
 /// Why a fit could not be computed.
 #[derive(Debug, Error, Clone, PartialEq)]

@@ -9,9 +9,6 @@ pub mod cd;
 pub mod data;
 pub mod fit;
 pub mod hash;
-pub mod line_model;
-pub mod model;
-pub mod model_file;
 pub mod n4sid;
 pub mod prbs;
 pub mod record;
@@ -20,9 +17,6 @@ pub mod synthetic;
 pub use cd::{CdError, CdModel, ModeSelection, SpatialBasis, identify_cd};
 pub use data::{DataError, IoData};
 pub use fit::{FitError, Validation, fit_percent, validate};
-pub use line_model::LineModelFile;
-pub use model::{ModelError, StateSpaceModel};
-pub use model_file::{IdentMeta, IdentifiedModel, ModelFile, ModelFileError};
 pub use n4sid::{
     N4sidError, N4sidSettings, OrderSelection, StabilityEnforcement, Weighting, identify,
     identify_model,

@@ -9,8 +9,8 @@ use rand_chacha::ChaCha8Rng;
 use thiserror::Error;
 
 use super::data::{DataError, IoData};
-use super::model::StateSpaceModel;
 use super::prbs::{Prbs, PrbsError, PrbsSpec};
+use crate::model::state_space::StateSpaceModel;
 use crate::response::{FirstOrderDelay, SpatialResponse};
 
 /// Seeded Gaussian noise (Box–Muller), so experiments are reproducible bit for bit.

@@ -3,7 +3,7 @@
 #![allow(dead_code)]
 
 use filmcd_core::control::{
-    CdController, ControlInput, ControlModel, ImcTuning, IndustrialTuning, StepStatus, ZoneRole,
+    CdController, ControlInput, ControlModel, ImcTuning, IndustrialTuning, StepStatus, ZoneState,
     controlled_lanes, optimal_setpoints, two_sigma,
 };
 use nalgebra::{DMatrix, DVector};
@@ -48,10 +48,10 @@ pub fn industrial_tuning() -> IndustrialTuning {
 }
 
 /// Edge zones at both ends, automatic in between.
-pub fn roles(n: usize) -> Vec<ZoneRole> {
-    let mut r = vec![ZoneRole::Auto; n];
-    r[0] = ZoneRole::Edge;
-    r[n - 1] = ZoneRole::Edge;
+pub fn roles(n: usize) -> Vec<ZoneState> {
+    let mut r = vec![ZoneState::Auto; n];
+    r[0] = ZoneState::Edge;
+    r[n - 1] = ZoneState::Edge;
     r
 }
 
@@ -142,7 +142,7 @@ pub struct Run {
 pub fn run(
     ctrl: &mut dyn CdController,
     plant: &mut Plant,
-    roles: &[ZoneRole],
+    roles: &[ZoneState],
     u0: &[f64],
     steps: usize,
     noise: f64,
@@ -180,7 +180,7 @@ pub fn run(
     res
 }
 
-pub fn controlled_mask(model: &ControlModel, roles: &[ZoneRole]) -> Vec<bool> {
+pub fn controlled_mask(model: &ControlModel, roles: &[ZoneState]) -> Vec<bool> {
     let mut m = vec![false; model.lanes];
     controlled_lanes(model, roles, &mut m);
     m
@@ -193,7 +193,7 @@ pub fn tail_two_sigma(run: &Run, mask: &[bool], tail: usize) -> f64 {
 }
 
 /// 2σ of the best reachable steady state for the plant's disturbance.
-pub fn optimal_two_sigma(plant: &Plant, roles: &[ZoneRole], held: &[f64]) -> (f64, Vec<f64>) {
+pub fn optimal_two_sigma(plant: &Plant, roles: &[ZoneState], held: &[f64]) -> (f64, Vec<f64>) {
     let mut u = vec![0.0; plant.model.zones];
     let valid = vec![true; plant.model.lanes];
     optimal_setpoints(

@@ -10,7 +10,7 @@
 //!    zones' shapes, with one shared shape and one centre per zone (the zone-to-lane alignment).
 //!
 //! [`Alignment`] then combines the centres of several experiments into a zone → lane map, and
-//! [`line_model`] turns the groups' fits into the model file the runtime loads.
+//! [`control_model_file`] turns the groups' fits into the model file the runtime loads.
 
 mod alignment;
 pub mod dynamics;
@@ -18,9 +18,10 @@ mod lm;
 pub mod model;
 pub mod shape;
 
+use crate::response::shape::{Shape, ShapeKind};
 pub use alignment::{Alignment, AlignmentError};
-pub use model::{BumpDesign, BumpModelError, GroupResult, line_model};
-pub use shape::{Shape, ShapeKind, bumped_profile};
+pub use model::{BumpDesign, BumpModelError, GroupResult, control_model_file};
+pub use shape::bumped_profile;
 
 use nalgebra::DMatrix;
 use thiserror::Error;

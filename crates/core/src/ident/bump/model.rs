@@ -1,5 +1,5 @@
 //! From the fits of several bump groups to the model file the runtime loads
-//! ([`crate::ident::line_model::LineModelFile`]).
+//! ([`crate::model::control_file::ControlModelFile`]).
 //!
 //! * Gain kp and σ² (Eq. 4.2): the mean over the groups (each group's zones share one shape).
 //! * Delay d: the value most groups agree on (it is an integer; a mean would be meaningless),
@@ -11,10 +11,11 @@
 
 use thiserror::Error;
 
-use super::{Alignment, AlignmentError, BumpFit, Shape, ZoneBump};
-use crate::ident::line_model::{
-    BumpGroupMeta, ControlSection, IdentSection, LaneMapSection, LineModelFile, ModelSection,
+use super::{Alignment, AlignmentError, BumpFit, ZoneBump};
+use crate::model::control_file::{
+    BumpGroupMeta, ControlModelFile, ControlSection, IdentSection, LaneMapSection, ModelSection,
 };
+use crate::response::shape::Shape;
 
 /// One group's experiment and fit.
 #[derive(Debug, Clone, PartialEq)]
@@ -64,10 +65,10 @@ pub enum BumpModelError {
 }
 
 /// Combines the groups into a model file.
-pub fn line_model(
+pub fn control_model_file(
     groups: &[GroupResult],
     design: BumpDesign,
-) -> Result<LineModelFile, BumpModelError> {
+) -> Result<ControlModelFile, BumpModelError> {
     if groups.is_empty() {
         return Err(BumpModelError::NoGroups);
     }
@@ -145,7 +146,7 @@ pub fn line_model(
         .filter_map(|g| g.industrial.map(|s| (g.fit.residual_rms, s)))
         .min_by(|a, b| a.0.total_cmp(&b.0))
         .map(|p| p.1);
-    Ok(LineModelFile {
+    Ok(ControlModelFile {
         control: ControlSection { model },
         lanemap: Some(LaneMapSection {
             zone_centre_lanes: centres,
@@ -230,7 +231,7 @@ mod tests {
             group(&[1, 4, 7], 0.16, 6.0, 3, 0.7),
             group(&[2, 5, 8], 0.15, 5.5, 4, 0.9),
         ];
-        let f = line_model(&groups, DESIGN).unwrap();
+        let f = control_model_file(&groups, DESIGN).unwrap();
         let m = f.control.model;
         assert!((m.kp - 0.15).abs() < 1e-12 && (m.sigma2 - 5.5).abs() < 1e-12);
         assert_eq!(m.delay, 3);
@@ -248,17 +249,23 @@ mod tests {
 
     #[test]
     fn non_physical_fits_are_refused() {
-        assert_eq!(line_model(&[], DESIGN), Err(BumpModelError::NoGroups));
+        assert_eq!(
+            control_model_file(&[], DESIGN),
+            Err(BumpModelError::NoGroups)
+        );
         let g = [group(&[0, 5], 0.15, 5.5, 0, 0.5)];
-        assert_eq!(line_model(&g, DESIGN), Err(BumpModelError::ZeroDelay));
+        assert_eq!(
+            control_model_file(&g, DESIGN),
+            Err(BumpModelError::ZeroDelay)
+        );
         let g = [group(&[0, 5], -0.15, 5.5, 2, 0.5)];
         assert!(matches!(
-            line_model(&g, DESIGN),
+            control_model_file(&g, DESIGN),
             Err(BumpModelError::Gain { .. })
         ));
         let g = [group(&[4], 0.15, 5.5, 2, 0.5)];
         assert!(matches!(
-            line_model(&g, DESIGN),
+            control_model_file(&g, DESIGN),
             Err(BumpModelError::Alignment(_))
         ));
     }

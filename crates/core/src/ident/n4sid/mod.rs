@@ -16,8 +16,8 @@ use nalgebra::DVector;
 use super::data::{IoData, remove_offsets, row_means};
 use super::fit;
 use super::hash::Fnv1a64;
-use super::model::{StateSpaceModel, spectral_radius};
-use super::model_file::{IdentMeta, IdentifiedModel};
+use crate::model::state_space::{StateSpaceModel, spectral_radius};
+use crate::model::state_space_file::{IdentMeta, IdentifiedModel};
 
 /// A model straight from the estimation data, before validation.
 #[derive(Debug, Clone, PartialEq)]

@@ -4,7 +4,7 @@ use thiserror::Error;
 
 use crate::ident::data::DataError;
 use crate::ident::fit::FitError;
-use crate::ident::model::ModelError;
+use crate::model::state_space::ModelError;
 
 /// Weighting of the projected data before the SVD (Van Overschee & De Moor's unifying theorem).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]

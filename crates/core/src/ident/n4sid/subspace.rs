@@ -194,7 +194,7 @@ pub(crate) fn a_and_c(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ident::model::spectral_radius;
+    use crate::model::state_space::spectral_radius;
 
     /// Γ_i of (A, C) for `blocks` block rows.
     fn gamma_of(a: &DMatrix<f64>, c: &DMatrix<f64>, blocks: usize) -> DMatrix<f64> {

@@ -9,8 +9,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::bump::Shape;
 pub use crate::control::ModelSection;
+use crate::response::shape::Shape;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -65,7 +65,7 @@ pub struct IdentSection {
 /// A whole model file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct LineModelFile {
+pub struct ControlModelFile {
     pub control: ControlSection,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lanemap: Option<LaneMapSection>,

@@ -6,6 +6,8 @@
 //! `g(z^-1) = (1 − α) / (1 − α z^-1)`. Used by the HIL plant; the controllers' `ControlModel` builds
 //! the same G on its straight line or on an identified centre table.
 
+pub mod shape;
+
 use nalgebra::DMatrix;
 
 /// Spatial part of the response: how each zone's actuator spreads over the measurement lanes.

@@ -7,7 +7,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use super::model::{ModelError, StateSpaceModel};
+use super::state_space::{ModelError, StateSpaceModel};
 
 /// How a model was obtained and how well it fits (all plain data, serialisable).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -58,7 +58,7 @@ pub struct IdentifiedModel {
 /// Serde form of [`IdentifiedModel`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct ModelFile {
+pub struct StateSpaceFile {
     pub a: Vec<Vec<f64>>,
     pub b: Vec<Vec<f64>>,
     pub c: Vec<Vec<f64>>,
@@ -70,7 +70,7 @@ pub struct ModelFile {
 
 /// Why a model file was refused.
 #[derive(Debug, Error, Clone, PartialEq)]
-pub enum ModelFileError {
+pub enum StateSpaceFileError {
     #[error("model.{matrix}: row {row} has {got} entries, row 0 has {expected}")]
     Ragged {
         matrix: &'static str,
@@ -91,8 +91,8 @@ pub enum ModelFileError {
 }
 
 impl IdentifiedModel {
-    pub fn to_file(&self) -> ModelFile {
-        ModelFile {
+    pub fn to_file(&self) -> StateSpaceFile {
+        StateSpaceFile {
             a: rows(self.model.a()),
             b: rows(self.model.b()),
             c: rows(self.model.c()),
@@ -103,7 +103,7 @@ impl IdentifiedModel {
         }
     }
 
-    pub fn from_file(file: ModelFile) -> Result<Self, ModelFileError> {
+    pub fn from_file(file: StateSpaceFile) -> Result<Self, StateSpaceFileError> {
         let n = file.a.len();
         let m = file.input_offset.len();
         let l = file.output_offset.len();
@@ -120,13 +120,13 @@ impl IdentifiedModel {
             DVector::from_vec(file.output_offset),
         )?;
         if file.meta.order != model.states() {
-            return Err(ModelFileError::OrderMismatch {
+            return Err(StateSpaceFileError::OrderMismatch {
                 meta: file.meta.order,
                 states: model.states(),
             });
         }
         if file.meta.fit_percent.len() != model.outputs() {
-            return Err(ModelFileError::FitCount {
+            return Err(StateSpaceFileError::FitCount {
                 got: file.meta.fit_percent.len(),
                 outputs: model.outputs(),
             });
@@ -149,12 +149,12 @@ fn matrix(
     data: &[Vec<f64>],
     rows_hint: usize,
     cols_hint: usize,
-) -> Result<DMatrix<f64>, ModelFileError> {
+) -> Result<DMatrix<f64>, StateSpaceFileError> {
     if data.is_empty() {
         if rows_hint == 0 {
             return Ok(DMatrix::zeros(0, cols_hint));
         }
-        return Err(ModelFileError::EmptyMatrix {
+        return Err(StateSpaceFileError::EmptyMatrix {
             matrix: name,
             states: rows_hint,
         });
@@ -162,7 +162,7 @@ fn matrix(
     let cols = data[0].len();
     for (row, r) in data.iter().enumerate() {
         if r.len() != cols {
-            return Err(ModelFileError::Ragged {
+            return Err(StateSpaceFileError::Ragged {
                 matrix: name,
                 row,
                 expected: cols,
