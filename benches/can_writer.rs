@@ -32,6 +32,8 @@ fn writer_cfg() -> BoltWriterConfigRaw {
         reconnect_backoff_min_cycles: 1,
         reconnect_backoff_max_cycles: 16,
         safe_start_pct: 50.0,
+        setpoint_min_pct: 0.0,
+        setpoint_max_pct: 100.0,
     }
 }
 

@@ -5,6 +5,7 @@
 //! task process built with different layouts refuse to connect rather than misread each other.
 //! Service names are `filmcd/<line id>/v<SHM_VERSION>/<topic>`, so two lines on a host never meet.
 
+use filmcd_core::zone::ZoneMode;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bump whenever any payload below changes layout or meaning.
@@ -121,14 +122,14 @@ pub struct Setpoints {
     pub target_pct: [f64; MAX_ZONES],
 }
 
-/// Zone modes as the writer applies them.
-pub const ZONE_AUTO: u8 = 0;
-pub const ZONE_MANUAL: u8 = 1;
+/// The operator's zone modes in `WriterStatus::mode` (codes of [`ZoneMode`]).
+pub const ZONE_AUTO: u8 = ZoneMode::Auto.code();
+pub const ZONE_MANUAL: u8 = ZoneMode::Manual.code();
 
 /// bolt-writer → everyone: what was sent, what the heaters report, zone modes and availability.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("filmcd.WriterStatus.v1")]
+#[type_name("filmcd.WriterStatus.v2")]
 pub struct WriterStatus {
     pub stamp: Stamp,
     pub frames_sent: u64,
@@ -148,9 +149,13 @@ pub struct WriterStatus {
     pub _pad: [u8; 6],
     pub sent_pct: [f64; MAX_ZONES],
     pub applied_pct: [f64; MAX_ZONES],
+    /// What the operator asked (codes of `ZoneMode`), kept while a stronger fact holds.
     pub mode: [u8; MAX_ZONES],
     pub manual_pct: [f64; MAX_ZONES],
     pub available: [u8; MAX_ZONES],
+    /// Each zone's `ZoneState` code, derived by the writer: the one answer controllers, the
+    /// socket and every view use. 0 (not yet published) is no state: treat the zone as held.
+    pub state: [u8; MAX_ZONES],
 }
 
 /// Operator commands, applied at the start of the cycle that receives them.
@@ -182,6 +187,8 @@ impl Command {
     pub const REFUSED_ZONE_RANGE: u32 = 2;
     pub const REFUSED_VALUE: u32 = 3;
     pub const REFUSED_NOT_MANUAL: u32 = 4;
+    /// The zone's state refuses operator requests (a disabled zone).
+    pub const REFUSED_ZONE_STATE: u32 = 5;
 }
 
 /// Timing of one task or of the whole cycle, in microseconds.
@@ -264,7 +271,7 @@ mod tests {
         use core::mem::size_of;
         assert_eq!(
             size_of::<WriterStatus>(),
-            16 + 6 * 8 + 4 + 4 + 2 + 6 + MAX_ZONES * (8 * 3 + 2)
+            16 + 6 * 8 + 4 + 4 + 2 + 6 + MAX_ZONES * (8 * 3 + 3)
         );
         assert_eq!(size_of::<Setpoints>(), 16 + 8 + 4 + 4 + MAX_ZONES * 8);
         assert_eq!(

@@ -60,6 +60,8 @@ fn on_cycle_does_not_allocate() {
         reconnect_backoff_min_cycles: 1,
         reconnect_backoff_max_cycles: 4,
         safe_start_pct: 40.0,
+        setpoint_min_pct: 0.0,
+        setpoint_max_pct: 100.0,
     };
     let cfg = raw.validate("can.writer").unwrap();
     let map = cfg.zone_map;

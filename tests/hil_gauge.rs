@@ -69,7 +69,10 @@ fn scan_gap_raises_gauge_stale_holds_the_controller_and_clears_when_samples_retu
 
 #[test]
 fn malformed_datagrams_are_counted_and_dropped_without_disturbing_the_cycle() {
-    let hil = Hil::new("garbage", 10.0, 50.0);
+    let mut hil = Hil::new("garbage", 10.0, 50.0);
+    set(&mut hil.rt, "gauge.malformed_alarm_count", 10i64);
+    set(&mut hil.rt, "gauge.malformed_alarm_window_s", 2.0);
+    hil.write();
     let _plant = hil.start_plant(&[]);
     let _rt = hil.start_runtime(&["run"], "runtime");
     let ipc = Ipc::open(&hil.line_id, "test").unwrap();
@@ -100,8 +103,18 @@ fn malformed_datagrams_are_counted_and_dropped_without_disturbing_the_cycle() {
         "malformed frames counted: {}",
         g.malformed_frames
     );
+    assert!(
+        g.stamp.alarms & alarm::GAUGE_MALFORMED_FRAMES.bit != 0,
+        "200 malformed frames within 2 s raise gauge-malformed-frames"
+    );
     std::thread::sleep(Duration::from_millis(500));
     gsub.latest(&mut g).unwrap();
     assert!(g.frames > frames_before, "good frames still accepted");
     assert!(g.stamp.cycle > cycle_before + 20, "cycles still advance");
+    // Two quiet windows at most, plus slack for a loaded machine.
+    wait_for(Duration::from_secs(15), || {
+        gsub.latest(&mut g).unwrap();
+        (g.stamp.alarms & alarm::GAUGE_MALFORMED_FRAMES.bit == 0).then_some(())
+    })
+    .expect("gauge-malformed-frames cleared after quiet windows");
 }

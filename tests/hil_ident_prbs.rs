@@ -17,7 +17,6 @@ mod common;
 
 use common::*;
 use filmcd_core::ident::record;
-use filmcd_core::model::{IdentifiedModel, StateSpaceFile};
 
 const ZONES: usize = 10;
 const TRAVERSES: usize = 600;
@@ -104,9 +103,7 @@ fn prbs_record_of_the_plant_gives_an_8x8_n4sid_model_fitting_above_90_percent() 
         "n4sid",
     );
 
-    let file: StateSpaceFile =
-        toml::from_str(&std::fs::read_to_string(&model_path).unwrap()).unwrap();
-    let model = IdentifiedModel::from_file(file).unwrap();
+    let model = filmcd::config::load_state_space(&model_path).unwrap();
     assert_eq!(model.model.inputs(), 8);
     assert_eq!(model.model.outputs(), 8);
     assert!(model.meta.spectral_radius < 1.0);

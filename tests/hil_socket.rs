@@ -177,3 +177,52 @@ fn sigkill_and_restart_keep_manual_zones_frames_and_unacknowledged_alarms() {
         "unacknowledged alarm lost: {alarms}"
     );
 }
+
+/// Guards the one zone state: the bolt-writer derives it from configuration (edge, disabled),
+/// the heaters and the operator, the socket shows it, and a disabled zone refuses requests.
+#[test]
+fn zone_states_come_from_the_writer_and_a_disabled_zone_refuses_requests() {
+    use filmcd_core::zone::ZoneState;
+    let mut hil = Hil::new("zonestate", 10.0, 50.0);
+    set(&mut hil.rt, "control.disabled_zones", vec![20i64]);
+    hil.write();
+    let _plant = hil.start_plant(&[]);
+    let _rt = hil.start_runtime(&["run"], "runtime");
+    let ipc = Ipc::open(&hil.line_id, "test").unwrap();
+    let sub = ipc
+        .subscriber::<WriterStatus>(topic::WRITER_STATUS)
+        .unwrap();
+    let mut ws = WriterStatus::default();
+    started(&hil, &sub, &mut ws);
+    let (code, v) = ctl(&hil, &["manual", "7", "--setpoint", "48.5"]);
+    assert_eq!(code, 0, "{v}");
+    let refused = Proc::new(env!("CARGO_BIN_EXE_filmcdctl"))
+        .arg("--socket")
+        .arg(hil.path("control.sock"))
+        .args(["manual", "19-21"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        !refused.status.success(),
+        "a range with a disabled zone must be refused"
+    );
+    assert!(err.contains("zone is disabled"), "{err}");
+    let state = |ws: &WriterStatus, z: usize| ZoneState::from_code(ws.state[z]);
+    wait_for(Duration::from_secs(10), || {
+        sub.latest(&mut ws).unwrap();
+        (state(&ws, 6) == Some(ZoneState::Manual)).then_some(())
+    })
+    .expect("zone 7 never reported manual");
+    assert_eq!(state(&ws, 0), Some(ZoneState::Edge));
+    assert_eq!(state(&ws, 48), Some(ZoneState::Edge));
+    assert_eq!(state(&ws, 19), Some(ZoneState::Disabled));
+    assert_eq!(state(&ws, 18), Some(ZoneState::Auto));
+    assert_eq!(ws.mode[18], 0, "the refused range left zone 19 in auto");
+    let (code, v) = ctl(&hil, &["zones"]);
+    assert_eq!(code, 0, "{v}");
+    let zones = v["zones"].as_array().expect("zones list");
+    assert_eq!(zones[19]["state"], "disabled", "{}", zones[19]);
+    assert_eq!(zones[6]["state"], "manual", "{}", zones[6]);
+    assert_eq!(zones[0]["state"], "edge", "{}", zones[0]);
+}

@@ -5,7 +5,7 @@ mod socket_common;
 use std::time::{Duration, Instant};
 
 use filmcd::alarm;
-use filmcd::control_socket::SetpointLimits;
+use filmcd::config::writer::SetpointLimits;
 use filmcd::persist;
 use filmcd_core::control::ControllerKind;
 use filmcd_core::zone::ZoneMode;

@@ -7,7 +7,7 @@ use std::os::unix::fs::{MetadataExt, PermissionsExt};
 use std::os::unix::process::CommandExt;
 use std::process::{Command, Output};
 
-use filmcd::control_socket::SetpointLimits;
+use filmcd::config::writer::SetpointLimits;
 use socket_common::{Harness, start_with};
 
 const NOBODY: u32 = 65534;

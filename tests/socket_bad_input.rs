@@ -2,7 +2,7 @@
 
 mod socket_common;
 
-use filmcd::control_socket::SetpointLimits;
+use filmcd::config::writer::SetpointLimits;
 use serde_json::{Value, json};
 use socket_common::{Harness, start, start_with};
 

@@ -171,7 +171,7 @@ fn writer_refusal_is_reported_as_refused() {
 
 #[test]
 fn unconfirmed_command_times_out() {
-    let h = socket_common::start_with(filmcd::control_socket::SetpointLimits::FULL, |r| {
+    let h = socket_common::start_with(filmcd::config::writer::SetpointLimits::FULL, |r| {
         r.command_timeout_s = 0.1
     });
     h.line.lock().unwrap().mute = true;

@@ -127,7 +127,7 @@ fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> a
     if opts.only.is_none() {
         restore(cfg, &mut opts)?;
         if let Some(sc) = &cfg.socket {
-            let limits = filmcd::control_socket::SetpointLimits::FULL;
+            let limits = sc.manual_limits;
             socket = Some(filmcd::control_socket::spawn(
                 sc.clone(),
                 cfg.line_id.clone(),

@@ -3,6 +3,7 @@
 
 mod error;
 mod model_file;
+pub use model_file::load_state_space;
 pub mod raw;
 pub mod socket;
 pub mod writer;
@@ -51,6 +52,10 @@ pub struct RtConfig {
 pub struct GaugeConfig {
     pub listen: SocketAddr,
     pub stale_timeout: Duration,
+    /// More malformed frames than this within `malformed_alarm_window` raise
+    /// `gauge-malformed-frames`.
+    pub malformed_alarm_count: u64,
+    pub malformed_alarm_window: Duration,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -77,10 +82,19 @@ pub struct WriterConfig {
 pub struct ControlConfig {
     pub controller: ControllerKind,
     pub edge_zones: usize,
+    /// 0-based.
+    pub disabled_zones: Vec<usize>,
     pub due_cycles: u64,
     pub model: filmcd_core::control::ControlModel,
     pub industrial: filmcd_core::control::IndustrialTuning,
     pub imc: filmcd_core::control::ImcTuning,
+}
+
+impl ControlConfig {
+    /// The configured facts of every zone (edge, disabled) the writer derives zone states with.
+    pub fn layout(&self, zones: usize) -> filmcd_core::zone::ZoneLayout {
+        filmcd_core::zone::ZoneLayout::new(zones, self.edge_zones, &self.disabled_zones)
+    }
 }
 
 /// The validated configuration of one runtime (one line).
@@ -244,6 +258,18 @@ fn validate(_path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldEr
             0.001,
             3600.0,
         )?),
+        malformed_alarm_count: check::int_in_range(
+            "gauge.malformed_alarm_count",
+            raw.gauge.malformed_alarm_count,
+            0,
+            1_000_000,
+        )? as u64,
+        malformed_alarm_window: Duration::from_secs_f64(check::in_range(
+            "gauge.malformed_alarm_window_s",
+            raw.gauge.malformed_alarm_window_s,
+            0.001,
+            86_400.0,
+        )?),
     };
 
     let transport = match raw.can.transport.as_str() {
@@ -296,6 +322,20 @@ fn validate(_path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldEr
     };
     let control = control(&raw.control, zones, lanes, zone_centres, scheduler.period)?;
     let socket = raw.socket.map(socket::validate).transpose()?;
+    if let Some(s) = &socket {
+        // An operator limit the writer would clamp would make a manual setpoint a lie.
+        let (w, m) = (writer.bolt.limits, s.manual_limits);
+        if !w.contains_range(&m) {
+            return Err(FieldError::new(
+                "socket.manual_min_pct",
+                format!(
+                    "the operators' range {}..{} must lie within the writer's setpoint limits \
+                     {}..{} (writer.setpoint_min_pct, writer.setpoint_max_pct)",
+                    m.min_pct, m.max_pct, w.min_pct, w.max_pct
+                ),
+            ));
+        }
+    }
 
     Ok(RuntimeConfig {
         file: _path.to_path_buf(),
@@ -329,7 +369,17 @@ fn writer(
     let c32 = |key: &str, ms: f64| cycles(key, ms, period).map(|c| c.min(u32::MAX as u64) as u32);
     // Checked here so the errors name this file's keys.
     check::in_range("writer.max_move_pct", w.max_move_pct, 0.01, 100.0)?;
-    check::in_range("writer.safe_start_pct", w.safe_start_pct, 0.0, 100.0)?;
+    let limits = writer::SetpointLimits::new(
+        "writer.setpoint_min_pct",
+        w.setpoint_min_pct,
+        w.setpoint_max_pct,
+    )?;
+    check::in_range(
+        "writer.safe_start_pct",
+        w.safe_start_pct,
+        limits.min_pct,
+        limits.max_pct,
+    )?;
     let bolt = writer::BoltWriterConfigRaw {
         zones,
         zones_per_node: can.zones_per_node as usize,
@@ -347,6 +397,8 @@ fn writer(
             w.reconnect_backoff_max_ms,
         )?,
         safe_start_pct: w.safe_start_pct,
+        setpoint_min_pct: limits.min_pct,
+        setpoint_max_pct: limits.max_pct,
     }
     .validate("writer")
     .map_err(|e| FieldError::new(e.key.clone(), e.reason.clone()))?;
@@ -382,6 +434,18 @@ fn control(
         0,
         (zones as i64 - 1) / 2,
     )? as usize;
+    let mut disabled_zones = Vec::with_capacity(c.disabled_zones.len());
+    for (i, &z) in c.disabled_zones.iter().enumerate() {
+        let key = format!("control.disabled_zones[{i}]");
+        let z = check::int_in_range(&key, z, 1, zones as i64)? as usize - 1;
+        if disabled_zones.contains(&z) {
+            return Err(FieldError::new(
+                key,
+                format!("zone {} is listed twice", z + 1),
+            ));
+        }
+        disabled_zones.push(z);
+    }
     let m = &c.model;
     let model = filmcd_core::control::ControlModel {
         zones,
@@ -407,6 +471,7 @@ fn control(
     Ok(ControlConfig {
         controller,
         edge_zones,
+        disabled_zones,
         due_cycles: cycles("control.solve_deadline_ms", c.solve_deadline_ms, period)?,
         model,
         industrial: c.industrial,

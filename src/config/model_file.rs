@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use filmcd_core::control::ModelSection;
-use filmcd_core::model::ControlModelFile;
+use filmcd_core::model::{ControlModelFile, IdentifiedModel, StateSpaceFile};
 
 use super::raw::RawRuntime;
 use super::{ConfigError, FieldError, parse_toml};
@@ -123,4 +123,29 @@ pub(super) fn attribute(e: FieldError, path: &Path, source: Option<&ModelSource>
         }
         _ => e.in_file(path),
     }
+}
+
+/// Loads a state-space model file (`filmcd ident n4sid --out …`): the one loader for it. Errors
+/// name the file and the key (syntax) or say what the validation refused (shapes, finite
+/// entries, stability, the modal form against the full model).
+pub fn load_state_space(file: &Path) -> Result<IdentifiedModel, ConfigError> {
+    let text = std::fs::read_to_string(file).map_err(|e| ConfigError {
+        file: file.to_path_buf(),
+        key: String::new(),
+        reason: format!("cannot read: {e}"),
+    })?;
+    let raw: StateSpaceFile = parse_toml(file, &text)?;
+    IdentifiedModel::from_file(raw).map_err(|e| {
+        let text = e.to_string();
+        // Model errors read "model.a: …" or "modal.gains: …": the key is the part before ": ".
+        let (key, reason) = match text.split_once(": ") {
+            Some((k, r)) if !k.contains(' ') => (k.to_owned(), r.to_owned()),
+            _ => (String::new(), text),
+        };
+        ConfigError {
+            file: file.to_path_buf(),
+            key,
+            reason,
+        }
+    })
 }

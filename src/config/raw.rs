@@ -100,12 +100,16 @@ impl Default for RawTask {
 pub struct RawGauge {
     pub listen: String,
     pub stale_timeout_s: f64,
+    pub malformed_alarm_count: i64,
+    pub malformed_alarm_window_s: f64,
 }
 impl Default for RawGauge {
     fn default() -> Self {
         Self {
             listen: "127.0.0.1:47800".into(),
             stale_timeout_s: 5.0,
+            malformed_alarm_count: 10,
+            malformed_alarm_window_s: 60.0,
         }
     }
 }
@@ -143,6 +147,8 @@ pub struct RawWriter {
     pub reconnect_backoff_max_ms: f64,
     pub safe_start_pct: f64,
     pub connect_timeout_ms: f64,
+    pub setpoint_min_pct: f64,
+    pub setpoint_max_pct: f64,
 }
 impl Default for RawWriter {
     fn default() -> Self {
@@ -156,6 +162,8 @@ impl Default for RawWriter {
             reconnect_backoff_max_ms: 2000.0,
             safe_start_pct: 50.0,
             connect_timeout_ms: 5.0,
+            setpoint_min_pct: 0.0,
+            setpoint_max_pct: 100.0,
         }
     }
 }
@@ -165,6 +173,8 @@ impl Default for RawWriter {
 pub struct RawControl {
     pub controller: String,
     pub edge_zones: i64,
+    /// Zones (1-based) taken out of service: held at their applied value, refused to operators.
+    pub disabled_zones: Vec<i64>,
     pub solve_deadline_ms: f64,
     /// A model file from `filmcd ident bump` whose `[control.model]` (and `[lanemap]
     /// zone_centre_lanes`) replace this file's; relative paths are from this file's folder.
@@ -179,6 +189,7 @@ impl Default for RawControl {
         Self {
             controller: "imc".into(),
             edge_zones: 1,
+            disabled_zones: Vec::new(),
             solve_deadline_ms: 500.0,
             model_file: None,
             model: filmcd_core::control::ModelSection::default(),

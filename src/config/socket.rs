@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use serde::Deserialize;
 
+use crate::config::writer::SetpointLimits;
 use crate::config::{FieldError, check};
 
 /// The `[socket]` table as written; every key has a default.
@@ -32,6 +33,9 @@ pub struct RawSocket {
     pub poll_interval_ms: f64,
     /// Where the operator state is kept across restarts; empty disables persistence.
     pub persist_path: String,
+    /// The range an operator may give a manual setpoint, % (within the writer's limits).
+    pub manual_min_pct: f64,
+    pub manual_max_pct: f64,
 }
 
 impl Default for RawSocket {
@@ -50,6 +54,8 @@ impl Default for RawSocket {
             command_timeout_s: 2.0,
             poll_interval_ms: 10.0,
             persist_path: "/var/lib/filmcd/state.json".into(),
+            manual_min_pct: 0.0,
+            manual_max_pct: 100.0,
         }
     }
 }
@@ -71,6 +77,7 @@ pub struct SocketConfig {
     pub command_timeout: Duration,
     pub poll_interval: Duration,
     pub persist_path: Option<PathBuf>,
+    pub manual_limits: SetpointLimits,
 }
 
 /// Validates the raw table. Group names are resolved here (getgrnam), so a typo fails at start.
@@ -153,6 +160,11 @@ pub fn validate(raw: RawSocket) -> Result<SocketConfig, FieldError> {
                 ),
             ));
         },
+        manual_limits: SetpointLimits::new(
+            "socket.manual_min_pct",
+            raw.manual_min_pct,
+            raw.manual_max_pct,
+        )?,
     })
 }
 

@@ -4,6 +4,49 @@ use filmcd_core::wire::diebolt::ZoneMap;
 use serde::Deserialize;
 use thiserror::Error;
 
+use super::FieldError;
+
+/// A setpoint range, % of heater power, within 0–100: the writer's hard limits (it never sends
+/// outside them) and the narrower range an operator may give a manual setpoint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SetpointLimits {
+    pub min_pct: f64,
+    pub max_pct: f64,
+}
+
+impl SetpointLimits {
+    pub const FULL: SetpointLimits = SetpointLimits {
+        min_pct: 0.0,
+        max_pct: 100.0,
+    };
+
+    /// `key` names the configuration entry the limits come from, for the error.
+    pub fn new(key: &str, min_pct: f64, max_pct: f64) -> Result<Self, FieldError> {
+        let ok = min_pct.is_finite()
+            && max_pct.is_finite()
+            && 0.0 <= min_pct
+            && min_pct < max_pct
+            && max_pct <= 100.0;
+        if ok {
+            Ok(Self { min_pct, max_pct })
+        } else {
+            Err(FieldError::new(
+                key,
+                format!("must satisfy 0 <= min < max <= 100, got {min_pct}..{max_pct}"),
+            ))
+        }
+    }
+
+    /// False for NaN and infinities.
+    pub fn contains(&self, v: f64) -> bool {
+        (self.min_pct..=self.max_pct).contains(&v)
+    }
+
+    pub fn contains_range(&self, inner: &SetpointLimits) -> bool {
+        self.min_pct <= inner.min_pct && inner.max_pct <= self.max_pct
+    }
+}
+
 /// The writer's config as written in the runtime config file (e.g. under `[can.writer]`).
 /// All periods count controller cycles: the writer never reads a clock.
 #[derive(Debug, Clone, Deserialize)]
@@ -20,6 +63,9 @@ pub struct BoltWriterConfigRaw {
     pub reconnect_backoff_max_cycles: u32,
     /// Setpoint for zones whose heater reported nothing before the first write.
     pub safe_start_pct: f64,
+    /// The writer never sends a setpoint outside these, %.
+    pub setpoint_min_pct: f64,
+    pub setpoint_max_pct: f64,
 }
 
 /// A config error naming the key path and the reason.
@@ -41,6 +87,7 @@ pub struct BoltWriterConfig {
     pub reconnect_backoff_min_cycles: u32,
     pub reconnect_backoff_max_cycles: u32,
     pub safe_start_pct: f64,
+    pub limits: SetpointLimits,
 }
 
 impl BoltWriterConfigRaw {
@@ -63,11 +110,16 @@ impl BoltWriterConfigRaw {
                 format!("must be a number in (0, 100], got {v}"),
             ));
         }
+        let limits = SetpointLimits::new("", self.setpoint_min_pct, self.setpoint_max_pct)
+            .map_err(|e| err("setpoint_min_pct", e.reason))?;
         let v = self.safe_start_pct;
-        if !(0.0..=100.0).contains(&v) {
+        if !limits.contains(v) {
             return Err(err(
                 "safe_start_pct",
-                format!("must be a number in 0..=100, got {v}"),
+                format!(
+                    "must be a number within the setpoint limits {}..={}, got {v}",
+                    limits.min_pct, limits.max_pct
+                ),
             ));
         }
         for (field, v) in [
@@ -100,6 +152,7 @@ impl BoltWriterConfigRaw {
             reconnect_backoff_min_cycles: self.reconnect_backoff_min_cycles,
             reconnect_backoff_max_cycles: self.reconnect_backoff_max_cycles,
             safe_start_pct: self.safe_start_pct,
+            limits,
         })
     }
 }

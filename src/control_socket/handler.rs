@@ -340,6 +340,7 @@ fn refusal(code: u32) -> String {
         Command::REFUSED_ZONE_RANGE => "zone range outside the line",
         Command::REFUSED_VALUE => "value out of range",
         Command::REFUSED_NOT_MANUAL => "zone not in manual",
+        Command::REFUSED_ZONE_STATE => "zone is disabled",
         _ => "unknown reason",
     };
     format!("the bolt-writer refused the command: {why} (code {code})")

@@ -7,11 +7,11 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use tokio::sync::{broadcast, watch};
 
-use super::SetpointLimits;
 use super::alarms::AlarmLog;
 use super::backend::{Backend, Snapshot};
 use super::views;
 use crate::alarm;
+use crate::config::writer::SetpointLimits;
 use crate::persist::{self, PersistedAlarm, PersistedState};
 use crate::shm::{WriterStatus, ZONE_MANUAL};
 use filmcd_core::control::ControllerKind;

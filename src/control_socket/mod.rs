@@ -26,40 +26,9 @@ use std::thread::JoinHandle;
 
 pub use backend::{Backend, BackendError, IpcBackend, Snapshot};
 
-use crate::config::FieldError;
 use crate::config::socket::SocketConfig;
+use crate::config::writer::SetpointLimits;
 use crate::shm::MAX_ZONES;
-
-/// The range an operator may give a manual setpoint, % of heater power (within 0–100).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SetpointLimits {
-    pub min_pct: f64,
-    pub max_pct: f64,
-}
-
-impl SetpointLimits {
-    pub const FULL: SetpointLimits = SetpointLimits {
-        min_pct: 0.0,
-        max_pct: 100.0,
-    };
-
-    /// `key` names the configuration entry the limits come from, for the error.
-    pub fn new(key: &str, min_pct: f64, max_pct: f64) -> Result<Self, FieldError> {
-        let ok = min_pct.is_finite()
-            && max_pct.is_finite()
-            && 0.0 <= min_pct
-            && min_pct < max_pct
-            && max_pct <= 100.0;
-        if ok {
-            Ok(Self { min_pct, max_pct })
-        } else {
-            Err(FieldError::new(
-                key,
-                format!("must satisfy 0 <= min < max <= 100, got {min_pct}..{max_pct}"),
-            ))
-        }
-    }
-}
 
 /// The running socket thread. Dropping it stops the thread and removes the socket file.
 pub struct SocketHandle {

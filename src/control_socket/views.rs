@@ -2,12 +2,13 @@
 //! subscribers' traverse event, built from the latest payloads.
 
 use filmcd_core::control::ControllerKind;
+use filmcd_core::zone::ZoneState;
 use serde_json::{Value, json};
 
-use super::SetpointLimits;
 use super::alarms::AlarmLog;
 use super::backend::Snapshot;
 use crate::alarm;
+use crate::config::writer::SetpointLimits;
 use crate::ids::TaskId;
 use crate::shm::{TimingSummary, ZONE_MANUAL};
 
@@ -103,6 +104,7 @@ pub fn zones(zones: usize, limits: SetpointLimits, s: &Snapshot) -> Option<Value
                 "sent_pct": w.sent_pct[i],
                 "applied_pct": w.applied_pct[i],
                 "available": w.available[i] == 1,
+                "state": ZoneState::from_code(w.state[i]).map(ZoneState::name),
             })
         })
         .collect();

@@ -25,7 +25,7 @@ use crate::scheduler::{CycleInputs, Scheduler};
 use crate::shm::{Stats, topic};
 use crate::tasks::busrec::{RecordingBus, ReplayBus, Unrecorded};
 use crate::tasks::control::{ControlSettings, ControlTask};
-use crate::tasks::ingest::{GaugeSource, IngestTask, ReplayGauge, UdpGauge};
+use crate::tasks::ingest::{GaugeSource, IngestTask, MalformedRate, ReplayGauge, UdpGauge};
 use crate::tasks::lanemap::LaneMapTask;
 use crate::tasks::solver::SolverLink;
 use crate::tasks::writer::{WriterTask, ZoneStart};
@@ -150,7 +150,11 @@ fn build<C: Clock>(
             Inputs::Replay(p) => Box::new(ReplayGauge(p.clone())),
         };
         let stale = (cfg.gauge.stale_timeout.as_nanos() as u64).div_ceil(period_ns);
-        let t = IngestTask::new(source, ipc.publisher(topic::GAUGE_BATCH)?, stale);
+        let malformed = MalformedRate::new(
+            cfg.gauge.malformed_alarm_count,
+            (cfg.gauge.malformed_alarm_window.as_nanos() as u64).div_ceil(period_ns),
+        );
+        let t = IngestTask::new(source, ipc.publisher(topic::GAUGE_BATCH)?, stale, malformed);
         sched.add(Box::new(t), cfg.task(TaskId::GaugeIngest).clone());
     }
     if wanted(cfg, opts, TaskId::LaneMap) {
@@ -169,7 +173,6 @@ fn build<C: Clock>(
             zones: cfg.zones,
             lanes: cfg.lanes,
             controller: opts.start.controller.unwrap_or(c.controller),
-            edge_zones: c.edge_zones,
             due_cycles: c.due_cycles,
             wait_for_worker: replay,
         };
@@ -214,7 +217,10 @@ fn build<C: Clock>(
             ipc.subscriber(topic::SETPOINTS)?,
             ipc.publisher(topic::WRITER_STATUS)?,
             cfg.writer.control_timeout_cycles,
-            opts.start.zones.clone(),
+            ZoneStart {
+                layout: cfg.control.layout(cfg.zones),
+                ..opts.start.zones.clone()
+            },
         );
         sched.add(Box::new(t), cfg.task(TaskId::BoltWriter).clone());
     }

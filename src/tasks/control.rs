@@ -8,7 +8,7 @@ use crate::alarm;
 use crate::ids::TaskId;
 use crate::ipc::{Pub, Sub};
 use crate::scheduler::{CycleContext, Task};
-use crate::shm::{Command, LaneProfile, Setpoints, Stamp, WriterStatus, ZONE_MANUAL};
+use crate::shm::{Command, LaneProfile, Setpoints, Stamp, WriterStatus};
 use crate::tasks::solver::{Job, SolverLink};
 use filmcd_core::control::ControllerKind;
 
@@ -16,8 +16,6 @@ pub struct ControlSettings {
     pub zones: usize,
     pub lanes: usize,
     pub controller: ControllerKind,
-    /// Zones at each edge that stay open loop.
-    pub edge_zones: usize,
     /// Cycles after posting at which a step's result takes effect.
     pub due_cycles: u64,
     /// Replay: wait for the worker at the due cycle instead of declaring it late.
@@ -85,17 +83,9 @@ impl ControlTask {
         }
     }
 
+    /// The writer's zone state; a zone it has not reported yet is held.
     fn role(&self, zone: usize) -> ZoneState {
-        let n = self.s.zones;
-        if zone < self.s.edge_zones || zone + self.s.edge_zones >= n {
-            ZoneState::Edge
-        } else if self.writer.available[zone] == 0 {
-            ZoneState::Unavailable
-        } else if self.writer.mode[zone] == ZONE_MANUAL {
-            ZoneState::Manual
-        } else {
-            ZoneState::Auto
-        }
+        ZoneState::from_code(self.writer.state[zone]).unwrap_or(ZoneState::Unavailable)
     }
 
     fn fill(&self, job: &mut Job) {

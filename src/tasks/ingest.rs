@@ -62,13 +62,19 @@ pub struct IngestTask {
     datagram: [u8; MAX_FRAME_LEN + 1],
     decoded: [GaugeSample; MAX_SAMPLES_PER_FRAME],
     stale_after: u64,
+    malformed: MalformedRate,
     last_sample_cycle: Option<u64>,
     first_cycle: Option<u64>,
 }
 
 impl IngestTask {
     /// `stale_after`: cycles without a sample before `gauge-stale`.
-    pub fn new(source: Box<dyn GaugeSource>, out: Pub<GaugeBatch>, stale_after: u64) -> Self {
+    pub fn new(
+        source: Box<dyn GaugeSource>,
+        out: Pub<GaugeBatch>,
+        stale_after: u64,
+        malformed: MalformedRate,
+    ) -> Self {
         Self {
             source,
             out,
@@ -76,9 +82,52 @@ impl IngestTask {
             datagram: [0; MAX_FRAME_LEN + 1],
             decoded: [GaugeSample::default(); MAX_SAMPLES_PER_FRAME],
             stale_after,
+            malformed,
             last_sample_cycle: None,
             first_cycle: None,
         }
+    }
+}
+
+/// `gauge-malformed-frames`: more than `limit` malformed frames within a window of cycles
+/// (the current window or the last complete one), so one corrupt datagram is counted but a
+/// link that keeps corrupting frames is alarmed. Counted in cycles: replay gives the same alarm.
+#[derive(Debug, Clone)]
+pub struct MalformedRate {
+    limit: u64,
+    window: u64,
+    start: Option<u64>,
+    in_window: u64,
+    last_window: u64,
+}
+
+impl MalformedRate {
+    pub fn new(limit: u64, window_cycles: u64) -> Self {
+        Self {
+            limit,
+            window: window_cycles.max(1),
+            start: None,
+            in_window: 0,
+            last_window: 0,
+        }
+    }
+
+    /// Adds this cycle's malformed frames; true while the alarm stands.
+    pub fn on_cycle(&mut self, cycle: u64, malformed: u64) -> bool {
+        let start = *self.start.get_or_insert(cycle);
+        let elapsed = cycle.saturating_sub(start);
+        if elapsed >= self.window {
+            // A gap of more than one window leaves nothing in the window before this one.
+            self.last_window = if elapsed < 2 * self.window {
+                self.in_window
+            } else {
+                0
+            };
+            self.in_window = 0;
+            self.start = Some(start + elapsed / self.window * self.window);
+        }
+        self.in_window += malformed;
+        self.in_window > self.limit || self.last_window > self.limit
     }
 }
 
@@ -104,6 +153,7 @@ impl Task for IngestTask {
         let first = *self.first_cycle.get_or_insert(cx.cycle);
         let b = &mut *self.batch;
         b.count = 0;
+        let malformed_before = b.malformed_frames;
         // Stop while a full frame might not fit; the rest waits in the socket for next cycle.
         while b.count as usize + MAX_SAMPLES_PER_FRAME <= MAX_GAUGE_SAMPLES {
             let Some(n) = self.source.recv(cx.cycle, &mut self.datagram) else {
@@ -128,11 +178,46 @@ impl Task for IngestTask {
         if cx.cycle.saturating_sub(since) > self.stale_after {
             alarms |= alarm::GAUGE_STALE.bit;
         }
+        if self
+            .malformed
+            .on_cycle(cx.cycle, b.malformed_frames - malformed_before)
+        {
+            alarms |= alarm::GAUGE_MALFORMED_FRAMES.bit;
+        }
         b.last_sample_cycle = self.last_sample_cycle.unwrap_or(0);
         b.stamp = Stamp {
             cycle: cx.cycle,
             alarms,
         };
         let _ = self.out.publish(b);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::MalformedRate;
+
+    #[test]
+    fn malformed_frames_alarm_past_the_rate_and_clear_after_a_quiet_window() {
+        let mut r = MalformedRate::new(3, 10);
+        // Three in a window is the limit, not past it.
+        assert!(!r.on_cycle(0, 2));
+        assert!(!r.on_cycle(5, 1));
+        assert!(r.on_cycle(9, 1), "a fourth within the window raises");
+        // The next window is quiet: the alarm stands while the last full window was bad.
+        assert!(r.on_cycle(10, 0));
+        assert!(r.on_cycle(19, 0));
+        assert!(!r.on_cycle(20, 0), "cleared after a whole quiet window");
+        // A burst after a long gap counts only in its own window.
+        assert!(!r.on_cycle(100, 3));
+        assert!(r.on_cycle(101, 1));
+        assert!(!r.on_cycle(200, 0));
+    }
+
+    #[test]
+    fn a_zero_limit_alarms_on_every_malformed_frame() {
+        let mut r = MalformedRate::new(0, 5);
+        assert!(!r.on_cycle(0, 0));
+        assert!(r.on_cycle(1, 1));
     }
 }

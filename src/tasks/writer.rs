@@ -9,17 +9,20 @@ use crate::can::writer::BoltWriter;
 use crate::ids::TaskId;
 use crate::ipc::{Pub, Sub};
 use crate::scheduler::{CycleContext, Task};
-use crate::shm::{Command, Setpoints, Stamp, WriterStatus, ZONE_AUTO, ZONE_MANUAL};
+use crate::shm::{Command, Setpoints, Stamp, WriterStatus};
 use crate::tasks::busrec::CycleAware;
+use filmcd_core::zone::{ZoneLayout, ZoneMode, ZoneState};
 
 /// A bus the writer can tell which cycle it is in (for recording and replay).
 pub trait WriterBus: CanBus + CycleAware {}
 impl<T: CanBus + CycleAware> WriterBus for T {}
 
-/// Zone modes and manual values to start with (restored from the persisted state).
+/// Zone modes and manual values to start with (restored from the persisted state), and the
+/// configured layout (edge and disabled zones) the zone states are derived with.
 #[derive(Debug, Clone, Default)]
 pub struct ZoneStart {
     pub manual: Vec<Option<f64>>,
+    pub layout: ZoneLayout,
 }
 
 pub struct WriterTask {
@@ -30,6 +33,7 @@ pub struct WriterTask {
     setpoints: Box<Setpoints>,
     msg: Box<WriterStatus>,
     manual: Vec<Option<f64>>,
+    layout: ZoneLayout,
     zones: usize,
     control_timeout: u64,
     last_control: Option<u64>,
@@ -53,6 +57,11 @@ impl WriterTask {
         }
         let mut msg = Box::<WriterStatus>::default();
         msg.zones = zones as u32;
+        let layout = if start.layout.zones() == zones {
+            start.layout
+        } else {
+            ZoneLayout::new(zones, 0, &[])
+        };
         Self {
             writer,
             bus,
@@ -61,6 +70,7 @@ impl WriterTask {
             setpoints: Box::default(),
             msg,
             manual,
+            layout,
             zones,
             control_timeout,
             last_control: None,
@@ -79,6 +89,10 @@ impl WriterTask {
         if zone_cmd && (a > b || b >= self.zones) {
             return Command::REFUSED_ZONE_RANGE;
         }
+        let refused = |z| ZoneState::accepts_request(self.layout.facts(z, true, ZoneMode::Auto));
+        if zone_cmd && (a..=b).any(|z| refused(z).is_err()) {
+            return Command::REFUSED_ZONE_STATE;
+        }
         match c.kind {
             Command::SET_MANUAL => {
                 // Bumpless: a zone taken to manual stays at what it was being sent.
@@ -91,7 +105,7 @@ impl WriterTask {
             }
             Command::SET_AUTO => self.manual[a..=b].fill(None),
             Command::SET_MANUAL_SETPOINT => {
-                if !(c.value.is_finite() && (0.0..=100.0).contains(&c.value)) {
+                if !self.writer.limits().contains(c.value) {
                     return Command::REFUSED_VALUE;
                 }
                 if self.manual[a..=b].iter().any(Option::is_none) {
@@ -116,13 +130,16 @@ impl WriterTask {
         for z in 0..n {
             // −1 marks "no status heard yet": no NaN ever crosses shared memory.
             m.applied_pct[z] = r.applied_pct[z].unwrap_or(-1.0);
-            m.mode[z] = if self.manual[z].is_some() {
-                ZONE_MANUAL
+            let mode = if self.manual[z].is_some() {
+                ZoneMode::Manual
             } else {
-                ZONE_AUTO
+                ZoneMode::Auto
             };
+            m.mode[z] = mode.code();
             m.manual_pct[z] = self.manual[z].unwrap_or(0.0);
             m.available[z] = r.zone_available[z] as u8;
+            let facts = self.layout.facts(z, r.zone_available[z], mode);
+            m.state[z] = ZoneState::derive(facts).code();
         }
         let c = &r.counters;
         m.frames_sent = c.frames_sent;

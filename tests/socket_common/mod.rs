@@ -8,8 +8,9 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use filmcd::config::socket::RawSocket;
+use filmcd::config::writer::SetpointLimits;
 use filmcd::control_socket::client::Client;
-use filmcd::control_socket::{self, Backend, BackendError, SetpointLimits, Snapshot, SocketHandle};
+use filmcd::control_socket::{self, Backend, BackendError, Snapshot, SocketHandle};
 use filmcd::shm::{Command, LaneProfile, Setpoints, Stats, WriterStatus, ZONE_MANUAL};
 use serde_json::Value;
 

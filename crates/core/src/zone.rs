@@ -13,29 +13,46 @@ use serde::{Deserialize, Serialize};
 /// What the operator has asked of a zone (persisted across restarts).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[repr(u8)]
 pub enum ZoneMode {
     #[default]
-    Auto,
-    Manual,
+    Auto = 0,
+    Manual = 1,
 }
 
-/// What a zone is doing this cycle.
+impl ZoneMode {
+    /// The code carried in shared memory (`WriterStatus::mode`).
+    pub const fn code(self) -> u8 {
+        self as u8
+    }
+
+    pub fn from_code(c: u8) -> Option<ZoneMode> {
+        [ZoneMode::Auto, ZoneMode::Manual]
+            .into_iter()
+            .find(|m| m.code() == c)
+    }
+}
+
+/// What a zone is doing this cycle. Codes start at 1: zeroed shared memory (a status not yet
+/// published) reads as no state at all, never as `Auto`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 #[repr(u8)]
 pub enum ZoneState {
     /// Driven by the controller.
-    Auto = 0,
+    Auto = 1,
     /// Held at the operator's manual setpoint; its effect on the profile is known to the model.
-    Manual = 1,
+    Manual = 2,
     /// Over the trimmed film edge (configuration): held, and its lanes are not part of the fit.
-    Edge = 2,
+    /// An operator's manual setpoint still reaches the heater; the controller keeps the zone
+    /// as an edge zone.
+    Edge = 3,
     /// The heater node does not answer or reports a fault: held at its applied value.
-    Unavailable = 3,
+    Unavailable = 4,
     /// Taken out of service by an engineer (configuration): held at its applied value.
-    Disabled = 4,
+    Disabled = 5,
     /// Excluded from control by fault monitoring: held at its last good value.
-    Excluded = 5,
+    Excluded = 6,
 }
 
 /// The facts a zone's state is derived from.
@@ -48,11 +65,49 @@ pub struct ZoneFacts {
     pub mode: ZoneMode,
 }
 
+/// The configured facts of every zone: the edge zones at both sides of the sheet and the
+/// zones an engineer took out of service.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct ZoneLayout {
+    pub edge: Vec<bool>,
+    pub disabled: Vec<bool>,
+}
+
+impl ZoneLayout {
+    /// `edge_zones` at each side; `disabled` are 0-based zones (out-of-range ones are the
+    /// config's to refuse, and are ignored here).
+    pub fn new(zones: usize, edge_zones: usize, disabled: &[usize]) -> Self {
+        let edge = (0..zones)
+            .map(|z| z < edge_zones || z + edge_zones >= zones)
+            .collect();
+        let mut d = vec![false; zones];
+        for &z in disabled {
+            if let Some(v) = d.get_mut(z) {
+                *v = true;
+            }
+        }
+        Self { edge, disabled: d }
+    }
+
+    pub fn zones(&self) -> usize {
+        self.edge.len()
+    }
+
+    /// Zone `z`'s facts with the device's and the operator's parts of this cycle.
+    pub fn facts(&self, z: usize, available: bool, mode: ZoneMode) -> ZoneFacts {
+        ZoneFacts {
+            edge: self.edge.get(z).copied().unwrap_or(false),
+            disabled: self.disabled.get(z).copied().unwrap_or(false),
+            available,
+            excluded: false,
+            mode,
+        }
+    }
+}
+
 /// Why an operator's request for a zone is refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum ZoneRequestError {
-    #[error("zone is an edge zone (configuration)")]
-    Edge,
     #[error("zone is disabled (configuration)")]
     Disabled,
 }
@@ -85,12 +140,10 @@ impl ZoneState {
         }
     }
 
-    /// Whether an operator may change this zone's mode. Only configuration refuses: a zone that
-    /// is unavailable or excluded keeps the request, which applies when it returns.
+    /// Whether an operator may change this zone's mode. Only a disabled zone refuses: a zone
+    /// that is unavailable or excluded keeps the request, which applies when it returns.
     pub fn accepts_request(f: ZoneFacts) -> Result<(), ZoneRequestError> {
-        if f.edge {
-            Err(ZoneRequestError::Edge)
-        } else if f.disabled {
+        if f.disabled {
             Err(ZoneRequestError::Disabled)
         } else {
             Ok(())
@@ -172,18 +225,40 @@ mod tests {
     }
 
     #[test]
-    fn requests_are_refused_only_by_configuration() {
+    fn requests_are_refused_only_for_a_disabled_zone() {
         let mut f = facts();
         f.available = false;
         f.excluded = true;
+        f.edge = true;
         assert_eq!(ZoneState::accepts_request(f), Ok(()));
         f.disabled = true;
         assert_eq!(
             ZoneState::accepts_request(f),
             Err(ZoneRequestError::Disabled)
         );
-        f.edge = true;
-        assert_eq!(ZoneState::accepts_request(f), Err(ZoneRequestError::Edge));
+    }
+
+    #[test]
+    fn layout_marks_edge_zones_at_both_sides_and_disabled_zones() {
+        let l = ZoneLayout::new(7, 2, &[3, 99]);
+        assert_eq!(l.edge, [true, true, false, false, false, true, true]);
+        assert_eq!(l.disabled, [false, false, false, true, false, false, false]);
+        assert_eq!(
+            ZoneState::derive(l.facts(3, true, ZoneMode::Auto)),
+            ZoneState::Disabled
+        );
+        assert_eq!(
+            ZoneState::derive(l.facts(2, true, ZoneMode::Manual)),
+            ZoneState::Manual
+        );
+        assert_eq!(
+            ZoneState::derive(l.facts(6, false, ZoneMode::Auto)),
+            ZoneState::Edge
+        );
+        assert_eq!(
+            ZoneState::derive(l.facts(4, false, ZoneMode::Auto)),
+            ZoneState::Unavailable
+        );
     }
 
     #[test]
@@ -192,7 +267,11 @@ mod tests {
             assert_eq!(ZoneState::from_code(s.code()), Some(s));
             assert_eq!(s.is_held(), s != ZoneState::Auto);
         }
-        assert_eq!(ZoneState::from_code(6), None);
+        assert_eq!(ZoneState::from_code(0), None, "zeroed memory is no state");
+        assert_eq!(ZoneState::from_code(7), None);
+        for m in [ZoneMode::Auto, ZoneMode::Manual] {
+            assert_eq!(ZoneMode::from_code(m.code()), Some(m));
+        }
         assert!(!ZoneState::Edge.lanes_in_fit());
         assert!(ZoneState::Excluded.lanes_in_fit());
     }

@@ -76,7 +76,14 @@ fn check_model(data: &IoData, basis: &SpatialBasis, split: usize) {
         (file.a.len(), file.b[0].len(), file.c.len()),
         (model.meta.order, 49, 245)
     );
-    assert!(filmcd_core::model::IdentifiedModel::from_file(file).is_ok());
+    let back = filmcd_core::model::IdentifiedModel::from_file(file).unwrap();
+    // The modal form survives the file, mode by mode, and assembles to the same full model.
+    let modal = back
+        .modal
+        .as_ref()
+        .expect("a CD model keeps its modal form");
+    assert_eq!(modal.modes().len(), basis.modes());
+    assert_eq!(modal.to_full().unwrap(), full);
     // Validating it at full size gives the per-lane fits the reduced path reported.
     let direct = validate(&full, &val).unwrap();
     for (a, b) in direct.fit_percent.iter().zip(&model.meta.fit_percent) {

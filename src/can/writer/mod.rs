@@ -10,7 +10,9 @@
 //! enforces them again so that no upstream fault reaches the heaters.
 
 use super::{CanBus, CanFrame};
-use crate::config::writer::{BoltWriterConfig, BoltWriterConfigError, BoltWriterConfigRaw};
+use crate::config::writer::{
+    BoltWriterConfig, BoltWriterConfigError, BoltWriterConfigRaw, SetpointLimits,
+};
 use filmcd_core::wire::diebolt::{DieBoltMessage, FaultBits, NmtState, ZoneMap};
 
 /// Alarms raised by the writer (current state, not latched).
@@ -91,6 +93,8 @@ impl BoltWriterConfig {
             reconnect_backoff_min_cycles: self.reconnect_backoff_min_cycles,
             reconnect_backoff_max_cycles: self.reconnect_backoff_max_cycles,
             safe_start_pct: self.safe_start_pct,
+            setpoint_min_pct: self.limits.min_pct,
+            setpoint_max_pct: self.limits.max_pct,
         }
     }
 }
@@ -140,6 +144,11 @@ impl BoltWriter {
 
     pub fn zone_map(&self) -> &ZoneMap {
         &self.map
+    }
+
+    /// The hard setpoint limits: nothing outside them is ever sent.
+    pub fn limits(&self) -> SetpointLimits {
+        self.cfg.limits
     }
 
     pub fn report(&self) -> &WriterReport {
@@ -236,11 +245,11 @@ impl BoltWriter {
                 r.counters.bad_targets += 1;
                 continue;
             }
-            let goal = v.clamp(0.0, 100.0);
+            let goal = v.clamp(self.cfg.limits.min_pct, self.cfg.limits.max_pct);
             let next = last + (goal - last).clamp(-max_move, max_move);
-            // Rounding cannot leave [0, 100] from in-range operands, clamp anyway: the
-            // encoder rejects anything outside and a rejected write is a lost write.
-            r.sent_pct[z] = next.clamp(0.0, 100.0);
+            // Rounding cannot leave the limits from in-range operands, clamp anyway: the
+            // encoder rejects anything outside 0–100 and a rejected write is a lost write.
+            r.sent_pct[z] = next.clamp(self.cfg.limits.min_pct, self.cfg.limits.max_pct);
         }
     }
 

@@ -18,6 +18,8 @@ fn raw_cfg() -> BoltWriterConfigRaw {
         reconnect_backoff_min_cycles: 2,
         reconnect_backoff_max_cycles: 8,
         safe_start_pct: 30.0,
+        setpoint_min_pct: 0.0,
+        setpoint_max_pct: 100.0,
     }
 }
 
@@ -117,9 +119,15 @@ fn config_errors_name_the_key_path() {
     );
     let toml_text = "zones = 10\nzones_per_node = 4\nfirst_node_id = 5\nmax_move_pct_per_write = 2.0\n\
         write_every_cycles = 1\nheartbeat_timeout_cycles = 5\nstartup_timeout_cycles = 3\n\
-        reconnect_backoff_min_cycles = 2\nreconnect_backoff_max_cycles = 8\nsafe_start_pct = 30.0\nbogus = 1\n";
+        reconnect_backoff_min_cycles = 2\nreconnect_backoff_max_cycles = 8\nsafe_start_pct = 30.0\n\
+        setpoint_min_pct = 0.0\nsetpoint_max_pct = 100.0\n";
     assert!(
-        toml::from_str::<BoltWriterConfigRaw>(toml_text).is_err(),
+        toml::from_str::<BoltWriterConfigRaw>(toml_text).is_ok(),
+        "the complete table parses"
+    );
+    let toml_text = format!("{toml_text}bogus = 1\n");
+    assert!(
+        toml::from_str::<BoltWriterConfigRaw>(&toml_text).is_err(),
         "unknown keys are rejected"
     );
 }
@@ -203,6 +211,35 @@ fn limits_and_max_move_per_write_are_applied() {
             assert!((now - before).abs() <= 2.0 + 1e-12);
         }
     }
+}
+
+#[test]
+fn configured_setpoint_limits_bound_every_setpoint_sent() {
+    let mut raw = raw_cfg();
+    (raw.setpoint_min_pct, raw.setpoint_max_pct) = (20.0, 80.0);
+    let mut w = BoltWriter::new(raw.validate("w").unwrap()).unwrap();
+    let (_, mut bus, mut nodes) = setup();
+    for z in 0..10 {
+        nodes.status(z, 50.0);
+    }
+    for node in 5..=7 {
+        nodes.heartbeat(node, NmtState::Operational);
+    }
+    w.on_cycle(0, None, &none(10), false, &mut bus);
+    let mut target = vec![150.0; 10];
+    target[1] = -20.0;
+    let mut manual = none(10);
+    manual[2] = Some(95.0);
+    for c in 1..=40 {
+        w.on_cycle(c, Some(&target), &manual, false, &mut bus);
+    }
+    let sent = &w.report().sent_pct;
+    assert_eq!((sent[0], sent[1], sent[2]), (80.0, 20.0, 80.0));
+    assert!(sent.iter().all(|v| (20.0..=80.0).contains(v)));
+    raw.safe_start_pct = 10.0;
+    assert_eq!(raw.validate("w").unwrap_err().key, "w.safe_start_pct");
+    (raw.setpoint_min_pct, raw.setpoint_max_pct) = (60.0, 40.0);
+    assert_eq!(raw.validate("w").unwrap_err().key, "w.setpoint_min_pct");
 }
 
 #[test]

@@ -18,6 +18,7 @@ use super::data::{IoData, remove_offsets, row_means};
 use super::fit::{self, FitError};
 use super::hash::Fnv1a64;
 use super::n4sid::{self, N4sidError, N4sidSettings, order_rule_name, weighting_name};
+use crate::model::modal::{ModalError, ModalModel, ModeSelection, gain_modes};
 use crate::model::state_space::{ModelError, StateSpaceModel};
 use crate::model::state_space_file::{IdentMeta, IdentifiedModel};
 
@@ -52,16 +53,9 @@ pub enum CdError {
     #[error(transparent)]
     Model(#[from] ModelError),
     #[error(transparent)]
+    Modal(#[from] ModalError),
+    #[error(transparent)]
     Fit(#[from] FitError),
-}
-
-/// Which spatial modes to keep.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum ModeSelection {
-    /// The `n` strongest.
-    Count(usize),
-    /// Every mode with σ_k ≥ ratio · σ_1.
-    RelativeGain(f64),
 }
 
 /// Orthonormal output modes (lanes × r), input modes (zones × r) and their gains σ_k.
@@ -75,35 +69,11 @@ pub struct SpatialBasis {
 impl SpatialBasis {
     /// Modes of a known gain matrix (lanes × zones), e.g. `SpatialResponse::gr()` or a bump fit.
     pub fn from_gain(gain: &DMatrix<f64>, select: ModeSelection) -> Result<Self, CdError> {
-        if gain.iter().any(|v| !v.is_finite()) {
-            return Err(CdError::NonFinite);
-        }
-        let svd = gain
-            .clone()
-            .try_svd(true, true, 1e-14, 10_000)
-            .ok_or(N4sidError::Numerical(
-                "SVD of the gain matrix did not converge",
-            ))?;
-        let mut idx: Vec<usize> = (0..svd.singular_values.len()).collect();
-        idx.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]));
-        let largest = idx.first().map(|&k| svd.singular_values[k]).unwrap_or(0.0);
-        let keep: Vec<usize> = match select {
-            ModeSelection::Count(n) => idx.into_iter().take(n).collect(),
-            ModeSelection::RelativeGain(r) => idx
-                .into_iter()
-                .filter(|&k| svd.singular_values[k] >= r * largest && largest > 0.0)
-                .collect(),
-        };
-        if keep.is_empty() {
-            return Err(CdError::NoModes { largest });
-        }
-        let (u, vt) = match (svd.u, svd.v_t) {
-            (Some(u), Some(vt)) => (u, vt),
-            _ => return Err(N4sidError::Numerical("SVD returned no singular vectors").into()),
-        };
-        let output_modes = DMatrix::from_fn(gain.nrows(), keep.len(), |m, k| u[(m, keep[k])]);
-        let input_modes = DMatrix::from_fn(gain.ncols(), keep.len(), |n, k| vt[(keep[k], n)]);
-        let gains = keep.iter().map(|&k| svd.singular_values[k]).collect();
+        let (output_modes, input_modes, gains) = gain_modes(gain, select).map_err(|e| match e {
+            ModalError::NonFinite => CdError::NonFinite,
+            ModalError::NoModes { largest } => CdError::NoModes { largest },
+            _ => N4sidError::Numerical("SVD of the gain matrix did not converge").into(),
+        })?;
         Ok(Self {
             output_modes,
             input_modes,
@@ -172,38 +142,29 @@ pub struct CdModel {
 }
 
 impl CdModel {
+    /// The modal form, validated (orthonormal bases, SISO and stable modes).
+    pub fn to_modal(&self) -> Result<ModalModel, ModalError> {
+        ModalModel::new(
+            self.basis.output_modes.clone(),
+            self.basis.input_modes.clone(),
+            self.basis.gains.clone(),
+            self.modes.clone(),
+            self.input_offset.clone(),
+            self.output_offset.clone(),
+        )
+    }
+
     /// The equivalent full zones → lanes model (block-diagonal A).
-    pub fn to_full(&self) -> Result<StateSpaceModel, ModelError> {
-        let n: usize = self.modes.iter().map(|m| m.states()).sum();
-        let (zones, lanes) = (
-            self.basis.input_modes.nrows(),
-            self.basis.output_modes.nrows(),
-        );
-        let mut a = DMatrix::zeros(n, n);
-        let mut b = DMatrix::zeros(n, zones);
-        let mut c = DMatrix::zeros(lanes, n);
-        let mut d = DMatrix::zeros(lanes, zones);
-        let mut y0 = self.output_offset.clone();
-        let mut s = 0;
-        for (k, mode) in self.modes.iter().enumerate() {
-            let nk = mode.states();
-            let uk = self.basis.output_modes.column(k);
-            let vk = self.basis.input_modes.column(k);
-            a.view_mut((s, s), (nk, nk)).copy_from(mode.a());
-            b.view_mut((s, 0), (nk, zones))
-                .copy_from(&(mode.b() * vk.transpose()));
-            c.view_mut((0, s), (lanes, nk)).copy_from(&(uk * mode.c()));
-            d += uk * mode.d() * vk.transpose();
-            y0 += uk * mode.output_offset()[0];
-            s += nk;
-        }
-        StateSpaceModel::new(a, b, c, d, self.input_offset.clone(), y0)
+    pub fn to_full(&self) -> Result<StateSpaceModel, ModalError> {
+        Ok(self.to_modal()?.to_full()?)
     }
 
     /// The full model with this identification's metadata, ready for a model file.
-    pub fn to_identified(&self) -> Result<IdentifiedModel, ModelError> {
+    pub fn to_identified(&self) -> Result<IdentifiedModel, ModalError> {
+        let modal = self.to_modal()?;
         Ok(IdentifiedModel {
-            model: self.to_full()?,
+            model: modal.to_full()?,
+            modal: Some(modal),
             meta: self.meta.clone(),
         })
     }

@@ -9,9 +9,11 @@
 //!   model with its provenance ([`state_space_file`]).
 
 pub mod control_file;
+pub mod modal;
 pub mod state_space;
 pub mod state_space_file;
 
 pub use control_file::ControlModelFile;
+pub use modal::{ModalError, ModalModel, ModeSelection};
 pub use state_space::{ModelError, StateSpaceModel, spectral_radius};
 pub use state_space_file::{IdentMeta, IdentifiedModel, StateSpaceFile, StateSpaceFileError};

@@ -69,6 +69,7 @@ pub fn identify(
     };
     Ok(IdentifiedModel {
         model: est.model,
+        modal: None,
         meta,
     })
 }
