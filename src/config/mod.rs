@@ -3,7 +3,9 @@
 
 mod error;
 mod model_file;
+mod sections;
 pub use model_file::load_state_space;
+use sections::{can, control, gauge, lanemap, line, rt, scheduler, socket, tasks, writer};
 pub mod raw;
 pub mod socket;
 pub mod writer;
@@ -173,172 +175,26 @@ pub fn parse_toml<T: serde::de::DeserializeOwned>(
     })
 }
 
-fn validate(_path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldError> {
-    let line_id = raw.line.id;
-    if line_id.is_empty()
-        || line_id.len() > 32
-        || !line_id
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
-    {
-        return Err(FieldError::new(
-            "line.id",
-            format!("must be 1–32 characters of [A-Za-z0-9_-], got {line_id:?}"),
-        ));
-    }
-    let zones = check::int_in_range("line.zones", raw.line.zones, 1, MAX_ZONES as i64)? as usize;
-    let lanes = check::int_in_range("line.lanes", raw.line.lanes, 1, MAX_LANES as i64)? as usize;
-    if lanes < zones {
-        return Err(FieldError::new(
-            "line.lanes",
-            format!("must be at least line.zones ({zones}), got {lanes}"),
-        ));
-    }
-
-    let s = &raw.scheduler;
-    let period_ms = check::in_range(
-        "scheduler.period_ms",
-        s.period_ms,
-        f64::MIN_POSITIVE,
-        10_000.0,
-    )
-    .map_err(|_| {
-        FieldError::new(
-            "scheduler.period_ms",
-            format!(
-                "must be a positive number (at most 10000), got {}",
-                s.period_ms
-            ),
-        )
-    })?;
-    let scheduler = SchedulerConfig {
-        period: Duration::from_secs_f64(period_ms / 1000.0),
-        overrun_limit: check::int_in_range(
-            "scheduler.overrun_limit",
-            s.overrun_limit,
-            1,
-            1_000_000,
-        )? as u32,
-        stats_publish_every: check::int_in_range(
-            "scheduler.stats_publish_every",
-            s.stats_publish_every,
-            1,
-            1_000_000,
-        )? as u64,
-    };
-
-    let priority = match check::int_in_range("rt.priority", raw.rt.priority, 0, 99)? {
-        0 => None,
-        p => Some(p as i32),
-    };
-    let mut cpu_affinity = Vec::new();
-    for (i, &c) in raw.rt.cpu_affinity.iter().enumerate() {
-        cpu_affinity
-            .push(check::int_in_range(&format!("rt.cpu_affinity[{i}]"), c, 0, 1023)? as usize);
-    }
-    let rt = RtConfig {
-        mlockall: raw.rt.mlockall,
-        priority,
-        cpu_affinity,
-    };
-
-    let t = &raw.tasks;
-    let tasks = [
-        task("tasks.gauge_ingest", &t.gauge_ingest, scheduler.period)?,
-        task("tasks.lane_map", &t.lane_map, scheduler.period)?,
-        task("tasks.control", &t.control, scheduler.period)?,
-        task("tasks.bolt_writer", &t.bolt_writer, scheduler.period)?,
-    ];
-
-    let gauge = GaugeConfig {
-        listen: addr("gauge.listen", &raw.gauge.listen)?,
-        stale_timeout: Duration::from_secs_f64(check::in_range(
-            "gauge.stale_timeout_s",
-            raw.gauge.stale_timeout_s,
-            0.001,
-            3600.0,
-        )?),
-        malformed_alarm_count: check::int_in_range(
-            "gauge.malformed_alarm_count",
-            raw.gauge.malformed_alarm_count,
-            0,
-            1_000_000,
-        )? as u64,
-        malformed_alarm_window: Duration::from_secs_f64(check::in_range(
-            "gauge.malformed_alarm_window_s",
-            raw.gauge.malformed_alarm_window_s,
-            0.001,
-            86_400.0,
-        )?),
-    };
-
-    let transport = match raw.can.transport.as_str() {
-        "cannelloni" => CanTransport::Cannelloni(addr("can.address", &raw.can.address)?),
-        "socketcan" => {
-            let i = &raw.can.interface;
-            if i.is_empty() || i.len() > 15 {
-                return Err(FieldError::new(
-                    "can.interface",
-                    format!("must be a network interface name of 1–15 characters, got {i:?}"),
-                ));
-            }
-            CanTransport::SocketCan(i.clone())
-        }
-        other => {
-            return Err(FieldError::new(
-                "can.transport",
-                format!("must be \"cannelloni\" or \"socketcan\", got {other:?}"),
-            ));
-        }
-    };
-    let can = CanConfig {
-        transport,
-        zones_per_node: check::int_in_range("can.zones_per_node", raw.can.zones_per_node, 1, 16)?
-            as u8,
-        first_node_id: check::int_in_range("can.first_node_id", raw.can.first_node_id, 1, 127)?
-            as u8,
-    };
-    let nodes = zones.div_ceil(can.zones_per_node as usize);
-    if can.first_node_id as usize + nodes - 1 > 127 {
-        return Err(FieldError::new(
-            "can.zones_per_node",
-            format!(
-                "{zones} zones need {nodes} nodes from id {}, beyond CANopen's 127; raise zones_per_node",
-                can.first_node_id
-            ),
-        ));
-    }
-
+/// Validates every section in turn; each section's own function names its keys, and the
+/// checks that tie sections together follow it.
+fn validate(path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldError> {
+    let (line_id, zones, lanes) = line(&raw.line)?;
+    let scheduler = scheduler(&raw.scheduler)?;
+    let rt = rt(&raw.rt)?;
+    let tasks = tasks(&raw.tasks, scheduler.period)?;
+    let gauge = gauge(&raw.gauge)?;
+    let can = can(&raw.can, zones)?;
     let writer = writer(&raw.writer, &can, zones, scheduler.period)?;
-    let mut lm = raw.lanemap;
-    lm.lanes = lanes;
-    lm.zones = zones;
-    let lanemap = filmcd_core::lanemap::LaneMapConfig::from_raw(&lm)
-        .map_err(|e| FieldError::new(e.key.clone(), e.reason.clone()))?;
+    let lanemap = lanemap(raw.lanemap, zones, lanes)?;
     // The controllers' Gr peaks where the lane map puts each zone: one map for both.
     let zone_centres = match &lanemap.zone_map {
         filmcd_core::lanemap::ZoneMap::Table(t) => Some(t.clone()),
         _ => None,
     };
     let control = control(&raw.control, zones, lanes, zone_centres, scheduler.period)?;
-    let socket = raw.socket.map(socket::validate).transpose()?;
-    if let Some(s) = &socket {
-        // An operator limit the writer would clamp would make a manual setpoint a lie.
-        let (w, m) = (writer.bolt.limits, s.manual_limits);
-        if !w.contains_range(&m) {
-            return Err(FieldError::new(
-                "socket.manual_min_pct",
-                format!(
-                    "the operators' range {}..{} must lie within the writer's setpoint limits \
-                     {}..{} (writer.setpoint_min_pct, writer.setpoint_max_pct)",
-                    m.min_pct, m.max_pct, w.min_pct, w.max_pct
-                ),
-            ));
-        }
-    }
-
+    let socket = socket(raw.socket, &writer)?;
     Ok(RuntimeConfig {
-        file: _path.to_path_buf(),
+        file: path.to_path_buf(),
         line_id,
         zones,
         lanes,
@@ -351,169 +207,5 @@ fn validate(_path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldEr
         lanemap,
         control,
         socket,
-    })
-}
-
-/// Milliseconds → whole cycles (at least one).
-fn cycles(key: &str, ms: f64, period: Duration) -> Result<u64, FieldError> {
-    let ms = check::in_range(key, ms, 0.0, 86_400_000.0)?;
-    Ok(((ms / 1e3) / period.as_secs_f64()).ceil().max(1.0) as u64)
-}
-
-fn writer(
-    w: &raw::RawWriter,
-    can: &CanConfig,
-    zones: usize,
-    period: Duration,
-) -> Result<WriterConfig, FieldError> {
-    let c32 = |key: &str, ms: f64| cycles(key, ms, period).map(|c| c.min(u32::MAX as u64) as u32);
-    // Checked here so the errors name this file's keys.
-    check::in_range("writer.max_move_pct", w.max_move_pct, 0.01, 100.0)?;
-    let limits = writer::SetpointLimits::new(
-        "writer.setpoint_min_pct",
-        w.setpoint_min_pct,
-        w.setpoint_max_pct,
-    )?;
-    check::in_range(
-        "writer.safe_start_pct",
-        w.safe_start_pct,
-        limits.min_pct,
-        limits.max_pct,
-    )?;
-    let bolt = writer::BoltWriterConfigRaw {
-        zones,
-        zones_per_node: can.zones_per_node as usize,
-        first_node_id: can.first_node_id,
-        max_move_pct_per_write: w.max_move_pct,
-        write_every_cycles: c32("writer.write_period_ms", w.write_period_ms)?,
-        heartbeat_timeout_cycles: c32("writer.heartbeat_timeout_ms", w.heartbeat_timeout_ms)?,
-        startup_timeout_cycles: c32("writer.startup_timeout_ms", w.startup_timeout_ms)?,
-        reconnect_backoff_min_cycles: c32(
-            "writer.reconnect_backoff_min_ms",
-            w.reconnect_backoff_min_ms,
-        )?,
-        reconnect_backoff_max_cycles: c32(
-            "writer.reconnect_backoff_max_ms",
-            w.reconnect_backoff_max_ms,
-        )?,
-        safe_start_pct: w.safe_start_pct,
-        setpoint_min_pct: limits.min_pct,
-        setpoint_max_pct: limits.max_pct,
-    }
-    .validate("writer")
-    .map_err(|e| FieldError::new(e.key.clone(), e.reason.clone()))?;
-    let connect_ms = check::in_range(
-        "writer.connect_timeout_ms",
-        w.connect_timeout_ms,
-        0.1,
-        10_000.0,
-    )?;
-    Ok(WriterConfig {
-        bolt,
-        control_timeout_cycles: cycles("writer.control_timeout_ms", w.control_timeout_ms, period)?,
-        connect_timeout: Duration::from_secs_f64(connect_ms / 1e3),
-    })
-}
-
-fn control(
-    c: &raw::RawControl,
-    zones: usize,
-    lanes: usize,
-    zone_centres: Option<Vec<f64>>,
-    period: Duration,
-) -> Result<ControlConfig, FieldError> {
-    let controller = ControllerKind::from_name(&c.controller).ok_or_else(|| {
-        FieldError::new(
-            "control.controller",
-            format!("must be \"imc\" or \"industrial\", got {:?}", c.controller),
-        )
-    })?;
-    let edge_zones = check::int_in_range(
-        "control.edge_zones",
-        c.edge_zones,
-        0,
-        (zones as i64 - 1) / 2,
-    )? as usize;
-    let mut disabled_zones = Vec::with_capacity(c.disabled_zones.len());
-    for (i, &z) in c.disabled_zones.iter().enumerate() {
-        let key = format!("control.disabled_zones[{i}]");
-        let z = check::int_in_range(&key, z, 1, zones as i64)? as usize - 1;
-        if disabled_zones.contains(&z) {
-            return Err(FieldError::new(
-                key,
-                format!("zone {} is listed twice", z + 1),
-            ));
-        }
-        disabled_zones.push(z);
-    }
-    let m = &c.model;
-    let model = filmcd_core::control::ControlModel {
-        zones,
-        lanes,
-        kp: m.kp,
-        sigma2: m.sigma2,
-        lanes_per_zone: m.lanes_per_zone,
-        centre_offset: m.centre_offset,
-        alpha: m.alpha,
-        delay: check::int_in_range("control.model.delay", m.delay, 1, 1000)? as usize,
-        zone_centres,
-    };
-    let prefixed = |e: filmcd_core::control::ConfigError| {
-        let text = e.to_string();
-        match text.split_once(": ") {
-            Some((key, reason)) => FieldError::new(format!("control.{key}"), reason),
-            None => FieldError::new("control", text),
-        }
-    };
-    model.validate().map_err(prefixed)?;
-    c.industrial.validate().map_err(prefixed)?;
-    c.imc.validate().map_err(prefixed)?;
-    Ok(ControlConfig {
-        controller,
-        edge_zones,
-        disabled_zones,
-        due_cycles: cycles("control.solve_deadline_ms", c.solve_deadline_ms, period)?,
-        model,
-        industrial: c.industrial,
-        imc: c.imc,
-    })
-}
-
-fn task(key: &str, t: &raw::RawTask, period: Duration) -> Result<TaskConfig, FieldError> {
-    let divisor = check::int_in_range(&format!("{key}.divisor"), t.divisor, 1, 1_000_000)? as u64;
-    let budget_ms = check::positive(&format!("{key}.budget_ms"), t.budget_ms)?;
-    let budget = Duration::from_secs_f64(budget_ms / 1000.0);
-    if budget > period {
-        return Err(FieldError::new(
-            format!("{key}.budget_ms"),
-            format!(
-                "must not exceed scheduler.period_ms ({}), got {budget_ms}",
-                period.as_secs_f64() * 1e3
-            ),
-        ));
-    }
-    let placement = match t.process.as_str() {
-        "local" => Placement::Local,
-        "external" => Placement::External,
-        other => {
-            return Err(FieldError::new(
-                format!("{key}.process"),
-                format!("must be \"local\" or \"external\", got {other:?}"),
-            ));
-        }
-    };
-    Ok(TaskConfig {
-        divisor,
-        budget,
-        placement,
-    })
-}
-
-fn addr(key: &str, s: &str) -> Result<SocketAddr, FieldError> {
-    s.parse().map_err(|_| {
-        FieldError::new(
-            key,
-            format!("must be an IP address and port like 127.0.0.1:47800, got {s:?}"),
-        )
     })
 }

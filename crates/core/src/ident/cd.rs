@@ -18,7 +18,7 @@ use super::data::{IoData, remove_offsets, row_means};
 use super::fit::{self, FitError};
 use super::hash::Fnv1a64;
 use super::n4sid::{self, N4sidError, N4sidSettings, order_rule_name, weighting_name};
-use crate::model::modal::{ModalError, ModalModel, ModeSelection, gain_modes};
+use crate::model::modal::{ModalError, ModalModel, ModeSelection, SpatialBasis, gain_modes};
 use crate::model::state_space::{ModelError, StateSpaceModel};
 use crate::model::state_space_file::{IdentMeta, IdentifiedModel};
 
@@ -58,26 +58,13 @@ pub enum CdError {
     Fit(#[from] FitError),
 }
 
-/// Orthonormal output modes (lanes × r), input modes (zones × r) and their gains σ_k.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SpatialBasis {
-    pub output_modes: DMatrix<f64>,
-    pub input_modes: DMatrix<f64>,
-    pub gains: Vec<f64>,
-}
-
 impl SpatialBasis {
     /// Modes of a known gain matrix (lanes × zones), e.g. `SpatialResponse::gr()` or a bump fit.
     pub fn from_gain(gain: &DMatrix<f64>, select: ModeSelection) -> Result<Self, CdError> {
-        let (output_modes, input_modes, gains) = gain_modes(gain, select).map_err(|e| match e {
+        gain_modes(gain, select).map_err(|e| match e {
             ModalError::NonFinite => CdError::NonFinite,
             ModalError::NoModes { largest } => CdError::NoModes { largest },
             _ => N4sidError::Numerical("SVD of the gain matrix did not converge").into(),
-        })?;
-        Ok(Self {
-            output_modes,
-            input_modes,
-            gains,
         })
     }
 

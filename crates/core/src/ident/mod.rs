@@ -14,8 +14,8 @@ pub mod prbs;
 pub mod record;
 pub mod synthetic;
 
-pub use crate::model::modal::ModeSelection;
-pub use cd::{CdError, CdModel, SpatialBasis, identify_cd};
+pub use crate::model::modal::{ModeSelection, SpatialBasis};
+pub use cd::{CdError, CdModel, identify_cd};
 pub use data::{DataError, IoData};
 pub use fit::{FitError, Validation, fit_percent, validate};
 pub use n4sid::{

@@ -48,12 +48,16 @@ pub enum ModalError {
     Model(#[from] ModelError),
 }
 
-/// Orthonormal output modes U (lanes × r) and input modes V (zones × r) of a gain matrix, with
-/// their singular values σ_k, strongest first.
-pub fn gain_modes(
-    gain: &DMatrix<f64>,
-    select: ModeSelection,
-) -> Result<(DMatrix<f64>, DMatrix<f64>, Vec<f64>), ModalError> {
+/// Orthonormal output modes U (lanes × r), input modes V (zones × r) and their gains σ_k.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SpatialBasis {
+    pub output_modes: DMatrix<f64>,
+    pub input_modes: DMatrix<f64>,
+    pub gains: Vec<f64>,
+}
+
+/// The spatial modes of a gain matrix (lanes × zones), strongest first.
+pub fn gain_modes(gain: &DMatrix<f64>, select: ModeSelection) -> Result<SpatialBasis, ModalError> {
     if gain.iter().any(|v| !v.is_finite()) {
         return Err(ModalError::NonFinite);
     }
@@ -77,10 +81,11 @@ pub fn gain_modes(
     let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
         return Err(ModalError::Svd);
     };
-    let out = DMatrix::from_fn(gain.nrows(), keep.len(), |m, k| u[(m, keep[k])]);
-    let inp = DMatrix::from_fn(gain.ncols(), keep.len(), |n, k| vt[(keep[k], n)]);
-    let gains = keep.iter().map(|&k| svd.singular_values[k]).collect();
-    Ok((out, inp, gains))
+    Ok(SpatialBasis {
+        output_modes: DMatrix::from_fn(gain.nrows(), keep.len(), |m, k| u[(m, keep[k])]),
+        input_modes: DMatrix::from_fn(gain.ncols(), keep.len(), |n, k| vt[(keep[k], n)]),
+        gains: keep.iter().map(|&k| svd.singular_values[k]).collect(),
+    })
 }
 
 /// A CD model in modal form, about its operating point. Validated on construction: shapes,
@@ -161,7 +166,11 @@ impl ModalModel {
     /// Gr of Eq. 4.4) in this form, about zero: mode k is σ_k kp z^-d g(z^-1) with d + 1 states,
     /// a delay line of d samples followed by the pole of g(z^-1) = (1 − α)/(1 − α z^-1).
     pub fn realise(model: &ControlModel, select: ModeSelection) -> Result<Self, ModalError> {
-        let (out, inp, gains) = gain_modes(&model.gr(), select)?;
+        let SpatialBasis {
+            output_modes: out,
+            input_modes: inp,
+            gains,
+        } = gain_modes(&model.gr(), select)?;
         let dynamics = model.dynamics();
         let modes = gains
             .iter()
