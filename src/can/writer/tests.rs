@@ -1,7 +1,7 @@
 //! Behaviour tests of the die-bolt writer over the in-memory bus.
 
-use crate::can::memory::{MemoryBus, MemoryHub};
 use super::BoltWriter;
+use crate::can::memory::{MemoryBus, MemoryHub};
 use crate::can::{BoltWriterConfig, BoltWriterConfigRaw, CanBus, CanFrame};
 use filmcd_core::wire::diebolt::{DieBoltMessage, FaultBits, NmtState, ZoneMap, ZoneStatus};
 
