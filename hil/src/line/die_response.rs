@@ -9,9 +9,9 @@
 //! Thickness at the gauge: h = h̄ · m_flow(t − d) / v_speed(t) · md(t) · (1 + (y + d_cd)/100),
 //! with d_cd the seeded zero-mean CD disturbance and md the MD variation.
 
-use filmcd_core::response::SpatialResponse;
+use filmcd_core::response::{SpatialResponse, gaussian_g, mean_free};
 
-use super::delay::DelayLine;
+use super::bolts::DieBolts;
 use super::disturbance::{CdDisturbanceParams, MdVariation, MdVariationParams, cd_disturbance_pct};
 use super::{InputError, LineModel, SheetProfile, StepError, check_multiplier, check_step};
 
@@ -44,8 +44,6 @@ pub struct DieResponseParams {
 }
 
 impl DieResponseParams {
-    /// The thesis' real-life line (49 zones, 245 lanes, kp 0.15, σ² 5.5) with the shipped
-    /// config's assumed timing and disturbances.
     /// Lane (0-based, fractional) at which zone `n` peaks, neck-in included.
     pub fn zone_centre_lane(&self, n: usize) -> f64 {
         let linear = self.spatial.centre_lane(n);
@@ -61,21 +59,16 @@ impl DieResponseParams {
     /// kp·Gr (M × N, row-major): the Gaussian of Eq. 4.2 around each zone's (necked-in) centre,
     /// each column's mean removed (Eq. 4.4).
     pub fn kp_gr(&self) -> Vec<f64> {
-        let (zones, lanes) = (self.spatial.zones, self.spatial.lanes);
-        let mut g = vec![0.0; lanes * zones];
-        for n in 0..zones {
-            let c = self.zone_centre_lane(n);
-            let col =
-                (0..lanes).map(|m| (-(m as f64 - c).powi(2) / (2.0 * self.spatial.sigma2)).exp());
-            let col: Vec<f64> = col.collect();
-            let mean = col.iter().sum::<f64>() / lanes as f64;
-            for (m, v) in col.iter().enumerate() {
-                g[m * zones + n] = self.kp * (v - mean);
-            }
-        }
-        g
+        let s = &self.spatial;
+        let gr = mean_free(gaussian_g(s.lanes, s.zones, s.sigma2, |n| {
+            self.zone_centre_lane(n)
+        }));
+        // nalgebra is column-major; the line's row per lane wants row-major.
+        gr.transpose().iter().map(|g| self.kp * g).collect()
     }
 
+    /// The thesis' real-life line (49 zones, 245 lanes, kp 0.15, σ² 5.5) with the shipped
+    /// config's assumed timing and disturbances.
     pub fn thesis_49() -> Self {
         Self {
             spatial: SpatialResponse::thesis_49(),
@@ -107,17 +100,8 @@ pub struct DieResponseLine {
     p: DieResponseParams,
     /// kp·Gr, row-major M × N.
     kp_gr: Vec<f64>,
-    /// Delay line on N zone outputs plus the mass-flow multiplier (last channel).
-    delay: DelayLine,
-    /// State of the first-order lag per zone (delayed, filtered heater output, %).
-    lagged: Vec<f64>,
-    /// Mass-flow multiplier that has reached the gauge (delayed; the lag is the die's, not the melt's).
-    mass_flow_at_gauge: f64,
-    /// Effective input this step: applied outputs (stuck zones held) and mass flow.
-    input: Vec<f64>,
-    /// Last output each zone actually applied (what a stuck bolt keeps).
-    last_applied: Vec<f64>,
-    stuck: Vec<bool>,
+    /// Stuck bolts, transport delay and heater lag.
+    bolts: DieBolts,
     mass_flow: f64,
     speed: f64,
     cd_pct: Vec<f64>,
@@ -134,19 +118,12 @@ impl DieResponseLine {
     pub fn new(p: DieResponseParams) -> Self {
         let (zones, lanes) = (p.spatial.zones, p.spatial.lanes);
         let kp_gr = p.kp_gr();
-        let mut input = vec![p.reference_pct; zones + 1];
-        input[zones] = 1.0;
-        let delay = DelayLine::new(p.delay_s, &input);
+        let bolts = DieBolts::new(zones, p.reference_pct, p.time_constant_s, p.delay_s);
         let cd_pct = cd_disturbance_pct(lanes, p.width_mm, &p.cd, p.seed);
         let md = MdVariation::new(&p.md, p.seed);
         let mut line = Self {
             kp_gr,
-            delay,
-            lagged: vec![p.reference_pct; zones],
-            mass_flow_at_gauge: 1.0,
-            last_applied: vec![p.reference_pct; zones],
-            input,
-            stuck: vec![false; zones],
+            bolts,
             mass_flow: 1.0,
             speed: 1.0,
             cd_pct,
@@ -173,7 +150,7 @@ impl DieResponseLine {
 
     /// Mean thickness across the lanes at the gauge now, without the MD variation, µm.
     pub fn mean_thickness_um(&self) -> f64 {
-        self.p.mean_thickness_um * self.mass_flow_at_gauge / self.speed
+        self.p.mean_thickness_um * self.bolts.mass_flow_at_gauge() / self.speed
     }
 
     fn refresh_profile(&mut self) {
@@ -188,7 +165,7 @@ impl DieResponseLine {
             let row = &self.kp_gr[m * zones..(m + 1) * zones];
             let y: f64 = row
                 .iter()
-                .zip(&self.lagged)
+                .zip(self.bolts.lagged())
                 .map(|(g, x)| g * (x - self.p.reference_pct))
                 .sum();
             *shape = y + self.cd_pct[m];
@@ -223,26 +200,8 @@ impl LineModel for DieResponseLine {
     fn step(&mut self, dt_s: f64, applied_pct: &[f64]) -> Result<(), StepError> {
         let zones = self.p.spatial.zones;
         check_step(dt_s, applied_pct, zones)?;
-        let held = self.last_applied.iter_mut().zip(&self.stuck);
-        for ((last, stuck), (&applied, input)) in held.zip(applied_pct.iter().zip(&mut self.input))
-        {
-            if !stuck {
-                *last = applied;
-            }
-            *input = *last;
-        }
-        self.input[zones] = self.mass_flow;
-        let tau = self.p.time_constant_s;
-        let lagged = &mut self.lagged;
-        let mass_flow_at_gauge = &mut self.mass_flow_at_gauge;
-        // Exact discretisation of τ·dx/dt = u_d − x over each segment of constant delayed input.
-        self.delay.advance(dt_s, &self.input, |delayed, seg| {
-            let keep = if tau > 0.0 { (-seg / tau).exp() } else { 0.0 };
-            for (x, u) in lagged.iter_mut().zip(&delayed[..zones]) {
-                *x = u + (*x - u) * keep;
-            }
-            *mass_flow_at_gauge = delayed[zones];
-        });
+        self.bolts.apply(applied_pct, self.mass_flow);
+        self.bolts.advance(dt_s);
         self.t_s += dt_s;
         self.refresh_profile();
         Ok(())
@@ -267,15 +226,10 @@ impl LineModel for DieResponseLine {
     ) -> Result<(), InputError> {
         check_multiplier("mass flow", mass_flow)?;
         check_multiplier("fast-nip roll speed", speed)?;
-        let zones = self.p.spatial.zones;
-        if let Some(&zone) = stuck_zones.iter().find(|&&z| z >= zones) {
-            return Err(InputError::ZoneOutOfRange { zone, zones });
-        }
+        self.bolts.set_stuck(stuck_zones)?;
         self.mass_flow = mass_flow;
         // Speed acts at the fast-nip rolls, close enough to the gauge to take effect at once.
         self.speed = speed;
-        self.stuck.iter_mut().for_each(|s| *s = false);
-        stuck_zones.iter().for_each(|&z| self.stuck[z] = true);
         self.refresh_profile();
         Ok(())
     }

@@ -6,6 +6,7 @@
 //!   process time;
 //! - the first-principles model of thesis chapters 3–4 (`line::fp`).
 
+mod bolts;
 mod delay;
 mod die_response;
 pub mod disturbance;

@@ -1,4 +1,5 @@
-//! The first-principles line behind the plant's common [`LineModel`] interface.
+//! The first-principles line behind the plant's common interface ([`SheetProfile`] for the
+//! gauge, [`LineModel`] for the plant loop).
 
 use super::state::FirstPrinciplesLine;
 use crate::line::{InputError, LineModel, SheetProfile, StepError};
@@ -64,17 +65,14 @@ impl LineModel for FirstPrinciplesLine {
         speed: f64,
         stuck_zones: &[usize],
     ) -> Result<(), InputError> {
-        let zones = self.params().zones;
-        if let Some(&zone) = stuck_zones.iter().find(|&&z| z >= zones) {
-            return Err(InputError::ZoneOutOfRange { zone, zones });
-        }
+        // Checked first: a refused input leaves the line as it was.
+        self.bolts.check_stuck(stuck_zones)?;
         let inputs = super::FpInputs {
             mass_flow,
             fast_speed: speed,
             ..self.inputs()
         };
         self.set_inputs(inputs)?;
-        self.set_stuck(stuck_zones);
-        Ok(())
+        self.bolts.set_stuck(stuck_zones)
     }
 }

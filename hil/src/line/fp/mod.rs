@@ -8,7 +8,7 @@
 
 mod die;
 mod draw;
-mod line_model;
+mod interface;
 mod march;
 mod mesh;
 pub mod params;

@@ -16,12 +16,10 @@ impl FirstPrinciplesLine {
         let mut kg = -self.p.die.kp / 100.0 * 4.0 / gr[(lane, zone)].max(1e-6);
         for _ in 0..6 {
             self.set_kg(gr, kg);
-            self.lagged
-                .iter_mut()
-                .for_each(|x| *x = self.p.die.reference_pct);
+            self.bolts.lagged_mut().fill(self.p.die.reference_pct);
             self.settle();
             let base = self.profile_pct(lane);
-            self.lagged[zone] += 10.0;
+            self.bolts.lagged_mut()[zone] += 10.0;
             self.settle();
             let moved = self.profile_pct(lane);
             let response = moved - base;
@@ -36,9 +34,7 @@ impl FirstPrinciplesLine {
             }
         }
         self.set_kg(gr, kg);
-        self.lagged
-            .iter_mut()
-            .for_each(|x| *x = self.p.die.reference_pct);
+        self.bolts.lagged_mut().fill(self.p.die.reference_pct);
         Ok(())
     }
 

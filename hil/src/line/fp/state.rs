@@ -6,7 +6,7 @@ use super::die::DieNetwork;
 use super::draw::SidewaysDraw;
 use super::mesh::{Material, Mesh};
 use super::params::{Deformation, FpParams, SpeedGroup};
-use crate::line::delay::DelayLine;
+use crate::line::bolts::DieBolts;
 use crate::line::disturbance::{CdDisturbanceParams, cd_disturbance_pct};
 use crate::line::{InputError, check_multiplier};
 
@@ -54,11 +54,8 @@ pub struct FirstPrinciplesLine {
     pub(super) kg_gr: Vec<f64>,
     pub(super) kg: f64,
     pub(super) die: DieNetwork,
-    pub(super) delay: DelayLine,
-    pub(super) lagged: Vec<f64>,
-    pub(super) last_applied: Vec<f64>,
-    pub(super) stuck: Vec<bool>,
-    pub(super) input: Vec<f64>,
+    /// Stuck bolts, transport delay and heater lag.
+    pub(super) bolts: DieBolts,
     pub(super) delta_f: Vec<f64>,
     pub(super) lip_mass: Vec<f64>,
     pub(super) inlet_pa: f64,
@@ -130,8 +127,6 @@ impl FirstPrinciplesLine {
             centre_offset: -(lanes as f64 / zones as f64 - 1.0) / 2.0,
         };
         let gr = spatial.gr();
-        let mut input = vec![p.die.reference_pct; zones + 1];
-        input[zones] = 1.0;
         let meshes: Vec<Mesh> = p
             .units
             .iter()
@@ -154,11 +149,12 @@ impl FirstPrinciplesLine {
                 .collect(),
             kg: 0.0,
             die,
-            delay: DelayLine::new(p.die.delay_s, &input),
-            lagged: vec![p.die.reference_pct; zones],
-            last_applied: vec![p.die.reference_pct; zones],
-            stuck: vec![false; zones],
-            input,
+            bolts: DieBolts::new(
+                zones,
+                p.die.reference_pct,
+                p.die.time_constant_s,
+                p.die.delay_s,
+            ),
             delta_f: vec![0.0; lanes],
             lip_mass: vec![0.0; lanes],
             inlet_pa: 0.0,
@@ -265,46 +261,23 @@ impl FirstPrinciplesLine {
     pub(crate) fn process_time_s(&self) -> f64 {
         self.t_s
     }
-    pub(crate) fn set_stuck(&mut self, zones: &[usize]) {
-        self.stuck.iter_mut().for_each(|s| *s = false);
-        zones.iter().for_each(|&z| self.stuck[z] = true);
-    }
     pub(crate) fn settle_at_reference(&mut self) {
-        self.lagged
-            .iter_mut()
-            .for_each(|x| *x = self.p.die.reference_pct);
+        self.bolts.lagged_mut().fill(self.p.die.reference_pct);
         self.settle();
     }
 
     /// Advance by `dt_s` in MD steps of `md_step_s` (a remainder waits for the next call).
     /// Arguments are checked by the caller. Does not allocate.
-    #[allow(clippy::needless_range_loop)] // parallel per-zone arrays
     pub(crate) fn advance(&mut self, dt_s: f64, applied_pct: &[f64]) {
-        let zones = self.p.zones;
-        for z in 0..zones {
-            if !self.stuck[z] {
-                self.last_applied[z] = applied_pct[z];
-            }
-            self.input[z] = self.last_applied[z];
-        }
-        self.input[zones] = self.inputs.mass_flow;
+        self.bolts.apply(applied_pct, self.inputs.mass_flow);
         self.t_s += dt_s;
         self.pending_s += dt_s;
         let h = self.p.md_step_s;
-        let tau = self.p.die.time_constant_s;
         while self.pending_s >= h {
             self.pending_s -= h;
-            let lagged = &mut self.lagged;
-            let mut mass_flow = 1.0;
             // Die bolt heaters: first order plus delay (thesis §4.2.1), exact per segment.
-            self.delay.advance(h, &self.input, |delayed, seg| {
-                let keep = if tau > 0.0 { (-seg / tau).exp() } else { 0.0 };
-                for (x, u) in lagged.iter_mut().zip(&delayed[..zones]) {
-                    *x = u + (*x - u) * keep;
-                }
-                mass_flow = delayed[zones];
-            });
-            self.solve_die(mass_flow);
+            self.bolts.advance(h);
+            self.solve_die(self.bolts.mass_flow_at_gauge());
             self.march(false);
         }
     }
@@ -321,7 +294,7 @@ impl FirstPrinciplesLine {
             let row = &self.kg_gr[j * zones..(j + 1) * zones];
             *df = row
                 .iter()
-                .zip(&self.lagged)
+                .zip(self.bolts.lagged())
                 .map(|(g, x)| g * (x - self.p.die.reference_pct))
                 .sum();
         }
