@@ -13,6 +13,7 @@ use filmcd::can::CanBus;
 use filmcd::can::cannelloni::{CannelloniBus, CannelloniConfig};
 use filmcd::ipc::Ipc;
 use filmcd::shm::{Command, WriterStatus, topic};
+use filmcd_core::truth::TruthRecord;
 use filmcd_core::wire::diebolt::{DieBoltMessage, ZoneMap};
 
 const ZONES: u32 = 49;
@@ -33,17 +34,8 @@ fn truth(hil: &Hil) -> Vec<(f64, Vec<f64>, Vec<f64>)> {
     hil.read("truth.jsonl")
         .lines()
         .skip(1)
-        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-        .map(|v| {
-            let f = |k: &str| {
-                v[k].as_array()
-                    .unwrap()
-                    .iter()
-                    .map(|x| x.as_f64().unwrap())
-                    .collect::<Vec<_>>()
-            };
-            (v["t_s"].as_f64().unwrap(), f("lane_pct"), f("applied_pct"))
-        })
+        .filter_map(|l| serde_json::from_str::<TruthRecord>(l).ok())
+        .map(|r| (r.t_s, r.lane_pct.into_owned(), r.applied_pct.into_owned()))
         .collect()
 }
 

@@ -51,6 +51,8 @@ fn fp_demo_closes_the_loop_to_near_the_optimum() {
         closed / open,
         closed / optimal
     );
+    // The first-principles line has no closed-form response: the optimum is the controllers'.
+    assert_eq!(s["optimum_model"], "controller", "{s}");
     // The preset's disturbance is on the scale of the thesis' profiles (about ±1–2 %).
     assert!((0.5..=2.5).contains(&open), "open-loop CD 2σ {open} %");
     assert!(closed < 0.5 * open, "closed {closed} % vs open {open} %");

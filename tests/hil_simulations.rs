@@ -112,6 +112,8 @@ fn check(sim: &Sim, controller: &str, ratio_max: f64) {
     let v = run(sim, controller);
     let tag = format!("{} {controller}", sim.name);
     assert_eq!(num(&v, "plant_mismatch_pct"), MISMATCH_PCT, "{tag}");
+    // The optimum is the mismatched plant's own, from its truth log, not the controllers'.
+    assert_eq!(v["optimum_model"], "plant", "{tag}");
     let closed = num(&v, "closed_loop_2sigma_pct");
     let optimal = num(&v, "optimal_2sigma_pct");
     let open = num(&v, "open_loop_2sigma_pct");

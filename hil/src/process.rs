@@ -9,6 +9,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use filmcd_core::truth::TruthRecord;
 use filmcd_core::wire::gauge::{GaugeSample, MAX_FRAME_LEN, MAX_SAMPLES_PER_FRAME, encode_frame};
 
 use crate::bus::{CanHub, HubConfig};
@@ -157,13 +158,10 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
                 .map_err(|e| PlantError::Truth(p.clone(), e))
         })
         .transpose()?;
-    if let Some(t) = &mut truth {
-        let d = line.true_disturbance_pct();
-        let _ = writeln!(
-            t,
-            "{}",
-            serde_json::json!({"zones": zones, "lanes": lanes, "disturbance_pct": d})
-        );
+    if let (Some(t), Some(path)) = (&mut truth, &opts.truth_log) {
+        serde_json::to_writer(&mut *t, &line.truth_header())
+            .map_err(|e| PlantError::Truth(path.clone(), e.into()))?;
+        let _ = writeln!(t);
     }
 
     let mut state = setup.scenario.as_ref().map(|s| s.new_state());
@@ -231,11 +229,13 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
                 .iter()
                 .map(|h| (h - mean) / mean * 100.0)
                 .collect();
-            let _ = writeln!(
-                tl,
-                "{}",
-                serde_json::json!({"t_s": line.time_s(), "lane_pct": pct, "applied_pct": heaters.applied_pct()})
-            );
+            let record = TruthRecord {
+                t_s: line.time_s(),
+                lane_pct: pct.into(),
+                applied_pct: heaters.applied_pct().into(),
+            };
+            let _ = serde_json::to_writer(&mut *tl, &record);
+            let _ = writeln!(tl);
             let _ = tl.flush();
         }
         k = k.wrapping_add(1);

@@ -7,4 +7,5 @@ pub mod control;
 pub mod ident;
 pub mod lanemap;
 pub mod response;
+pub mod truth;
 pub mod wire;

@@ -10,6 +10,7 @@
 //! with d_cd the seeded zero-mean CD disturbance and md the MD variation.
 
 use filmcd_core::response::{SpatialResponse, gaussian_g, mean_free};
+use filmcd_core::truth::TrueResponse;
 
 use super::bolts::DieBolts;
 use super::disturbance::{CdDisturbanceParams, MdVariation, MdVariationParams, cd_disturbance_pct};
@@ -216,6 +217,21 @@ impl LineModel for DieResponseLine {
 
     fn true_disturbance_pct(&self) -> Vec<f64> {
         self.cd_pct.clone()
+    }
+
+    fn reference_pct(&self) -> f64 {
+        self.p.reference_pct
+    }
+
+    fn true_response(&self) -> TrueResponse {
+        let s = &self.p.spatial;
+        TrueResponse::DieResponse {
+            kp: self.p.kp,
+            sigma2: s.sigma2,
+            lanes_per_zone: s.lanes_per_zone,
+            centre_offset: s.centre_offset,
+            zone_centres: (0..s.zones).map(|n| self.p.zone_centre_lane(n)).collect(),
+        }
     }
 
     fn set_disturbances(

@@ -14,6 +14,8 @@ pub mod fp;
 
 pub use die_response::{DieResponseLine, DieResponseParams};
 
+use filmcd_core::truth::{TRUTH_VERSION, TrueResponse, TruthHeader};
+
 use crate::scenario::ScenarioState;
 
 /// A sheet the scanning gauge can measure: thickness at a CD position and process time.
@@ -64,6 +66,21 @@ pub trait LineModel: SheetProfile + Send {
     /// The CD disturbance per lane in % of mean thickness (zero mean), i.e. what the actuators
     /// would have to cancel; used to compute the best achievable 2σ.
     fn true_disturbance_pct(&self) -> Vec<f64>;
+    /// Heater output at which the sheet shows the CD disturbance alone (u_ref), %.
+    fn reference_pct(&self) -> f64;
+    /// The line's own steady-state response to the heater outputs, where it has a closed form.
+    fn true_response(&self) -> TrueResponse;
+    /// The truth log's header: what the line knows about itself and the runtime must not.
+    fn truth_header(&self) -> TruthHeader {
+        TruthHeader {
+            version: TRUTH_VERSION,
+            zones: self.zones(),
+            lanes: self.lanes(),
+            reference_pct: self.reference_pct(),
+            disturbance_pct: self.true_disturbance_pct(),
+            response: self.true_response(),
+        }
+    }
     /// Set the disturbance inputs: mass flow and fast-nip roll speed multipliers (1 = nominal) and
     /// the zones (0-based) whose bolts are stuck (they keep their last applied output).
     fn set_disturbances(

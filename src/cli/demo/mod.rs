@@ -259,8 +259,6 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     )?;
     let pl_path = work.join("plant.toml");
     std::fs::write(&pl_path, toml::to_string(&pl)?)?;
-    let plant_cfg =
-        filmcd_plant::config::PlantConfig::load(&pl_path).map_err(|e| anyhow::anyhow!("{e}"))?;
 
     let truth = work.join("truth.jsonl");
     let log = |n: &str| -> anyhow::Result<Stdio> {
@@ -315,6 +313,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
 
     let started = Instant::now();
     while ws.started == 0 {
+        plant_alive(&mut plant.0, &work)?;
         writer.latest(&mut ws)?;
         if started.elapsed() > Duration::from_secs(30) {
             bail!(
@@ -326,7 +325,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     }
     cmds.publish(&all(1, Command::SET_MANUAL))?;
     let plant_t0 = started;
-    let mut s = Summary::new(&a, &cfg, &plant_cfg);
+    let mut s = Summary::new(&a, &cfg);
     let mut last_profiles = 0;
     let mut closed_at: Option<f64> = None;
     let mut last_steps = 0;
@@ -372,6 +371,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
+    plant_alive(&mut plant.0, &work)?;
     stats_sub.latest(&mut stats)?;
     // SIGTERM is how systemd stops it too.
     // SAFETY: plain kill(2) on our own child's pid.
@@ -418,6 +418,27 @@ fn overlay_fp_model(
     }
     Ok(())
 }
+
+/// Fails with the plant's own error when it has exited unsuccessfully (a config it refused, a
+/// port it could not bind): the plant validates its config, the demo only writes it.
+fn plant_alive(plant: &mut Child, work: &Path) -> anyhow::Result<()> {
+    let status = match plant.try_wait()? {
+        Some(status) if !status.success() => status,
+        _ => return Ok(()),
+    };
+    let log = work.join("plant.err");
+    let text = std::fs::read_to_string(&log).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+    // The error is the last thing the plant writes; earlier lines are its running log.
+    let tail = lines[lines.len().saturating_sub(PLANT_ERR_LINES)..].join("\n");
+    bail!(
+        "the plant failed ({status}):\n{tail}\n(its log: {})",
+        log.display()
+    )
+}
+
+/// Lines of the plant's stderr a failure report quotes.
+const PLANT_ERR_LINES: usize = 5;
 
 fn first_principles_plant(a: &DemoArgs) -> bool {
     a.plant == "first-principles"

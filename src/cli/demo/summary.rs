@@ -9,7 +9,8 @@ use filmcd::shm::Stats;
 use filmcd_core::control::{
     ControlModel, ImcTuning, ZoneRole, controlled_lanes, optimal_setpoints, two_sigma,
 };
-use filmcd_plant::config::{LineModelConfig, PlantConfig};
+use filmcd_core::response::SpatialResponse;
+use filmcd_core::truth::{TrueResponse, TruthHeader, TruthRecord};
 use serde::Serialize;
 
 use super::DemoArgs;
@@ -35,6 +36,9 @@ pub struct Summary {
     pub steady_from_s: f64,
     pub settled_from_s: f64,
     pub operating_mean_pct: f64,
+    /// Whose response the optimum is computed with: `plant` (the plant's own, from its truth
+    /// log) or `controller` (the controllers' model, where the plant has no closed form).
+    pub optimum_model: &'static str,
     #[serde(flatten)]
     pub setpoint_figures: Option<SetpointFigures>,
     #[serde(skip)]
@@ -46,9 +50,7 @@ pub struct Summary {
     #[serde(skip)]
     measured: Vec<(bool, f64)>,
     #[serde(skip)]
-    plant_model: Option<ControlModel>,
-    #[serde(skip)]
-    reference_pct: f64,
+    controller_model: ControlModel,
     #[serde(skip)]
     roles: Vec<ZoneRole>,
     #[serde(skip)]
@@ -61,7 +63,7 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
 }
 
 impl Summary {
-    pub fn new(a: &DemoArgs, cfg: &RuntimeConfig, plant: &PlantConfig) -> Self {
+    pub fn new(a: &DemoArgs, cfg: &RuntimeConfig) -> Self {
         let n = cfg.zones;
         let edge = cfg.control.edge_zones;
         let roles = (0..n)
@@ -73,30 +75,6 @@ impl Summary {
                 }
             })
             .collect();
-        let (plant_model, reference_pct) = match &plant.line.model {
-            LineModelConfig::DieResponse(p) => (
-                Some(ControlModel {
-                    zones: p.spatial.zones,
-                    lanes: p.spatial.lanes,
-                    kp: p.kp,
-                    sigma2: p.spatial.sigma2,
-                    lanes_per_zone: p.spatial.lanes_per_zone,
-                    centre_offset: p.spatial.centre_offset,
-                    alpha: 0.5,
-                    delay: 1,
-                    // The plant's own centres, neck-in included: the optimum is the plant's.
-                    zone_centres: (p.neck_in_lanes != 0.0).then(|| {
-                        (0..p.spatial.zones)
-                            .map(|n| p.zone_centre_lane(n))
-                            .collect()
-                    }),
-                }),
-                p.reference_pct,
-            ),
-            // The first-principles line has no closed-form Gr: its optimum is taken with the
-            // controllers' own response model, against the plant's settled disturbance.
-            LineModelConfig::FirstPrinciples { .. } => (Some(cfg.control.model.clone()), 50.0),
-        };
         Self {
             controller: a.controller.clone(),
             zones: n,
@@ -114,13 +92,13 @@ impl Summary {
             steady_from_s: f64::NAN,
             settled_from_s: f64::NAN,
             operating_mean_pct: cfg.control.imc.operating_mean_pct,
+            optimum_model: "",
             setpoint_figures: None,
             open_traverses: 0,
             setpoints: SetpointLog::default(),
             steady_from: a.steady_from,
             measured: Vec::new(),
-            plant_model,
-            reference_pct,
+            controller_model: cfg.control.model.clone(),
             roles,
             imc: ImcTuning {
                 max_move_pct: None,
@@ -147,24 +125,31 @@ impl Summary {
     ) -> anyhow::Result<Self> {
         self.overruns = stats.overruns;
         self.start_latency_p99_us = stats.cycle_start_latency.p99_us;
-        let text = std::fs::read_to_string(truth)
-            .with_context(|| format!("reading {}", truth.display()))?;
+        let file = truth.display();
+        let text = std::fs::read_to_string(truth).with_context(|| format!("reading {file}"))?;
         let mut lines = text.lines();
-        let head: serde_json::Value =
-            serde_json::from_str(lines.next().context("empty truth log")?)?;
-        let d: Vec<f64> = serde_json::from_value(head["disturbance_pct"].clone())?;
+        let head: TruthHeader = serde_json::from_str(lines.next().unwrap_or_default())
+            .with_context(|| format!("{file}: line 1: not a truth log header"))?;
+        head.validate().with_context(|| format!("{file}: line 1"))?;
+        if (head.zones, head.lanes) != (self.zones, self.lanes) {
+            bail!(
+                "{file}: line 1: the plant has {} zones × {} lanes, the runtime {} × {}",
+                head.zones,
+                head.lanes,
+                self.zones,
+                self.lanes
+            );
+        }
+        let (model, from) = self.optimum_model(&head.response);
+        self.optimum_model = from;
         let mut mask = vec![false; self.lanes];
-        let Some(model) = self.plant_model.clone() else {
-            bail!("the demo's optimum needs the die-response plant")
-        };
         controlled_lanes(&model, &self.roles, &mut mask);
         let mut series = Vec::new();
-        for l in lines {
-            let v: serde_json::Value = serde_json::from_str(l)?;
-            let t = v["t_s"].as_f64().context("t_s")?;
-            let p: Vec<f64> = serde_json::from_value(v["lane_pct"].clone())?;
-            if let Some(s) = two_sigma(&p, &mask) {
-                series.push((t, s));
+        for (i, l) in lines.enumerate() {
+            let r: TruthRecord = serde_json::from_str(l)
+                .with_context(|| format!("{file}: line {}: not a truth record", i + 2))?;
+            if let Some(s) = two_sigma(&r.lane_pct, &mask) {
+                series.push((r.t_s, s));
             }
         }
         let close = closed_at.unwrap_or(f64::INFINITY);
@@ -181,7 +166,8 @@ impl Summary {
         ));
         self.open_loop_2sigma_pct = mean(series.iter().filter(|x| x.0 < close).map(|x| x.1));
         self.closed_loop_2sigma_pct = mean(series.iter().filter(|x| x.0 >= t_start).map(|x| x.1));
-        self.optimal_2sigma_pct = self.optimum(&model, &d, &mask)?;
+        self.optimal_2sigma_pct =
+            self.optimum(&model, head.reference_pct, &head.disturbance_pct, &mask)?;
         let open_measured = mean(self.measured.iter().filter(|m| !m.0).map(|m| m.1));
         self.measured_open_loop_2sigma_pct = open_measured;
         let closed: Vec<f64> = self.measured.iter().filter(|m| m.0).map(|m| m.1).collect();
@@ -198,14 +184,62 @@ impl Summary {
         Ok(self)
     }
 
+    /// The response the optimum is taken with, and whose it is: the plant's own where its truth
+    /// log gives one in closed form; else (the first-principles line) the controllers' model,
+    /// against the plant's settled disturbance.
+    fn optimum_model(&self, response: &TrueResponse) -> (ControlModel, &'static str) {
+        let TrueResponse::DieResponse {
+            kp,
+            sigma2,
+            lanes_per_zone,
+            centre_offset,
+            zone_centres,
+        } = response
+        else {
+            return (self.controller_model.clone(), "controller");
+        };
+        let line = SpatialResponse {
+            zones: self.zones,
+            lanes: self.lanes,
+            lanes_per_zone: *lanes_per_zone,
+            sigma2: *sigma2,
+            centre_offset: *centre_offset,
+        };
+        // Centres on the straight line (no neck-in) are given as the line, as the controllers'
+        // model gives them, so both assign the lanes to zones alike.
+        let bent = zone_centres
+            .iter()
+            .enumerate()
+            .any(|(n, &c)| c != line.centre_lane(n));
+        let model = ControlModel {
+            zones: self.zones,
+            lanes: self.lanes,
+            kp: *kp,
+            sigma2: *sigma2,
+            lanes_per_zone: *lanes_per_zone,
+            centre_offset: *centre_offset,
+            // The optimum is a steady state: the dynamics do not enter it.
+            alpha: 0.5,
+            delay: 1,
+            zone_centres: bent.then(|| zone_centres.clone()),
+        };
+        (model, "plant")
+    }
+
     /// Best reachable 2σ: min over u of ‖d + kp·Gr·(u − u_ref)‖ under the IMC's constraints.
-    fn optimum(&self, model: &ControlModel, d: &[f64], mask: &[bool]) -> anyhow::Result<f64> {
+    fn optimum(
+        &self,
+        model: &ControlModel,
+        reference_pct: f64,
+        d: &[f64],
+        mask: &[bool],
+    ) -> anyhow::Result<f64> {
         let gr = model.gr();
         let n = model.zones;
-        let reference = nalgebra::DVector::from_element(n, self.reference_pct);
+        let reference = nalgebra::DVector::from_element(n, reference_pct);
         let shift = &gr * reference * model.kp;
         let dd: Vec<f64> = d.iter().zip(shift.iter()).map(|(a, b)| a - b).collect();
-        let held = vec![self.reference_pct; n];
+        let held = vec![reference_pct; n];
         let mut u = vec![0.0; n];
         let valid = vec![true; model.lanes];
         optimal_setpoints(model, &self.imc, &self.roles, &held, &dd, &valid, &mut u)
@@ -227,7 +261,14 @@ impl Summary {
             "closed-loop CD 2σ     {:.3} %   (measured {:.3} %)",
             self.closed_loop_2sigma_pct, self.measured_closed_loop_2sigma_pct
         );
-        println!("optimal CD 2σ         {:.3} %", self.optimal_2sigma_pct);
+        let with = match self.optimum_model {
+            "plant" => "the plant's own response",
+            _ => "the controllers' model",
+        };
+        println!(
+            "optimal CD 2σ         {:.3} %   (with {with})",
+            self.optimal_2sigma_pct
+        );
         match self.traverses_to_half {
             Some(t) => println!("traverses to halve    {t}"),
             None => println!("traverses to halve    not reached"),

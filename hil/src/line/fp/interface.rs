@@ -1,6 +1,8 @@
 //! The first-principles line behind the plant's common interface ([`SheetProfile`] for the
 //! gauge, [`LineModel`] for the plant loop).
 
+use filmcd_core::truth::TrueResponse;
+
 use super::state::FirstPrinciplesLine;
 use crate::line::{InputError, LineModel, SheetProfile, StepError};
 
@@ -57,6 +59,15 @@ impl LineModel for FirstPrinciplesLine {
         let p = at_rest.profile();
         let mean = p.iter().sum::<f64>() / p.len() as f64;
         p.iter().map(|h| (h - mean) / mean * 100.0).collect()
+    }
+
+    fn reference_pct(&self) -> f64 {
+        self.params().die.reference_pct
+    }
+
+    /// The die flow network, draws and stenter give no closed-form response.
+    fn true_response(&self) -> TrueResponse {
+        TrueResponse::NoClosedForm
     }
 
     fn set_disturbances(
