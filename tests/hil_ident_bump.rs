@@ -227,6 +227,8 @@ fn imc_closes_the_loop_on_a_bump_identified_model_of_a_necked_in_plant() {
         String::from_utf8_lossy(&output.stderr)
     );
     let s: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    // The optimum is the necked-in plant's own (its centres from the truth log).
+    assert_eq!(s["optimum_model"], "plant", "{s}");
     let (open, closed, best) = (
         s["open_loop_2sigma_pct"].as_f64().unwrap(),
         s["closed_loop_2sigma_pct"].as_f64().unwrap(),
