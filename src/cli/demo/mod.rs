@@ -313,7 +313,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
 
     let started = Instant::now();
     while ws.started == 0 {
-        plant_alive(&mut plant.0, &work)?;
+        check_plant_exit(&mut plant.0, &work)?;
         writer.latest(&mut ws)?;
         if started.elapsed() > Duration::from_secs(30) {
             bail!(
@@ -371,7 +371,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    plant_alive(&mut plant.0, &work)?;
+    check_plant_exit(&mut plant.0, &work)?;
     stats_sub.latest(&mut stats)?;
     // SIGTERM is how systemd stops it too.
     // SAFETY: plain kill(2) on our own child's pid.
@@ -421,7 +421,7 @@ fn overlay_fp_model(
 
 /// Fails with the plant's own error when it has exited unsuccessfully (a config it refused, a
 /// port it could not bind): the plant validates its config, the demo only writes it.
-fn plant_alive(plant: &mut Child, work: &Path) -> anyhow::Result<()> {
+fn check_plant_exit(plant: &mut Child, work: &Path) -> anyhow::Result<()> {
     let status = match plant.try_wait()? {
         Some(status) if !status.success() => status,
         _ => return Ok(()),
