@@ -1,4 +1,7 @@
-//! The first-principles line behind the plant's common [`LineModel`] interface.
+//! The first-principles line behind the plant's common interface ([`SheetProfile`] for the
+//! gauge, [`LineModel`] for the plant loop).
+
+use filmcd_core::truth::TrueResponse;
 
 use super::state::FirstPrinciplesLine;
 use crate::line::{InputError, LineModel, SheetProfile, StepError};
@@ -58,23 +61,29 @@ impl LineModel for FirstPrinciplesLine {
         p.iter().map(|h| (h - mean) / mean * 100.0).collect()
     }
 
+    fn reference_pct(&self) -> f64 {
+        self.params().die.reference_pct
+    }
+
+    /// The die flow network, draws and stenter give no closed-form response.
+    fn true_response(&self) -> TrueResponse {
+        TrueResponse::NoClosedForm
+    }
+
     fn set_disturbances(
         &mut self,
         mass_flow: f64,
         speed: f64,
         stuck_zones: &[usize],
     ) -> Result<(), InputError> {
-        let zones = self.params().zones;
-        if let Some(&zone) = stuck_zones.iter().find(|&&z| z >= zones) {
-            return Err(InputError::ZoneOutOfRange { zone, zones });
-        }
+        // Checked first: a refused input leaves the line as it was.
+        self.bolts.check_stuck(stuck_zones)?;
         let inputs = super::FpInputs {
             mass_flow,
             fast_speed: speed,
             ..self.inputs()
         };
         self.set_inputs(inputs)?;
-        self.set_stuck(stuck_zones);
-        Ok(())
+        self.bolts.set_stuck(stuck_zones)
     }
 }
