@@ -9,6 +9,7 @@ pub mod config;
 pub mod control_socket;
 pub mod ids;
 pub mod ipc;
+pub mod lockstep;
 pub mod monitor;
 pub mod persist;
 pub mod record;

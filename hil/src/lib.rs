@@ -6,5 +6,6 @@ pub mod file;
 pub mod gauge;
 pub mod heaters;
 pub mod line;
+pub mod lockstep;
 pub mod process;
 pub mod scenario;

@@ -28,7 +28,7 @@ struct Args {
     /// Stop after this many process seconds.
     #[arg(long)]
     duration: Option<f64>,
-    /// Wall period of the plant loop, ms.
+    /// Period of the plant loop, ms: wall time, or in lockstep the runtime's time.
     #[arg(long, default_value_t = 2.0)]
     tick_ms: f64,
     /// Seed of the gauge noise.
@@ -37,6 +37,10 @@ struct Args {
     /// Only validate the config and scenario, then exit.
     #[arg(long)]
     check: bool,
+    /// Step in lockstep with `filmcd run --lockstep` on a tick block created at this path
+    /// (e.g. /dev/shm/line1.tick): as fast as the CPU allows, `--tick-ms` of runtime time a step.
+    #[arg(long)]
+    lockstep: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -74,6 +78,7 @@ fn main() -> ExitCode {
         duration_s: args.duration,
         tick: Duration::from_secs_f64(args.tick_ms / 1e3),
         seed: args.seed,
+        lockstep: args.lockstep,
     };
     match run(setup, opts, stop) {
         Ok(()) => ExitCode::SUCCESS,

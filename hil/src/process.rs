@@ -1,6 +1,7 @@
 //! The `filmcd-plant` process: the line model, the heater nodes behind a cannelloni hub, and
 //! the scanning gauge sending UDP frames, stepped together in process time at `time.scale` ×
-//! wall time. Also writes the truth log that the demo and the HIL tests judge the loop by.
+//! wall time, or in lockstep with the runtime (`crate::lockstep`) as fast as the CPU allows.
+//! Also writes the truth log that the demo and the HIL tests judge the loop by.
 
 use std::io::Write;
 use std::net::{SocketAddr, UdpSocket};
@@ -15,6 +16,7 @@ use crate::bus::{CanHub, HubConfig};
 use crate::config::PlantConfig;
 use crate::gauge::{GaugeEmulator, GaugeEmulatorConfig, GaugeEmulatorConfigRaw};
 use crate::heaters::{HeaterNodes, HeaterNodesConfigRaw};
+use crate::lockstep::{LockstepError, PlantLockstep};
 use crate::scenario::Scenario;
 
 #[derive(Debug, thiserror::Error)]
@@ -33,6 +35,8 @@ pub enum PlantError {
     Gauge(std::io::Error),
     #[error("truth log {0}: {1}")]
     Truth(PathBuf, std::io::Error),
+    #[error(transparent)]
+    Lockstep(#[from] LockstepError),
 }
 
 /// Everything the process needs: the config validated, `[can]`'s heater settings parsed (they are
@@ -119,9 +123,11 @@ pub struct RunOptions {
     pub truth_log: Option<PathBuf>,
     /// Stop after this much process time.
     pub duration_s: Option<f64>,
-    /// Wall period of the plant loop.
+    /// Period of the plant loop: wall time, or in lockstep the runtime's time.
     pub tick: Duration,
     pub seed: u64,
+    /// Step in lockstep with the runtime on the tick block created at this path.
+    pub lockstep: Option<PathBuf>,
 }
 
 /// Runs until `stop` is set or the duration has passed.
@@ -147,6 +153,12 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
     let hub = CanHub::start(HubConfig::new(setup.can_listen))
         .map_err(|e| PlantError::Hub(e.to_string()))?;
     let udp = UdpSocket::bind("127.0.0.1:0").map_err(PlantError::Gauge)?;
+    // Created once the hub listens: a runtime that finds the block can connect at once.
+    let mut lockstep = opts
+        .lockstep
+        .as_ref()
+        .map(|p| PlantLockstep::create(p, opts.tick))
+        .transpose()?;
     let mut gauge = GaugeEmulator::new(&setup.gauge, opts.seed);
     let mut truth = opts
         .truth_log
@@ -201,6 +213,16 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
                 silent.clone_from(&st.silent_nodes);
             }
         }
+        if let Some(ls) = &mut lockstep {
+            match ls.before_step(&hub, &stop, |f| heaters.on_frame(f)) {
+                Ok(true) => {}
+                Ok(false) => break,
+                Err(e) => {
+                    ls.finish(true);
+                    return Err(e.into());
+                }
+            }
+        }
         while let Some(f) = hub.try_recv() {
             heaters.on_frame(&f);
         }
@@ -208,6 +230,9 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
         heaters.step(dt, &mut out_frames);
         for f in &out_frames {
             hub.send(f);
+        }
+        if let Some(ls) = &mut lockstep {
+            ls.sent_can(out_frames.len());
         }
         if let Err(e) = line.step(dt, heaters.applied_pct()) {
             tracing::warn!(error = %e, "line step refused");
@@ -217,8 +242,12 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
         for chunk in samples.chunks(MAX_SAMPLES_PER_FRAME) {
             if let Ok(n) = encode_frame(frame_seq, chunk, &mut frame) {
                 frame_seq = frame_seq.wrapping_add(1);
-                // A lost datagram is what a real gauge link does too; the runtime copes.
-                let _ = udp.send_to(&frame[..n], setup.gauge_to);
+                // A lost datagram is what a real gauge link does too; the runtime copes (in
+                // lockstep only datagrams that left are counted, so it waits for none lost here).
+                let sent = udp.send_to(&frame[..n], setup.gauge_to).is_ok();
+                if let (true, Some(ls)) = (sent, &mut lockstep) {
+                    ls.sent_gauge();
+                }
             }
         }
         if let Some(tl) = &mut truth
@@ -237,6 +266,10 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
                 serde_json::json!({"t_s": line.time_s(), "lane_pct": pct, "applied_pct": heaters.applied_pct()})
             );
             let _ = tl.flush();
+        }
+        if let Some(ls) = &mut lockstep {
+            ls.after_step();
+            continue;
         }
         k = k.wrapping_add(1);
         let next = start + opts.tick * k;

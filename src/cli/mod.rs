@@ -46,6 +46,10 @@ enum Cmd {
         /// Stop after this many cycles.
         #[arg(long)]
         max_cycles: Option<u64>,
+        /// Advance in lockstep with `filmcd-plant --lockstep` on this tick block file instead of
+        /// the wall clock (HIL in virtual time; every task local).
+        #[arg(long)]
+        lockstep: Option<PathBuf>,
     },
     /// Run one task in a process of its own (the runtime skips tasks placed `external`).
     Task {
@@ -183,6 +187,7 @@ pub fn main() -> ExitCode {
             dump,
             stats_every,
             max_cycles,
+            lockstep,
         } => {
             let cfg = match load(&config) {
                 Ok(c) => c,
@@ -194,6 +199,7 @@ pub fn main() -> ExitCode {
                     record,
                     dump,
                     max_cycles,
+                    lockstep,
                     ..Default::default()
                 },
                 stats_every,

@@ -20,6 +20,7 @@ use crate::clock::{Clock, MonotonicClock, VirtualClock};
 use crate::config::{CanTransport, Placement, RuntimeConfig};
 use crate::ids::TaskId;
 use crate::ipc::{Ipc, IpcError};
+use crate::lockstep::{Lockstep, LockstepBus, LockstepClock, LockstepError, LockstepGauge};
 use crate::record::{Player, Recorder, RecordingError, SharedPlayer};
 use crate::scheduler::{CycleInputs, Scheduler};
 use crate::shm::{Stats, topic};
@@ -30,6 +31,7 @@ use crate::tasks::lanemap::LaneMapTask;
 use crate::tasks::solver::SolverLink;
 use crate::tasks::writer::{WriterTask, ZoneStart};
 use filmcd_core::control::ControllerKind;
+use filmcd_core::wire::lockstep::WAIT_LIMIT;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RuntimeError {
@@ -50,6 +52,10 @@ pub enum RuntimeError {
     Build(String),
     #[error("cycle thread: {0}")]
     Thread(String),
+    #[error(transparent)]
+    Lockstep(#[from] LockstepError),
+    #[error("lockstep: {0}")]
+    LockstepFailed(String),
 }
 
 /// What a process runs and records.
@@ -64,6 +70,9 @@ pub struct RunOptions {
     pub start: Start,
     /// Called on the cycle thread at the start of each cycle (tests).
     pub cycle_hook: Option<fn(u64)>,
+    /// Advance in lockstep with the HIL plant on the tick block at this path instead of on
+    /// the wall clock (`filmcd run --lockstep`).
+    pub lockstep: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -126,6 +135,7 @@ fn build<C: Clock>(
     ipc: &Ipc,
     inputs: &mut Inputs,
     clock: C,
+    lockstep: Option<&Arc<Lockstep>>,
 ) -> Result<Scheduler<C>, RuntimeError> {
     let period_ns = cfg.scheduler.period.as_nanos() as u64;
     let replay = matches!(inputs, Inputs::Replay(_));
@@ -138,7 +148,7 @@ fn build<C: Clock>(
     };
     let mut sched = Scheduler::new(clock, cfg.scheduler.clone(), cycle_inputs);
     if wanted(cfg, opts, TaskId::GaugeIngest) {
-        let source: Box<dyn GaugeSource> = match inputs {
+        let mut source: Box<dyn GaugeSource> = match inputs {
             Inputs::Live { recorder } => {
                 let site = recorder.as_mut().map(|r| r.site(RING));
                 let addr = cfg.gauge.listen;
@@ -149,6 +159,9 @@ fn build<C: Clock>(
             }
             Inputs::Replay(p) => Box::new(ReplayGauge(p.clone())),
         };
+        if let Some(l) = lockstep {
+            source = Box::new(LockstepGauge::new(source, l.clone()));
+        }
         let stale = (cfg.gauge.stale_timeout.as_nanos() as u64).div_ceil(period_ns);
         let t = IngestTask::new(source, ipc.publisher(topic::GAUGE_BATCH)?, stale);
         sched.add(Box::new(t), cfg.task(TaskId::GaugeIngest).clone());
@@ -163,7 +176,12 @@ fn build<C: Clock>(
     }
     if wanted(cfg, opts, TaskId::Control) {
         let c = &cfg.control;
-        let link = SolverLink::start(c.model.clone(), c.industrial, c.imc)
+        let mut imc = c.imc;
+        if lockstep.is_some() {
+            // The QP's wall-time limit would make a result depend on the machine's load.
+            imc.time_limit_ms = WAIT_LIMIT.as_secs_f64() * 1e3;
+        }
+        let link = SolverLink::start(c.model.clone(), c.industrial, imc)
             .map_err(|e| RuntimeError::Build(e.to_string()))?;
         let settings = ControlSettings {
             zones: cfg.zones,
@@ -171,7 +189,8 @@ fn build<C: Clock>(
             controller: opts.start.controller.unwrap_or(c.controller),
             edge_zones: c.edge_zones,
             due_cycles: c.due_cycles,
-            wait_for_worker: replay,
+            // Replay and lockstep wait for a step at its due cycle, so its speed changes nothing.
+            wait_for_worker: (replay || lockstep.is_some()).then_some(WAIT_LIMIT),
         };
         let t = ControlTask::new(
             settings,
@@ -199,6 +218,7 @@ fn build<C: Clock>(
                         LiveBus::SocketCan(SocketCanBus::open(ifname).map_err(RuntimeError::Can)?)
                     }
                 };
+                let live = LockstepBus::new(live, lockstep.cloned());
                 match recorder.as_mut().map(|r| r.site(RING)) {
                     Some(site) => Box::new(RecordingBus::new(live, site)),
                     None => Box::new(Unrecorded(live)),
@@ -250,39 +270,28 @@ pub fn run_live(
         .spawn(move || -> Result<Stats, RuntimeError> {
             let granted = crate::rt::apply(&cfg.rt);
             tracing::info!(?granted, "real-time settings");
-            let ipc = Ipc::open(&cfg.line_id, &role(&opts))?;
-            let mut recorder = opts.record.as_ref().map(|p| Recorder::new(p));
-            let mut inputs = Inputs::Live {
-                recorder: recorder.take(),
-            };
-            let mut sched = build(&cfg, &opts, &ipc, &mut inputs, MonotonicClock)?;
-            sched.publish_stats(ipc.publisher(topic::STATS)?);
-            sched.set_cycle_hook(opts.cycle_hook);
-            if let Inputs::Live { recorder: Some(r) } = &mut inputs {
-                r.start()?;
-            }
-            let sched_stop = sched.stop_handle();
-            let watcher = {
-                let stop = stop.clone();
-                std::thread::spawn(move || {
-                    while !stop.load(Ordering::Relaxed) && !sched_stop.load(Ordering::Relaxed) {
-                        std::thread::sleep(Duration::from_millis(20));
+            match &opts.lockstep {
+                None => cycle_thread(&cfg, &opts, stop, MonotonicClock, None),
+                Some(path) => {
+                    if let Some(id) = TaskId::ALL
+                        .into_iter()
+                        .find(|id| !wanted(&cfg, &opts, *id))
+                    {
+                        return Err(RuntimeError::Build(format!(
+                            "--lockstep: every task must run in this process; {} is placed external",
+                            id.name()
+                        )));
                     }
-                    sched_stop.store(true, Ordering::Relaxed);
-                })
-            };
-            sched.run(opts.max_cycles);
-            sched.stop_handle().store(true, Ordering::Relaxed);
-            let _ = watcher.join();
-            sched.refresh_stats();
-            if let Inputs::Live { recorder: Some(r) } = inputs {
-                let lost = r.lost();
-                r.finish()?;
-                if lost > 0 {
-                    tracing::warn!(lost, "recording incomplete: rings overflowed");
+                    let link = Lockstep::attach(path)?;
+                    let clock = LockstepClock::new(link.clone());
+                    let r = cycle_thread(&cfg, &opts, stop, clock, Some(&link));
+                    link.finish();
+                    match link.failure() {
+                        Some(why) => Err(RuntimeError::LockstepFailed(why.to_string())),
+                        None => r,
+                    }
                 }
             }
-            Ok(*sched.stats())
         })
         .map_err(|e| RuntimeError::Thread(e.to_string()))?;
     let result = handle
@@ -294,6 +303,52 @@ pub fn run_live(
             .map_err(|_| RuntimeError::Thread("dump thread panicked".into()))??;
     }
     result
+}
+
+/// The cycle thread's run on `clock`: builds the tasks, runs them, finishes the recording.
+fn cycle_thread<C: Clock>(
+    cfg: &RuntimeConfig,
+    opts: &RunOptions,
+    stop: Arc<AtomicBool>,
+    clock: C,
+    lockstep: Option<&Arc<Lockstep>>,
+) -> Result<Stats, RuntimeError> {
+    let ipc = Ipc::open(&cfg.line_id, &role(opts))?;
+    let mut recorder = opts.record.as_ref().map(|p| Recorder::new(p));
+    let mut inputs = Inputs::Live {
+        recorder: recorder.take(),
+    };
+    let mut sched = build(cfg, opts, &ipc, &mut inputs, clock, lockstep)?;
+    sched.publish_stats(ipc.publisher(topic::STATS)?);
+    sched.set_cycle_hook(opts.cycle_hook);
+    if let Some(l) = lockstep {
+        l.set_stop(sched.stop_handle());
+    }
+    if let Inputs::Live { recorder: Some(r) } = &mut inputs {
+        r.start()?;
+    }
+    let sched_stop = sched.stop_handle();
+    let watcher = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            while !stop.load(Ordering::Relaxed) && !sched_stop.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            sched_stop.store(true, Ordering::Relaxed);
+        })
+    };
+    sched.run(opts.max_cycles);
+    sched.stop_handle().store(true, Ordering::Relaxed);
+    let _ = watcher.join();
+    sched.refresh_stats();
+    if let Inputs::Live { recorder: Some(r) } = inputs {
+        let lost = r.lost();
+        r.finish()?;
+        if lost > 0 {
+            tracing::warn!(lost, "recording incomplete: rings overflowed");
+        }
+    }
+    Ok(*sched.stats())
 }
 
 fn spawn_dumper(
@@ -360,7 +415,7 @@ pub fn replay(
     let mut dumper = Dumper::new(&ipc, dump)?;
     let mut inputs = Inputs::Replay(shared);
     let opts = RunOptions::default();
-    let mut sched = build(&cfg, &opts, &ipc, &mut inputs, VirtualClock::new(0))?;
+    let mut sched = build(&cfg, &opts, &ipc, &mut inputs, VirtualClock::new(0), None)?;
     let mut io_err = None;
     sched.run_cycles(cycles.iter().copied(), |_| {
         if io_err.is_none()

@@ -20,8 +20,9 @@ pub struct ControlSettings {
     pub edge_zones: usize,
     /// Cycles after posting at which a step's result takes effect.
     pub due_cycles: u64,
-    /// Replay: wait for the worker at the due cycle instead of declaring it late.
-    pub wait_for_worker: bool,
+    /// Replay and lockstep: wait for the worker at the due cycle, at most this much wall time,
+    /// instead of declaring the result late. `None`: live, a late result is held.
+    pub wait_for_worker: Option<std::time::Duration>,
 }
 
 pub struct ControlTask {
@@ -138,6 +139,7 @@ impl ControlTask {
         if cycle < due {
             return;
         }
+        let mut waiting_since = None;
         loop {
             match self.link.poll() {
                 Some(job) if job.seq == seq => {
@@ -148,8 +150,22 @@ impl ControlTask {
                 }
                 // A result that came too late for its due cycle: drop it.
                 Some(job) => self.link.give_back(job),
-                None if self.s.wait_for_worker => std::thread::yield_now(),
+                None if self.s.wait_for_worker.is_some_and(|limit| {
+                    // Wall time bounds the wait only; which cycle takes the result does not
+                    // depend on it.
+                    let since = *waiting_since.get_or_insert_with(std::time::Instant::now);
+                    since.elapsed() < limit
+                }) =>
+                {
+                    std::thread::yield_now()
+                }
                 None => {
+                    if waiting_since.is_some() {
+                        tracing::error!(
+                            seq,
+                            "controller step not done within the wait limit: held"
+                        );
+                    }
                     // Late: hold the last targets, raise the alarm, take the result never.
                     self.alarms |= alarm::SOLVER_FAILURE.bit;
                     self.pending = None;

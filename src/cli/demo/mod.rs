@@ -2,6 +2,7 @@
 //! open loop for a few traverses, closes the loop, and reports the CD 2σ against the best the
 //! actuators can reach.
 
+mod pace;
 mod setpoints;
 mod summary;
 
@@ -14,6 +15,7 @@ use clap::Args;
 use filmcd::ipc::Ipc;
 use filmcd::shm::{Command, LaneProfile, Setpoints, Stats, WriterStatus, topic};
 
+use pace::Pace;
 pub use summary::Summary;
 
 #[derive(Args, Debug, Clone)]
@@ -60,6 +62,11 @@ pub struct DemoArgs {
     /// middle of the closed loop.
     #[arg(long)]
     pub steady_from: Option<f64>,
+    /// Plant and runtime advance in lockstep on a shared tick, as fast as the CPU allows, not
+    /// on the wall clock; the same --seed gives the same figures. --time-scale still sets the
+    /// plant's seconds per runtime second.
+    #[arg(long)]
+    pub lockstep: bool,
 }
 
 fn free_port(udp: bool) -> anyhow::Result<u16> {
@@ -277,16 +284,28 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     if let Some(s) = &a.scenario {
         plant_cmd.arg("--scenario").arg(s);
     }
+    let tick_path = a.lockstep.then(|| lockstep_path(&work, &line_id));
+    if let Some(p) = &tick_path {
+        plant_cmd.arg("--lockstep").arg(p);
+    }
     let mut plant = Guard(
         plant_cmd
             .stdout(log("plant.log")?)
             .stderr(log("plant.err")?)
             .spawn()?,
     );
+    // Before the runtime starts, so it is held before its first cycle.
+    let lockstep_pace = match &tick_path {
+        Some(p) => Some(Pace::lockstep(p, a.time_scale)?),
+        None => None,
+    };
+    let mut runtime_cmd = Proc::new(std::env::current_exe()?);
+    runtime_cmd.args(["run", "--config"]).arg(&rt_path);
+    if let Some(p) = &tick_path {
+        runtime_cmd.arg("--lockstep").arg(p);
+    }
     let runtime = Guard(
-        Proc::new(std::env::current_exe()?)
-            .args(["run", "--config"])
-            .arg(&rt_path)
+        runtime_cmd
             .stdout(log("runtime.log")?)
             .stderr(log("runtime.err")?)
             .spawn()?,
@@ -314,6 +333,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     };
 
     let started = Instant::now();
+    let mut pace = lockstep_pace.unwrap_or_else(|| Pace::wall(a.time_scale));
     while ws.started == 0 {
         writer.latest(&mut ws)?;
         if started.elapsed() > Duration::from_secs(30) {
@@ -322,25 +342,26 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
                 work.display()
             );
         }
-        std::thread::sleep(Duration::from_millis(20));
+        if !pace.advance(&mut plant.0)? {
+            bail!(
+                "the plant ended before the runtime started writing (see {})",
+                work.display()
+            );
+        }
     }
     cmds.publish(&all(1, Command::SET_MANUAL))?;
-    let plant_t0 = started;
     let mut s = Summary::new(&a, &cfg, &plant_cfg);
     let mut last_profiles = 0;
     let mut closed_at: Option<f64> = None;
     let mut last_steps = 0;
     let n = a.zones;
-    loop {
-        if let Ok(Some(_)) = plant.0.try_wait() {
-            break;
-        }
+    while pace.advance(&mut plant.0)? {
         profiles.latest(&mut lp)?;
         stats_sub.latest(&mut stats)?;
         // What the runtime sent once the loop is closed: every control step's targets (a step
         // takes at least one traverse, far longer than this poll) and the writer's values.
         if closed_at.is_some() {
-            let now = plant_t0.elapsed().as_secs_f64() * a.time_scale;
+            let now = pace.now_s();
             if setpoints.latest(&mut sp)? > 0 && sp.initialised != 0 && sp.steps != last_steps {
                 last_steps = sp.steps;
                 s.setpoints.on_step(now, &sp.target_pct[..n]);
@@ -364,19 +385,21 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
             }
             if !closed && s.open_traverses >= a.open_loop_traverses {
                 cmds.publish(&all(2, Command::SET_AUTO))?;
-                closed_at = Some(plant_t0.elapsed().as_secs_f64() * a.time_scale);
+                closed_at = Some(pace.now_s());
                 if !a.json {
                     println!("closing the loop ({})", a.controller);
                 }
             }
         }
-        std::thread::sleep(Duration::from_millis(20));
     }
     stats_sub.latest(&mut stats)?;
     // SIGTERM is how systemd stops it too.
     // SAFETY: plain kill(2) on our own child's pid.
     unsafe { libc::kill(runtime.0.id() as i32, libc::SIGTERM) };
     drop(runtime);
+    if let Some(p) = &tick_path {
+        let _ = std::fs::remove_file(p);
+    }
     let summary = s.finish(&truth, closed_at, &stats)?;
     if a.json {
         println!("{}", serde_json::to_string(&summary)?);
@@ -454,6 +477,16 @@ fn traverse_s(config_dir: &Path, first_principles: bool, zones: usize) -> anyhow
         bail!("gauge.speed_m_s: must be a positive number, got {speed}");
     }
     Ok((width_mm + 2.0 * key("margin_mm", 100.0)) / (speed * 1000.0) + key("dwell_s", 1.0))
+}
+
+/// The tick block in /dev/shm (memory, never written back to a disk) where there is one.
+fn lockstep_path(work: &Path, line_id: &str) -> PathBuf {
+    let shm = Path::new("/dev/shm");
+    if shm.is_dir() {
+        shm.join(format!("filmcd-{line_id}.tick"))
+    } else {
+        work.join("lockstep.tick")
+    }
 }
 
 fn tempdir() -> anyhow::Result<PathBuf> {

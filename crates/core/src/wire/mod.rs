@@ -5,3 +5,4 @@ pub mod can;
 pub mod cannelloni;
 pub mod diebolt;
 pub mod gauge;
+pub mod lockstep;
