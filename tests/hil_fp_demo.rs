@@ -1,18 +1,25 @@
 //! `filmcd demo --plant first-principles` closes the loop on the first-principles line (thesis
 //! ch. 3–4) with the controller model measured on it (runtime-config/model-fp-sc1.toml): the
 //! plant and the runtime run as separate processes, talking CAN over cannelloni and the gauge
-//! over UDP, and the demo judges the loop by the plant's true profile.
+//! over UDP, in lockstep (`--lockstep`), and the demo judges the loop by the plant's true profile.
 
 mod common;
 
 use std::process::Command;
 
-/// Runs the built demo (≈ 50 s wall: 1500 process s at 30× real time) and returns its summary.
+/// Runs the built demo (1500 process s at 30 process s per runtime s, in lockstep) and returns
+/// its summary.
 fn fp_demo(controller: &str) -> serde_json::Value {
     common::plant_bin();
     let work = std::env::temp_dir().join(common::unique("fpdemo"));
     let out = Command::new(common::filmcd_bin())
-        .args(["demo", "--plant", "first-principles", "--json"])
+        .args([
+            "demo",
+            "--lockstep",
+            "--plant",
+            "first-principles",
+            "--json",
+        ])
         .args(["--controller", controller])
         .args(["--time-scale", "30", "--duration", "1500"])
         .arg("--config-dir")

@@ -1,6 +1,7 @@
 //! The thesis' three simulations (Hur 2010 §5.3) for both controllers, on the die-response
-//! plant, with plant and runtime as separate processes (issue 5, point 4). Each runs the built
-//! `filmcd demo --json` as a child and judges the summary it prints:
+//! plant, with plant and runtime as separate processes (issue 5, point 4) advancing in lockstep
+//! (`filmcd demo --lockstep`: as fast as the CPU allows, the same figures in every run). Each
+//! runs the built `filmcd demo --json` as a child and judges the summary it prints:
 //! - steady-state true CD 2σ ≤ 1.2 × optimal (IMC), ≤ 1.5 × optimal (industrial);
 //! - every setpoint the runtime sent within [0, 100] %;
 //! - the automatic zones' mean held at the operating mean within 0.01 % (IMC; the industrial
@@ -9,15 +10,13 @@
 //!
 //! Model-plant mismatch in all three, as in the thesis: the plant's response width σ and gain kp
 //! are `MISMATCH_PCT` larger than the controllers' model.
-//! The runs take one core each for plant and runtime, so they are serialised.
+//! In lockstep plant and runtime take turns on one core, and no figure depends on timing, so
+//! the runs may share the machine.
 
 mod common;
 
 use std::process::Command;
-use std::sync::Mutex;
 use std::time::Instant;
-
-static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 /// Plant width and gain off the controllers' model, % (thesis: 10–20 %).
 const MISMATCH_PCT: f64 = 15.0;
@@ -58,12 +57,12 @@ const SIM3: Sim = Sim {
 };
 
 fn run(sim: &Sim, controller: &str) -> serde_json::Value {
-    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let repo = common::repo();
     let work = std::env::temp_dir().join(common::unique(&format!("{}{controller}", sim.name)));
     let mut cmd = Command::new(common::filmcd_bin());
     cmd.current_dir(&repo)
-        .args(["demo", "--json", "--seed", "1", "--controller", controller])
+        .args(["demo", "--lockstep", "--json", "--seed", "1"])
+        .args(["--controller", controller])
         .arg("--duration")
         .arg(sim.duration_s.to_string())
         .arg("--time-scale")
