@@ -366,3 +366,168 @@ impl<B: CanBus> CanBus for LockstepBus<B> {
         self.inner.is_connected()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use filmcd_core::wire::lockstep::BLOCK_LEN;
+
+    /// A tick block file initialised as the plant does, and the plant's view of it.
+    struct FakePlant {
+        path: PathBuf,
+        map: MmapMut,
+    }
+
+    impl FakePlant {
+        fn new(tag: &str) -> Self {
+            let path = std::env::temp_dir()
+                .join(format!("filmcd-lockstep-{tag}-{}.tick", std::process::id()));
+            let file = OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(true)
+                .open(&path)
+                .unwrap();
+            file.set_len(BLOCK_LEN as u64).unwrap();
+            // SAFETY: a test file of our own, accessed only through the block's atomics.
+            let mut map = unsafe { MmapMut::map_mut(&file) }.unwrap();
+            // SAFETY: `map` is BLOCK_LEN writable bytes and lives as long as the view's users.
+            unsafe { TickBlock::init(map.as_mut_ptr(), map.len()) }.unwrap();
+            Self { path, map }
+        }
+        fn block(&self) -> &TickBlock {
+            // SAFETY: initialised in `new`; the mapping lives in `self`.
+            unsafe { &*self.map.as_ptr().cast::<TickBlock>() }
+        }
+        fn link(&self, limit: Duration) -> (Arc<Lockstep>, Arc<AtomicBool>) {
+            let mut l = Lockstep::try_attach(&self.path).unwrap();
+            l.limit = limit;
+            let l = Arc::new(l);
+            let stop = Arc::new(AtomicBool::new(false));
+            l.set_stop(stop.clone());
+            (l, stop)
+        }
+    }
+
+    impl Drop for FakePlant {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_file(&self.path);
+        }
+    }
+
+    /// Datagrams that show up only after a few empty polls, as from a socket.
+    struct LateSource {
+        left: u32,
+        polls_each: u32,
+        polls: u32,
+    }
+
+    impl GaugeSource for LateSource {
+        fn recv(&mut self, _cycle: u64, buf: &mut [u8]) -> Option<usize> {
+            if self.left == 0 {
+                return None;
+            }
+            self.polls += 1;
+            if self.polls < self.polls_each {
+                return None;
+            }
+            self.polls = 0;
+            self.left -= 1;
+            buf[0] = 7;
+            Some(1)
+        }
+    }
+
+    #[test]
+    fn the_clock_returns_once_the_plant_has_stepped_to_the_deadline() {
+        let plant = FakePlant::new("clock");
+        let (link, stop) = plant.link(WAIT_LIMIT);
+        link.can_sent.store(4, Ordering::Relaxed);
+        let clock = LockstepClock::new(link.clone());
+        assert_eq!(plant.block().runtime_state(), SideState::Running);
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                let b = plant.block();
+                while b.runtime().0 < 10_000_000 {
+                    std::thread::yield_now();
+                }
+                std::thread::sleep(Duration::from_millis(30));
+                b.publish_plant(10_000_000, Counters::default());
+                AsFutex::<Shared>::as_futex(b.seq()).wake(i32::MAX);
+            });
+            let t = Instant::now();
+            clock.sleep_until(10_000_000);
+            assert!(t.elapsed() >= Duration::from_millis(30), "did not wait");
+        });
+        assert_eq!(clock.now(), 10_000_000);
+        assert_eq!(plant.block().runtime(), (10_000_000, link.counters()));
+        assert_eq!(plant.block().runtime().1.can_sent, 4);
+        assert!(!stop.load(Ordering::Relaxed) && link.failure().is_none());
+        link.finish();
+        assert_eq!(plant.block().runtime_state(), SideState::Ended);
+    }
+
+    #[test]
+    fn a_plant_that_ended_stops_the_run_without_a_failure() {
+        let plant = FakePlant::new("ended");
+        let (link, stop) = plant.link(WAIT_LIMIT);
+        let clock = LockstepClock::new(link.clone());
+        plant.block().set_plant_state(SideState::Ended);
+        clock.sleep_until(10_000_000);
+        assert!(stop.load(Ordering::Relaxed));
+        assert_eq!(link.failure(), None);
+    }
+
+    #[test]
+    fn the_gauge_source_waits_for_every_datagram_the_plant_sent_and_no_more() {
+        let plant = FakePlant::new("gauge");
+        let (link, _stop) = plant.link(WAIT_LIMIT);
+        let announced = Counters {
+            gauge: 2,
+            ..Counters::default()
+        };
+        plant.block().publish_plant(10_000_000, announced);
+        let late = LateSource {
+            left: 3,
+            polls_each: 50,
+            polls: 0,
+        };
+        let mut g = LockstepGauge::new(Box::new(late), link.clone());
+        let mut buf = [0u8; 8];
+        assert_eq!(g.recv(1, &mut buf), Some(1));
+        assert_eq!(g.recv(1, &mut buf), Some(1));
+        // Both announced datagrams are in: the next call does not wait for a third.
+        let t = Instant::now();
+        assert_eq!(g.recv(1, &mut buf), None);
+        assert!(t.elapsed() < Duration::from_millis(200));
+        assert_eq!(link.gauge_received.load(Ordering::Relaxed), 2);
+        assert_eq!(link.failure(), None);
+    }
+
+    #[test]
+    fn a_datagram_that_never_arrives_fails_the_run_naming_it() {
+        let plant = FakePlant::new("lost");
+        let (link, stop) = plant.link(Duration::from_millis(50));
+        let announced = Counters {
+            gauge: 1,
+            ..Counters::default()
+        };
+        plant.block().publish_plant(10_000_000, announced);
+        let never = LateSource {
+            left: 0,
+            polls_each: 1,
+            polls: 0,
+        };
+        let mut g = LockstepGauge::new(Box::new(never), link.clone());
+        assert_eq!(g.recv(1, &mut [0u8; 8]), None);
+        let why = link.failure().unwrap_or_default();
+        assert!(
+            why.contains("gauge datagrams") && why.contains("0 of 1"),
+            "{why}"
+        );
+        assert!(stop.load(Ordering::Relaxed));
+        link.finish();
+        assert_eq!(plant.block().runtime_state(), SideState::Failed);
+    }
+}

@@ -184,3 +184,71 @@ impl Drop for PlantLockstep {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bus::HubConfig;
+    use filmcd_core::wire::cannelloni::{HANDSHAKE, MAX_ENCODED_LEN, encode_frame};
+    use std::io::Write;
+
+    #[test]
+    fn the_plant_steps_only_after_the_runtime_and_takes_every_frame_it_sent() {
+        let path =
+            std::env::temp_dir().join(format!("filmcd-plant-ls-{}.tick", std::process::id()));
+        let hub = CanHub::start(HubConfig::new("127.0.0.1:0".parse().unwrap())).unwrap();
+        let mut ls = PlantLockstep::create(&path, Duration::from_millis(2)).unwrap();
+        // The runtime's view: a second mapping of the same file.
+        let file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(&path)
+            .unwrap();
+        // SAFETY: the test's own block file, accessed only through atomics.
+        let mut map = unsafe { MmapMut::map_mut(&file) }.unwrap();
+        // SAFETY: `map` is the block's bytes and outlives `rt`.
+        let rt = unsafe { TickBlock::attach(map.as_mut_ptr(), map.len()) }.unwrap();
+        assert_eq!(rt.plant_state(), SideState::Running);
+
+        let mut client = std::net::TcpStream::connect(hub.local_addr()).unwrap();
+        client.write_all(HANDSHAKE).unwrap();
+        let mut buf = [0u8; MAX_ENCODED_LEN];
+        for id in [0x201, 0x202] {
+            let n = encode_frame(&CanFrame::new_standard(id, &[1, 2]).unwrap(), &mut buf);
+            client.write_all(&buf[..n]).unwrap();
+        }
+        let stop = AtomicBool::new(false);
+        let mut ids = Vec::new();
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                std::thread::sleep(Duration::from_millis(30));
+                rt.publish_runtime(
+                    10_000_000,
+                    Counters {
+                        can_sent: 2,
+                        ..Counters::default()
+                    },
+                );
+                AsFutex::<Shared>::as_futex(rt.seq()).wake(i32::MAX);
+            });
+            let t = std::time::Instant::now();
+            let go = ls.before_step(&hub, &stop, |f| ids.push(f.id())).unwrap();
+            assert!(go && t.elapsed() >= Duration::from_millis(30));
+        });
+        assert_eq!(ids, [0x201, 0x202]);
+        ls.sent_can(3);
+        ls.sent_gauge();
+        ls.after_step();
+        let (t, c) = rt.plant();
+        assert_eq!(
+            (t, c.can_sent, c.gauge, c.can_received),
+            (2_000_000, 3, 1, 2)
+        );
+
+        rt.set_runtime_state(SideState::Ended);
+        assert!(!ls.before_step(&hub, &stop, |_| {}).unwrap());
+        drop(ls);
+        assert_eq!(rt.plant_state(), SideState::Ended);
+        let _ = std::fs::remove_file(&path);
+    }
+}
