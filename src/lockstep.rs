@@ -36,7 +36,7 @@ pub enum LockstepError {
         path: PathBuf,
         source: TickBlockError,
     },
-    #[error("lockstep tick block {path}: not created by the plant within {waited_ms} ms")]
+    #[error("lockstep tick block {path}: no running plant created it within {waited_ms} ms")]
     NotReady { path: PathBuf, waited_ms: u64 },
 }
 
@@ -67,11 +67,17 @@ pub struct Lockstep {
 
 impl Lockstep {
     /// Maps the block at `path`, waiting (at most [`WAIT_LIMIT`]) for the plant to create it.
+    /// A block whose plant has already ended is a leftover: the wait goes on for a new one.
     pub fn attach(path: &Path) -> Result<Arc<Self>, LockstepError> {
+        Self::attach_within(path, WAIT_LIMIT)
+    }
+
+    fn attach_within(path: &Path, limit: Duration) -> Result<Arc<Self>, LockstepError> {
         let start = Instant::now();
         loop {
             match Self::try_attach(path) {
-                Ok(l) => return Ok(Arc::new(l)),
+                Ok(l) if !l.block().plant_state().is_over() => return Ok(Arc::new(l)),
+                Ok(_) => {}
                 // Not there or not initialised yet: the plant may still be starting.
                 Err(LockstepError::Io { source, .. })
                     if source.kind() == std::io::ErrorKind::NotFound => {}
@@ -81,7 +87,7 @@ impl Lockstep {
                 }) => {}
                 Err(e) => return Err(e),
             }
-            if start.elapsed() >= WAIT_LIMIT {
+            if start.elapsed() >= limit {
                 return Err(LockstepError::NotReady {
                     path: path.to_owned(),
                     waited_ms: start.elapsed().as_millis() as u64,
@@ -258,20 +264,21 @@ impl Clock for LockstepClock {
         let b = l.block();
         b.publish_runtime(deadline, l.counters());
         l.wake();
+        // The plant's time first: a cycle the plant has stepped to runs even if the plant has
+        // ended since, so the last cycle of a run is the same in every run.
         let r = l.wait("the plant to step to the next cycle", || {
-            if l.stopped() {
-                return Some(Ok(()));
+            if l.stopped() || (b.plant().0 >= deadline && b.gate_ns() >= deadline) {
+                return Some(Ok(true));
             }
             match b.plant_state() {
-                SideState::Failed => return Some(Err("the plant failed".to_string())),
-                SideState::Ended => return Some(Ok(())),
-                _ => {}
+                SideState::Failed => Some(Err("the plant failed".to_string())),
+                SideState::Ended => Some(Ok(false)),
+                _ => None,
             }
-            (b.plant().0 >= deadline && b.gate_ns() >= deadline).then_some(Ok(()))
         });
         match r {
-            Ok(Ok(())) if b.plant_state().is_over() => l.stop_run(),
-            Ok(Ok(())) => {}
+            Ok(Ok(true)) => {}
+            Ok(Ok(false)) => l.stop_run(),
             Ok(Err(why)) => l.fail(why),
             Err(e) => l.fail(format!("{e} (at {deadline} ns)")),
         }
@@ -466,6 +473,23 @@ mod tests {
         assert!(!stop.load(Ordering::Relaxed) && link.failure().is_none());
         link.finish();
         assert_eq!(plant.block().runtime_state(), SideState::Ended);
+    }
+
+    #[test]
+    fn a_leftover_block_of_an_ended_plant_or_none_is_waited_for_then_refused() {
+        let plant = FakePlant::new("leftover");
+        plant.block().set_plant_state(SideState::Ended);
+        let limit = Duration::from_millis(30);
+        let e = Lockstep::attach_within(&plant.path, limit).err();
+        assert!(matches!(e, Some(LockstepError::NotReady { .. })), "{e:?}");
+        let none = plant.path.with_extension("none");
+        let e = Lockstep::attach_within(&none, limit)
+            .err()
+            .map(|e| e.to_string());
+        assert!(
+            e.as_deref().is_some_and(|e| e.contains("no running plant")),
+            "{e:?}"
+        );
     }
 
     #[test]

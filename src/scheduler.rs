@@ -169,6 +169,10 @@ impl<C: Clock> Scheduler<C> {
             }
             let deadline = t0 + k * period;
             self.clock.sleep_until(deadline);
+            // A clock may end the run while it waits (lockstep: the plant has ended).
+            if self.stop.load(Ordering::Relaxed) {
+                return self.ended(RunEnd::Stopped);
+            }
             let start = self.clock.now();
             self.cycle_latency.record(start.saturating_sub(deadline));
             self.run_cycle(k, deadline);

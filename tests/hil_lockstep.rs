@@ -1,10 +1,14 @@
 //! `filmcd demo --lockstep`: plant and runtime as separate processes on a shared tick give the
 //! same summary for the same seed, figure for figure, and another seed gives other figures.
-//! Only the wall-time field (the cycle start latency) is left out of the comparison.
+//! Only the wall-time field (the cycle start latency) is left out of the comparison. And when
+//! either process ends, the other ends too, at once, instead of waiting for it.
 
 mod common;
 
 use std::process::Command;
+use std::time::Duration;
+
+use common::{Child2, Hil, wait_for};
 
 /// Summary keys measured in wall time, which lockstep does not make reproducible.
 const WALL_TIME_KEYS: [&str; 1] = ["start_latency_p99_us"];
@@ -75,4 +79,66 @@ fn the_same_seed_gives_the_same_summary_and_another_seed_another() {
         a["open_loop_2sigma_pct"], c["open_loop_2sigma_pct"],
         "another disturbance seed should give another open-loop profile"
     );
+}
+
+/// The exit status once the child has ended by itself within `within`.
+fn ends(c: &mut Child2, within: Duration) -> Option<std::process::ExitStatus> {
+    wait_for(within, || c.child.try_wait().ok().flatten())
+}
+
+/// The log without its colour escapes.
+fn plain(log: &str) -> String {
+    let mut out = String::new();
+    let mut esc = false;
+    for ch in log.chars() {
+        match (esc, ch) {
+            (false, '\x1b') => esc = true,
+            (true, 'm') => esc = false,
+            (true, _) => {}
+            (false, c) => out.push(c),
+        }
+    }
+    out
+}
+
+#[test]
+fn the_runtime_stops_when_the_plant_ends_and_the_plant_when_the_runtime_stops() {
+    let hil = Hil::new("lsend", 10.0, 100.0);
+    let tick = hil.path("run.tick");
+    let tick = tick.to_str().unwrap();
+    // 60 process s at 100× are 0.6 s of runtime time: 60 cycles of 10 ms.
+    let mut plant = hil.start_plant(&["--lockstep", tick, "--duration", "60"]);
+    let mut rt = hil.start_runtime(&["run", "--lockstep", tick], "runtime");
+    let p = ends(&mut plant, Duration::from_secs(20)).expect("plant did not end");
+    let r = ends(&mut rt, Duration::from_secs(20)).expect("runtime did not end with the plant");
+    let log = plain(&hil.read("runtime.err"));
+    assert!(p.success() && r.success(), "plant {p}, runtime {r}: {log}");
+    let cycles: u64 = log
+        .lines()
+        .find(|l| l.contains("stopped"))
+        .and_then(|l| l.split("cycles=").nth(1))
+        .and_then(|v| v.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no cycle count in the runtime's log: {log}"));
+    assert_eq!(cycles, 60, "cycles for 0.6 s of runtime time");
+    assert!(
+        !std::path::Path::new(tick).exists(),
+        "the tick block outlived the plant"
+    );
+
+    let mut plant = hil.start_plant(&["--lockstep", tick]);
+    let mut rt = hil.start_runtime(&["run", "--lockstep", tick], "runtime2");
+    assert!(
+        wait_for(Duration::from_secs(20), || rt.alive().then_some(())).is_some(),
+        "runtime did not start"
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(
+        plant.alive(),
+        "plant ended on its own: {}",
+        hil.read("plant.err")
+    );
+    let r = rt.term().expect("runtime did not stop on SIGTERM");
+    let p = ends(&mut plant, Duration::from_secs(10)).expect("plant did not end with the runtime");
+    assert!(r.success() && p.success(), "runtime {r}, plant {p}");
 }

@@ -165,6 +165,21 @@ impl PlantLockstep {
         self.wake();
     }
 
+    /// The plant's run has ended: waits (bounded) until the runtime has finished its cycles
+    /// through the plant's time, so the last cycle still finds the hub and the gauge up, then
+    /// marks the plant ended.
+    pub fn end(&self) {
+        let b = self.block();
+        let t = self.time_ns;
+        let caught_up = b.wait_until("the runtime's last cycles", WAIT_LIMIT, park, || {
+            (b.runtime_state().is_over() || b.runtime().0 > t).then_some(())
+        });
+        if let Err(e) = caught_up {
+            tracing::warn!(error = %e, "lockstep: ending without the runtime's last cycles");
+        }
+        self.finish(false);
+    }
+
     /// The run is over: the runtime stops waiting for the plant (also on drop, as ended).
     pub fn finish(&self, failed: bool) {
         let s = if failed {
@@ -182,6 +197,9 @@ impl Drop for PlantLockstep {
         if !self.block().plant_state().is_over() {
             self.finish(false);
         }
+        // A runtime still mapping the block keeps reading it; the name goes, so no later
+        // runtime attaches to a finished run.
+        let _ = std::fs::remove_file(&self.path);
     }
 }
 
@@ -247,8 +265,9 @@ mod tests {
 
         rt.set_runtime_state(SideState::Ended);
         assert!(!ls.before_step(&hub, &stop, |_| {}).unwrap());
+        ls.end();
         drop(ls);
         assert_eq!(rt.plant_state(), SideState::Ended);
-        let _ = std::fs::remove_file(&path);
+        assert!(!path.exists(), "the block's name outlived the plant");
     }
 }

@@ -280,5 +280,8 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
     if let Some(t) = &mut truth {
         let _ = t.flush();
     }
+    if let Some(ls) = &lockstep {
+        ls.end();
+    }
     Ok(())
 }
