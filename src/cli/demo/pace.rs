@@ -57,11 +57,13 @@ impl Pace {
                 *gate_ns = gate;
                 b.set_gate_ns(gate);
                 link.wake();
+                // Progress first: the cycle the runtime finished counts even if the plant has
+                // ended since, so the last cycle read is the same in every run.
                 link.wait("the runtime's next cycle", || {
-                    if b.plant_state().is_over() || b.runtime_state().is_over() {
-                        return Some(false);
+                    if b.runtime().0 > gate {
+                        return Some(true);
                     }
-                    (b.runtime().0 > gate).then_some(true)
+                    (b.plant_state().is_over() || b.runtime_state().is_over()).then_some(false)
                 })
                 .map_err(|e| anyhow!("lockstep block {}: {e}", link.path().display()))
             }
