@@ -289,40 +289,16 @@ fn decode_sample(index: usize, raw: &[u8]) -> Result<GaugeSample, GaugeFrameErro
     })
 }
 
-/// CRC-32 (IEEE 802.3, reflected, as zlib) over the frame minus its own checksum field.
+/// CRC-32 over the frame minus its own checksum field: CRC-32/ISO-HDLC (IEEE 802.3, zlib's:
+/// polynomial 0x04C11DB7 reflected, init and xorout 0xFFFFFFFF), which is what crc32fast
+/// computes.
 fn frame_crc(frame: &[u8]) -> u32 {
     let head = frame.get(..12).unwrap_or(frame);
     let tail = frame.get(HEADER_LEN..).unwrap_or(&[]);
-    !crc32_update(crc32_update(!0, head), tail)
-}
-
-const CRC_TABLE: [u32; 256] = crc_table();
-
-const fn crc_table() -> [u32; 256] {
-    let mut table = [0u32; 256];
-    let mut i = 0;
-    while i < 256 {
-        let mut c = i as u32;
-        let mut k = 0;
-        while k < 8 {
-            c = if c & 1 != 0 {
-                0xEDB8_8320 ^ (c >> 1)
-            } else {
-                c >> 1
-            };
-            k += 1;
-        }
-        table[i] = c;
-        i += 1;
-    }
-    table
-}
-
-fn crc32_update(mut crc: u32, bytes: &[u8]) -> u32 {
-    for &b in bytes {
-        crc = CRC_TABLE[usize::from((crc as u8) ^ b)] ^ (crc >> 8);
-    }
-    crc
+    let mut h = crc32fast::Hasher::new();
+    h.update(head);
+    h.update(tail);
+    h.finalize()
 }
 
 #[cfg(test)]
@@ -331,8 +307,27 @@ mod tests {
 
     #[test]
     fn crc_matches_the_standard_check_value() {
-        // The CRC-32/ISO-HDLC check value of "123456789".
-        assert_eq!(!crc32_update(!0, b"123456789"), 0xCBF4_3926);
+        // The CRC-32/ISO-HDLC check value of "123456789": the variant the gauge protocol
+        // specifies (docs), whatever computes it.
+        assert_eq!(crc32fast::hash(b"123456789"), 0xCBF4_3926);
+    }
+
+    #[test]
+    fn frame_crc_is_the_documented_one() {
+        // The example frame of docs/gauge-protocol.md, whose crc32 field zlib computes.
+        let sample = GaugeSample {
+            traverse: 7,
+            direction: Direction::Forward,
+            seq: 0,
+            cd_mm: 100.0,
+            timestamp_us: 1_000_000,
+            value_um: 25.0,
+            flags: SampleFlags::NONE,
+        };
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        let n = encode_frame(42, &[sample], &mut buf).unwrap();
+        assert_eq!(n, HEADER_LEN + SAMPLE_LEN);
+        assert_eq!(buf[12..16], 0xEE77_2C1Eu32.to_le_bytes());
     }
 
     #[test]
