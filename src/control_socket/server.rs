@@ -1,13 +1,17 @@
-//! The accept loop and one connection: access check, bounded line reads with an idle timeout,
-//! one response per request, and the event stream after `subscribe`.
+//! The accept loop and one connection: access check, bounded line reads (tokio-util's
+//! `LinesCodec`) with an idle timeout, one response per request, and the event stream after
+//! `subscribe`.
 
 use std::cell::Cell;
 use std::rc::Rc;
 
-use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use futures_util::StreamExt;
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWriteExt};
 use tokio::net::UnixListener;
 use tokio::net::UnixStream;
 use tokio::sync::broadcast::error::RecvError;
+use tokio_util::bytes::BytesMut;
+use tokio_util::codec::{Decoder, FramedRead, LinesCodec, LinesCodecError};
 
 use super::access::{self, Peer};
 use super::backend::Backend;
@@ -15,38 +19,43 @@ use super::config::SocketConfig;
 use super::handler::{self, Ctx};
 use super::protocol::{self, ErrorCode, ProtoError, Request};
 
-enum Read {
-    Line,
-    TooLarge,
-    Eof,
+/// One request line as read (without its newline).
+#[derive(Debug, PartialEq)]
+enum Line {
+    Text(String),
+    /// Not UTF-8, hence not JSON: answered `malformed-json` like any other bad line.
+    NotUtf8,
 }
 
-/// Reads one line (without its newline) into `buf`, refusing more than `max` bytes.
-async fn read_line<R: AsyncBufReadExt + Unpin>(
-    r: &mut R,
-    buf: &mut Vec<u8>,
-    max: usize,
-) -> std::io::Result<Read> {
-    buf.clear();
-    loop {
-        let avail = r.fill_buf().await?;
-        if avail.is_empty() {
-            return Ok(Read::Eof);
-        }
-        if let Some(i) = avail.iter().position(|&b| b == b'\n') {
-            let fits = buf.len() + i <= max;
-            if fits {
-                buf.extend_from_slice(&avail[..i]);
+/// [`LinesCodec`] (bounded to `max_request_bytes`) with its UTF-8 failure made an item: the
+/// codec has consumed the bad line by then, and an error would end `FramedRead`'s stream,
+/// closing a connection whose next line can still be read.
+struct RequestCodec(LinesCodec);
+
+impl RequestCodec {
+    fn new(max: usize) -> Self {
+        Self(LinesCodec::new_with_max_length(max))
+    }
+}
+
+impl Decoder for RequestCodec {
+    type Item = Line;
+    type Error = LinesCodecError;
+
+    fn decode(&mut self, buf: &mut BytesMut) -> Result<Option<Line>, LinesCodecError> {
+        match self.0.decode(buf) {
+            Ok(line) => Ok(line.map(Line::Text)),
+            Err(LinesCodecError::Io(e)) if e.kind() == std::io::ErrorKind::InvalidData => {
+                Ok(Some(Line::NotUtf8))
             }
-            r.consume(i + 1);
-            return Ok(if fits { Read::Line } else { Read::TooLarge });
+            Err(e) => Err(e),
         }
-        let n = avail.len();
-        if buf.len() + n > max {
-            return Ok(Read::TooLarge);
-        }
-        buf.extend_from_slice(avail);
-        r.consume(n);
+    }
+
+    /// A last line without its newline is dropped, not served: the client closed before
+    /// finishing its request.
+    fn decode_eof(&mut self, buf: &mut BytesMut) -> Result<Option<Line>, LinesCodecError> {
+        self.decode(buf)
     }
 }
 
@@ -106,16 +115,10 @@ async fn connection<B: Backend + 'static>(
         return Ok(());
     };
     let (rd, mut wr) = stream.into_split();
-    let mut rd = BufReader::new(rd);
-    let mut buf = Vec::with_capacity(1024);
+    let mut lines = FramedRead::new(rd, RequestCodec::new(cfg.max_request_bytes));
     loop {
-        let read = match tokio::time::timeout(
-            cfg.idle_timeout,
-            read_line(&mut rd, &mut buf, cfg.max_request_bytes),
-        )
-        .await
-        {
-            Ok(r) => r?,
+        let read = match tokio::time::timeout(cfg.idle_timeout, lines.next()).await {
+            Ok(r) => r,
             Err(_) => {
                 let e = ProtoError::new(
                     ErrorCode::IdleTimeout,
@@ -126,9 +129,10 @@ async fn connection<B: Backend + 'static>(
                 return Ok(());
             }
         };
-        match read {
-            Read::Eof => return Ok(()),
-            Read::TooLarge => {
+        let line = match read {
+            None => return Ok(()),
+            Some(Ok(line)) => line,
+            Some(Err(LinesCodecError::MaxLineLengthExceeded)) => {
                 // The rest of an oversized line cannot be told from the next request: close.
                 let e = ProtoError::new(
                     ErrorCode::RequestTooLarge,
@@ -141,12 +145,22 @@ async fn connection<B: Backend + 'static>(
                     .await?;
                 return Ok(());
             }
-            Read::Line => {}
-        }
-        if buf.iter().all(u8::is_ascii_whitespace) {
-            continue;
-        }
-        let (id, parsed) = protocol::parse(&buf);
+            Some(Err(LinesCodecError::Io(e))) => return Err(e),
+        };
+        let text = match line {
+            Line::Text(t) if t.bytes().all(|b| b.is_ascii_whitespace()) => continue,
+            Line::Text(t) => t,
+            Line::NotUtf8 => {
+                let e = ProtoError::new(
+                    ErrorCode::MalformedJson,
+                    "not valid JSON: the line is not UTF-8",
+                );
+                wr.write_all(protocol::error_line(None, &e).as_bytes())
+                    .await?;
+                continue;
+            }
+        };
+        let (id, parsed) = protocol::parse(text.as_bytes());
         let (reply, subscribe) = match parsed {
             Err(e) => (protocol::error_line(id, &e), false),
             Ok(req) => {
@@ -161,18 +175,19 @@ async fn connection<B: Backend + 'static>(
             // Subscribe to the stream before answering, so no event between the two is lost.
             let rx = ctx.line.borrow().events.subscribe();
             wr.write_all(reply.as_bytes()).await?;
-            return stream_events(rd, wr, rx).await;
+            return stream_events(lines.into_inner(), wr, rx).await;
         }
         wr.write_all(reply.as_bytes()).await?;
     }
 }
 
 /// Sends events until the client closes; input after `subscribe` is read and dropped.
-async fn stream_events<R: AsyncBufReadExt + Unpin, W: AsyncWriteExt + Unpin>(
+async fn stream_events<R: AsyncRead + Unpin, W: AsyncWriteExt + Unpin>(
     mut rd: R,
     mut wr: W,
     mut rx: tokio::sync::broadcast::Receiver<std::sync::Arc<str>>,
 ) -> std::io::Result<()> {
+    let mut dropped = [0u8; 1024];
     loop {
         tokio::select! {
             ev = rx.recv() => match ev {
@@ -182,13 +197,63 @@ async fn stream_events<R: AsyncBufReadExt + Unpin, W: AsyncWriteExt + Unpin>(
                 }
                 Err(RecvError::Closed) => return Ok(()),
             },
-            got = rd.fill_buf() => {
-                let n = got?.len();
-                if n == 0 {
+            got = rd.read(&mut dropped) => {
+                if got? == 0 {
                     return Ok(());
                 }
-                rd.consume(n);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn decode_all(codec: &mut RequestCodec, bytes: &[u8]) -> Vec<Result<Line, String>> {
+        let mut buf = BytesMut::from(bytes);
+        let mut out = Vec::new();
+        loop {
+            match codec.decode(&mut buf) {
+                Ok(Some(l)) => out.push(Ok(l)),
+                Ok(None) => return out,
+                Err(e) => {
+                    out.push(Err(e.to_string()));
+                    return out;
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_line_that_is_not_utf8_leaves_the_next_line_readable() {
+        let mut c = RequestCodec::new(64);
+        let got = decode_all(&mut c, b"\xff\xfe\n{\"cmd\":\"status\"}\n");
+        assert_eq!(
+            got,
+            vec![
+                Ok(Line::NotUtf8),
+                Ok(Line::Text("{\"cmd\":\"status\"}".into()))
+            ]
+        );
+    }
+
+    #[test]
+    fn lines_up_to_the_limit_pass_and_longer_ones_fail() {
+        let mut c = RequestCodec::new(4);
+        assert_eq!(
+            decode_all(&mut c, b"abcd\n"),
+            vec![Ok(Line::Text("abcd".into()))]
+        );
+        let mut c = RequestCodec::new(4);
+        let got = decode_all(&mut c, b"abcde\n");
+        assert!(matches!(got.as_slice(), [Err(_)]), "{got:?}");
+    }
+
+    #[test]
+    fn an_unterminated_last_line_is_not_served() {
+        let mut c = RequestCodec::new(64);
+        let mut buf = BytesMut::from(&b"{\"cmd\":\"status\"}"[..]);
+        assert_eq!(c.decode_eof(&mut buf).unwrap(), None);
     }
 }
