@@ -1,50 +1,30 @@
-//! systemd notification (sd_notify protocol): `READY=1` once the first cycle is good and
-//! `WATCHDOG=1` only while cycles advance. Every call is a no-op without `NOTIFY_SOCKET`, so
-//! the runtime behaves the same outside systemd.
+//! systemd notification (sd_notify protocol, through the `sd-notify` crate): `READY=1` once the
+//! first cycle is good and `WATCHDOG=1` only while cycles advance. Every call is a no-op without
+//! `NOTIFY_SOCKET`, so the runtime behaves the same outside systemd. The crate sends to socket
+//! paths only; an abstract `NOTIFY_SOCKET` (`@name`) is reported once by [`watchdog_thread`].
 
-use std::os::unix::net::UnixDatagram;
 use std::time::Duration;
 
-fn send(msg: &str) -> std::io::Result<bool> {
-    let Some(path) = std::env::var_os("NOTIFY_SOCKET") else {
-        return Ok(false);
-    };
-    let sock = UnixDatagram::unbound()?;
-    let bytes = path.as_encoded_bytes();
-    if let Some(name) = bytes.strip_prefix(b"@") {
-        // Abstract namespace socket (systemd uses these in containers).
-        use std::os::linux::net::SocketAddrExt;
-        let addr = std::os::unix::net::SocketAddr::from_abstract_name(name)?;
-        sock.send_to_addr(msg.as_bytes(), &addr)?;
-    } else {
-        sock.send_to(msg.as_bytes(), &path)?;
-    }
-    Ok(true)
-}
+use sd_notify::NotifyState;
 
-/// Tells systemd the service is up. Returns whether a notification was sent.
-pub fn ready() -> std::io::Result<bool> {
-    send("READY=1")
+/// Tells systemd the service is up.
+pub fn ready() -> std::io::Result<()> {
+    sd_notify::notify(&[NotifyState::Ready])
 }
 
 /// Feeds the watchdog.
-pub fn watchdog() -> std::io::Result<bool> {
-    send("WATCHDOG=1")
+pub fn watchdog() -> std::io::Result<()> {
+    sd_notify::notify(&[NotifyState::Watchdog])
 }
 
-pub fn stopping() -> std::io::Result<bool> {
-    send("STOPPING=1")
+pub fn stopping() -> std::io::Result<()> {
+    sd_notify::notify(&[NotifyState::Stopping])
 }
 
-/// `WatchdogSec` as systemd passed it (`WATCHDOG_USEC`, for this pid if `WATCHDOG_PID` is set).
+/// `WatchdogSec` as systemd passed it (`WATCHDOG_USEC`, for this pid if `WATCHDOG_PID` is set);
+/// `None` when it is absent or zero.
 pub fn watchdog_interval() -> Option<Duration> {
-    if let Some(pid) = std::env::var_os("WATCHDOG_PID")
-        && pid.to_str().and_then(|p| p.parse::<u32>().ok()) != Some(std::process::id())
-    {
-        return None;
-    }
-    let usec: u64 = std::env::var("WATCHDOG_USEC").ok()?.parse().ok()?;
-    (usec > 0).then(|| Duration::from_micros(usec))
+    sd_notify::watchdog_enabled().filter(|d| !d.is_zero())
 }
 
 /// Decides when to notify from the scheduler's cycle count: ready once cycles have started
@@ -88,6 +68,9 @@ pub fn watchdog_thread(
     let ipc = crate::ipc::Ipc::open(line_id, "watchdog")?;
     let stats = ipc.subscriber::<crate::shm::Stats>(crate::shm::topic::STATS)?;
     let every = watchdog_interval().map_or(Duration::from_secs(1), |d| d / 2);
+    if std::env::var_os("NOTIFY_SOCKET").is_some_and(|p| p.as_encoded_bytes().starts_with(b"@")) {
+        tracing::warn!("NOTIFY_SOCKET names an abstract socket, which is not supported; READY and WATCHDOG will fail");
+    }
     let mut gate = WatchdogGate::default();
     let mut latest = crate::shm::Stats::default();
     let mut seen = false;
