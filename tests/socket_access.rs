@@ -119,3 +119,33 @@ fn operator_by_group_may_change() {
     assert_eq!(l.writer.mode[6], filmcd::shm::ZONE_MANUAL);
     assert_eq!(l.writer.manual_pct[6], 48.5);
 }
+
+#[test]
+fn operator_by_supplementary_group_may_change() {
+    root_only!();
+    let h = start_for(|r| r.operator_gids = vec![NOGROUP as i64]);
+    // Primary gid 65533, operator only through the supplementary group: the socket reports it
+    // (SO_PEERGROUPS). std's `uid()` would clear supplementary groups, so drop them by hand.
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_filmcdctl"));
+    cmd.arg("--socket")
+        .arg(h.path())
+        .args(["manual", "9", "--setpoint", "47.5"]);
+    // SAFETY: only async-signal-safe calls between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            let groups = [NOGROUP];
+            if libc::setgroups(1, groups.as_ptr()) != 0
+                || libc::setgid(65533) != 0
+                || libc::setuid(NOBODY) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let out = cmd.output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "{out:?}");
+    let l = h.line.lock().unwrap();
+    assert_eq!(l.writer.mode[8], filmcd::shm::ZONE_MANUAL);
+    assert_eq!(l.writer.manual_pct[8], 47.5);
+}

@@ -1,4 +1,4 @@
-//! Who may do what: peer credentials (SO_PEERCRED) against the configured viewer and operator
+//! Who may do what: peer credentials (SO_PEERCRED, SO_PEERGROUPS) against the configured viewer
 //! uids/gids. Viewers read; operators also change. Root and the runtime's own user are always
 //! operators: they can write the shared memory directly anyway.
 
@@ -16,17 +16,15 @@ pub struct Peer {
     pub uid: u32,
     pub gid: u32,
     pub pid: Option<i32>,
-    /// Supplementary groups, read from /proc at accept (empty if the peer is gone).
+    /// Supplementary groups at connect time (SO_PEERGROUPS).
     pub groups: Vec<u32>,
 }
 
 impl Peer {
     pub fn from_stream(s: &tokio::net::UnixStream) -> std::io::Result<Self> {
+        use std::os::fd::AsRawFd;
         let c = s.peer_cred()?;
-        let groups = c
-            .pid()
-            .map(|p| supplementary_groups(p, c.uid()))
-            .unwrap_or_default();
+        let groups = peer_groups(s.as_raw_fd())?;
         Ok(Self {
             uid: c.uid(),
             gid: c.gid(),
@@ -55,28 +53,47 @@ pub fn role(cfg: &SocketConfig, peer: &Peer) -> Option<Role> {
     }
 }
 
-/// `Groups:` of /proc/<pid>/status. SO_PEERCRED carries the primary gid only; operators are
-/// usually in the operator group as a supplementary one. The pid is the one at connect time;
-/// a peer that exits at once yields no groups, which can only narrow its rights, and a pid
-/// reused by another user's process is caught by comparing the effective uid.
-fn supplementary_groups(pid: i32, uid: u32) -> Vec<u32> {
-    let Ok(text) = std::fs::read_to_string(format!("/proc/{pid}/status")) else {
-        return Vec::new();
-    };
-    let euid = text
-        .lines()
-        .find_map(|l| l.strip_prefix("Uid:"))
-        .and_then(|u| u.split_whitespace().nth(1))
-        .and_then(|u| u.parse::<u32>().ok());
-    if euid != Some(uid) {
-        return Vec::new();
+/// The peer's supplementary groups as the kernel recorded them at connect (SO_PEERGROUPS,
+/// Linux 4.13+), like SO_PEERCRED's uid and gid: no lookup by pid, so a peer that exits or a pid
+/// reused by another process cannot change the answer.
+///
+/// A kernel without SO_PEERGROUPS (ENOPROTOOPT) gives no groups, with a warning logged once:
+/// the peer is then judged by its uid and primary gid alone, which can only narrow its rights,
+/// never widen them; refusing every connection instead would lock out even uid-listed operators.
+fn peer_groups(fd: std::os::fd::RawFd) -> std::io::Result<Vec<u32>> {
+    // Start with room for many groups; the kernel says how many it has if that is too few.
+    let mut groups: Vec<libc::gid_t> = vec![0; 64];
+    loop {
+        let mut len = (groups.len() * size_of::<libc::gid_t>()) as libc::socklen_t;
+        // SAFETY: `groups` is a live buffer of `len` bytes; the kernel writes at most `len`
+        // bytes and stores the length it wrote (or needs, on ERANGE) in `len`.
+        let rc = unsafe {
+            libc::getsockopt(
+                fd,
+                libc::SOL_SOCKET,
+                libc::SO_PEERGROUPS,
+                groups.as_mut_ptr().cast(),
+                &mut len,
+            )
+        };
+        let n = len as usize / size_of::<libc::gid_t>();
+        if rc == 0 {
+            groups.truncate(n);
+            return Ok(groups);
+        }
+        let e = std::io::Error::last_os_error();
+        match e.raw_os_error() {
+            Some(libc::ERANGE) if n > groups.len() => groups.resize(n, 0),
+            Some(libc::ENOPROTOOPT) => {
+                static WARNED: std::sync::Once = std::sync::Once::new();
+                WARNED.call_once(|| {
+                    tracing::warn!(
+                        "control socket: the kernel has no SO_PEERGROUPS; peers are judged by uid and primary gid only"
+                    )
+                });
+                return Ok(Vec::new());
+            }
+            _ => return Err(e),
+        }
     }
-    text.lines()
-        .find_map(|l| l.strip_prefix("Groups:"))
-        .map(|g| {
-            g.split_whitespace()
-                .filter_map(|x| x.parse().ok())
-                .collect()
-        })
-        .unwrap_or_default()
 }
