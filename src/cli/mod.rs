@@ -21,8 +21,18 @@ use filmcd::runtime::{self, RunOptions};
     about = "Cross-directional thickness control runtime for plastic film lines"
 )]
 struct Cli {
+    /// Log lines on stderr as text or JSON objects (one per line), or sent to journald.
+    #[arg(long, global = true, value_enum, default_value_t = LogFormat::Text)]
+    log_format: LogFormat,
     #[command(subcommand)]
     cmd: Cmd,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum LogFormat {
+    Text,
+    Json,
+    Journald,
 }
 
 #[derive(Subcommand)]
@@ -67,13 +77,30 @@ enum Cmd {
     Ident(ident::IdentArgs),
 }
 
-pub fn init_tracing() {
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_writer(std::io::stderr)
-        .try_init();
+/// Installs the log subscriber (filter from `RUST_LOG`, default `info`). Fails only for
+/// journald when its socket cannot be reached: a service that was told to log there must not
+/// run with its log silently lost.
+fn init_tracing(format: LogFormat) -> anyhow::Result<()> {
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| "info".into());
+    let logs = tracing_subscriber::registry().with(filter);
+    let stderr = || tracing_subscriber::fmt::layer().with_writer(std::io::stderr);
+    // A subscriber already set (only in tests) keeps its place.
+    let _ = match format {
+        LogFormat::Text => logs.with(stderr()).try_init(),
+        LogFormat::Json => logs.with(stderr().json()).try_init(),
+        LogFormat::Journald => {
+            let journald = tracing_journald::layer().map_err(|e| {
+                anyhow::anyhow!(
+                    "--log-format journald: cannot reach journald at /run/systemd/journal/socket: {e}"
+                )
+            })?;
+            logs.with(journald).try_init()
+        }
+    };
+    Ok(())
 }
 
 fn load(file: &std::path::Path) -> Result<RuntimeConfig, ExitCode> {
@@ -167,8 +194,11 @@ fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> a
 }
 
 pub fn main() -> ExitCode {
-    init_tracing();
     let cli = Cli::parse();
+    if let Err(e) = init_tracing(cli.log_format) {
+        eprintln!("error: {e:#}");
+        return ExitCode::FAILURE;
+    }
     let result = match cli.cmd {
         Cmd::CheckConfig { file } => {
             return match load(&file) {
