@@ -77,5 +77,9 @@ fn journald_format_logs_nothing_on_stderr() {
     let hil = Hil::new("logjd", 10.0, 1.0);
     let out = run(&hil, "journald");
     assert!(out.status.success(), "{out:?}");
-    assert!(out.stderr.is_empty(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }

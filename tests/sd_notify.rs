@@ -34,6 +34,10 @@ fn ready_watchdog_and_stopping_reach_the_notify_socket() {
     assert_eq!(notify::watchdog_interval(), Some(Duration::from_secs(3)));
     // SAFETY: as above.
     unsafe { std::env::set_var("WATCHDOG_PID", "1") };
-    assert_eq!(notify::watchdog_interval(), None, "another process's watchdog");
+    assert_eq!(
+        notify::watchdog_interval(),
+        None,
+        "another process's watchdog"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -83,8 +83,8 @@ enum Cmd {
 fn init_tracing(format: LogFormat) -> anyhow::Result<()> {
     use tracing_subscriber::layer::SubscriberExt;
     use tracing_subscriber::util::SubscriberInitExt;
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| "info".into());
+    let filter =
+        tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into());
     let logs = tracing_subscriber::registry().with(filter);
     let stderr = || tracing_subscriber::fmt::layer().with_writer(std::io::stderr);
     // A subscriber already set (only in tests) keeps its place.

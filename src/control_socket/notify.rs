@@ -69,7 +69,9 @@ pub fn watchdog_thread(
     let stats = ipc.subscriber::<crate::shm::Stats>(crate::shm::topic::STATS)?;
     let every = watchdog_interval().map_or(Duration::from_secs(1), |d| d / 2);
     if std::env::var_os("NOTIFY_SOCKET").is_some_and(|p| p.as_encoded_bytes().starts_with(b"@")) {
-        tracing::warn!("NOTIFY_SOCKET names an abstract socket, which is not supported; READY and WATCHDOG will fail");
+        tracing::warn!(
+            "NOTIFY_SOCKET names an abstract socket, which is not supported; READY and WATCHDOG will fail"
+        );
     }
     let mut gate = WatchdogGate::default();
     let mut latest = crate::shm::Stats::default();
