@@ -1,15 +1,19 @@
 //! `filmcdctl`: the operator's command line for a running filmcd (docs/control-socket.md).
 //!
-//! Exit codes: 0 success, 1 the runtime refused the request, 2 the socket is unreachable
-//! (clap's own usage errors also exit with 2).
+//! Exit codes: 0 success, 1 the runtime refused the request, 2 the socket is unreachable or
+//! (for `top`) the terminal unusable (clap's own usage errors also exit with 2).
 
-use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use clap::{Parser, Subcommand};
 use filmcd::control_socket::client::{Client, ClientError, Refusal};
+use ratatui::layout::{Constraint, Layout};
+use ratatui::style::{Style, Stylize};
+use ratatui::text::{Line, Span};
+use ratatui::widgets::{Block, Paragraph, Row, Table};
+use ratatui::{DefaultTerminal, Frame};
 use serde_json::{Value, json};
 
 const DEFAULT_SOCKET: &str = "/run/filmcd/control.sock";
@@ -62,7 +66,7 @@ enum Cmd {
     Ack { alarm: String },
     /// Stream traverse summaries and alarm events (one JSON object per line)
     Subscribe,
-    /// Live view refreshing in place (Ctrl-C to quit)
+    /// Live view refreshing in place (q, Esc or Ctrl-C to quit)
     Top {
         #[arg(long, default_value_t = 1.0)]
         interval: f64,
@@ -72,6 +76,7 @@ enum Cmd {
 enum Failure {
     Refused(Refusal),
     Unreachable(ClientError),
+    Terminal(std::io::Error),
 }
 
 impl From<ClientError> for Failure {
@@ -100,6 +105,10 @@ fn main() -> ExitCode {
         }
         Err(Failure::Unreachable(e)) => {
             eprintln!("filmcdctl: {}: {e}", path.display());
+            ExitCode::from(2)
+        }
+        Err(Failure::Terminal(e)) => {
+            eprintln!("filmcdctl: terminal: {e}");
             ExitCode::from(2)
         }
     }
@@ -179,22 +188,89 @@ fn run(cli: &Cli, path: &std::path::Path, timeout: Duration) -> Result<(), Failu
             } else {
                 1.0
             });
-            loop {
-                let s = ask(&mut c, json!({"cmd": "status"}))?;
-                let z = ask(&mut c, json!({"cmd": "zones"})).ok();
-                let mut screen = String::from("\x1b[H\x1b[2J");
-                screen.push_str(&status_table(&s));
-                screen.push('\n');
-                if let Some(z) = z {
-                    screen.push_str(&zones_table(&z));
-                }
-                print!("{screen}");
-                let _ = std::io::stdout().flush();
-                std::thread::sleep(every);
-            }
+            let mut term = ratatui::try_init().map_err(Failure::Terminal)?;
+            let shown = top(&mut c, &mut term, every);
+            ratatui::restore();
+            shown?;
         }
     }
     Ok(())
+}
+
+/// Redraws status and zones every `every` until a quit key.
+fn top(c: &mut Client, term: &mut DefaultTerminal, every: Duration) -> Result<(), Failure> {
+    loop {
+        let s = ask(c, json!({"cmd": "status"}))?;
+        let z = ask(c, json!({"cmd": "zones"})).ok();
+        term.draw(|f| draw_top(f, &s, z.as_ref()))
+            .map_err(Failure::Terminal)?;
+        if quit_within(every).map_err(Failure::Terminal)? {
+            return Ok(());
+        }
+    }
+}
+
+/// Waits up to `d` for input; true for q, Esc or Ctrl-C (raw mode makes Ctrl-C a key, not a
+/// signal). A resize ends the wait early so the screen is redrawn at its new size.
+fn quit_within(d: Duration) -> std::io::Result<bool> {
+    use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
+    let until = Instant::now() + d;
+    loop {
+        let left = until.saturating_duration_since(Instant::now());
+        if left.is_zero() || !event::poll(left)? {
+            return Ok(false);
+        }
+        match event::read()? {
+            Event::Key(k) if k.kind == KeyEventKind::Press => {
+                let ctrl_c =
+                    k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL);
+                if ctrl_c || matches!(k.code, KeyCode::Char('q') | KeyCode::Esc) {
+                    return Ok(true);
+                }
+            }
+            Event::Resize(..) => return Ok(false),
+            _ => {}
+        }
+    }
+}
+
+/// One `top` frame: the status rows in a box, the zone table below it.
+fn draw_top(f: &mut Frame, status: &Value, zones: Option<&Value>) {
+    let rows = status_rows(status);
+    let [head, body] = Layout::vertical([
+        Constraint::Length(rows.len() as u16 + 2),
+        Constraint::Min(0),
+    ])
+    .areas(f.area());
+    let lines: Vec<Line> = rows
+        .into_iter()
+        .map(|(k, v)| Line::from(vec![Span::from(format!("{k:<15} ")).bold(), Span::from(v)]))
+        .collect();
+    f.render_widget(
+        Paragraph::new(lines).block(Block::bordered().title(" filmcd ")),
+        head,
+    );
+    let Some(z) = zones else {
+        return;
+    };
+    let holding = z["holding"] == Value::Bool(true);
+    let mut title = Line::from(format!(" {} ", limits_text(z)));
+    if holding {
+        title.push_span(Span::from("HOLDING ").red().bold());
+    }
+    let header = Row::new(ZONE_COLUMNS).style(Style::new().bold());
+    let table_rows = z["zones"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|zone| Row::new(zone_cells(zone)));
+    let widths = [4, 6, 8, 8, 8, 8, 9].map(Constraint::Length);
+    f.render_widget(
+        Table::new(table_rows, widths)
+            .header(header)
+            .block(Block::bordered().title(title)),
+        body,
+    );
 }
 
 fn text(v: &Value) -> String {
@@ -212,8 +288,15 @@ fn text(v: &Value) -> String {
 }
 
 fn status_table(v: &Value) -> String {
+    status_rows(v)
+        .iter()
+        .map(|(k, v)| format!("{k:<15} {v}\n"))
+        .collect()
+}
+
+fn status_rows(v: &Value) -> Vec<(&'static str, String)> {
     let t = &v["last_traverse"];
-    let rows = [
+    vec![
         ("line", text(&v["line_id"])),
         ("state", text(&v["state"])),
         (
@@ -253,43 +336,63 @@ fn status_table(v: &Value) -> String {
         ),
         ("alarms", text(&v["alarms"])),
         ("unacknowledged", text(&v["unacknowledged_alarms"])),
-    ];
-    rows.iter().map(|(k, v)| format!("{k:<15} {v}\n")).collect()
+    ]
+}
+
+const ZONE_COLUMNS: [&str; 7] = [
+    "zone",
+    "mode",
+    "manual%",
+    "target%",
+    "sent%",
+    "applied%",
+    "available",
+];
+
+fn limits_text(v: &Value) -> String {
+    format!(
+        "limits {}–{} %",
+        text(&v["limits"]["min_pct"]),
+        text(&v["limits"]["max_pct"])
+    )
+}
+
+fn zone_cells(z: &Value) -> [String; 7] {
+    [
+        text(&z["zone"]),
+        text(&z["mode"]),
+        text(&z["manual_pct"]),
+        text(&z["target_pct"]),
+        text(&z["sent_pct"]),
+        text(&z["applied_pct"]),
+        if z["available"] == Value::Bool(true) {
+            "yes"
+        } else {
+            "NO"
+        }
+        .into(),
+    ]
 }
 
 fn zones_table(v: &Value) -> String {
+    let row = |c: &[String; 7]| {
+        format!(
+            "{:>4}  {:<6}  {:>8}  {:>8}  {:>8}  {:>8}  {}\n",
+            c[0], c[1], c[2], c[3], c[4], c[5], c[6]
+        )
+    };
     let mut s = format!(
-        "limits {}–{} %{}\n{:>4}  {:<6}  {:>8}  {:>8}  {:>8}  {:>8}  {}\n",
-        text(&v["limits"]["min_pct"]),
-        text(&v["limits"]["max_pct"]),
+        "{}{}\n",
+        limits_text(v),
         if v["holding"] == Value::Bool(true) {
             "   HOLDING"
         } else {
             ""
-        },
-        "zone",
-        "mode",
-        "manual%",
-        "target%",
-        "sent%",
-        "applied%",
-        "available"
+        }
     );
+    s.push_str(&row(&ZONE_COLUMNS.map(String::from)));
     for z in v["zones"].as_array().into_iter().flatten() {
-        s.push_str(&format!(
-            "{:>4}  {:<6}  {:>8}  {:>8}  {:>8}  {:>8}  {}\n",
-            text(&z["zone"]),
-            text(&z["mode"]),
-            text(&z["manual_pct"]),
-            text(&z["target_pct"]),
-            text(&z["sent_pct"]),
-            text(&z["applied_pct"]),
-            if z["available"] == Value::Bool(true) {
-                "yes"
-            } else {
-                "NO"
-            }
-        ));
+        s.push_str(&row(&zone_cells(z)));
     }
     s
 }
@@ -388,5 +491,57 @@ fn applied(v: &Value) -> String {
     match (&v["controller"], &v["cycle"]) {
         (Value::String(c), cycle) => format!("controller {c}: applied at cycle {}\n", text(cycle)),
         (_, cycle) => format!("applied at cycle {}\n", text(cycle)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ratatui::Terminal;
+    use ratatui::backend::TestBackend;
+
+    #[test]
+    fn top_frame_shows_status_and_zones() {
+        let status = json!({
+            "line_id": "line-7", "state": "running", "controller": "imc",
+            "controller_steps": 12, "controller_held": 0, "zones": 2, "auto_zones": 1,
+            "manual_zones": 1, "cycle": 4711, "ms_since_cycle_advanced": 3,
+            "last_traverse": {"traverse": 9, "valid": true, "profiles": 8},
+            "alarms": ["gauge-stale"], "unacknowledged_alarms": [],
+        });
+        let zones = json!({
+            "limits": {"min_pct": 5.0, "max_pct": 95.0}, "holding": true,
+            "zones": [
+                {"zone": 1, "mode": "auto", "manual_pct": null, "target_pct": 51.25,
+                 "sent_pct": 51.25, "applied_pct": 50.5, "available": true},
+                {"zone": 2, "mode": "manual", "manual_pct": 48.5, "target_pct": null,
+                 "sent_pct": 48.5, "applied_pct": 48.5, "available": false},
+            ],
+        });
+        let mut term = Terminal::new(TestBackend::new(90, 20)).unwrap();
+        term.draw(|f| draw_top(f, &status, Some(&zones))).unwrap();
+        let buf = term.backend().buffer();
+        let screen: Vec<String> = (0..buf.area.height)
+            .map(|y| (0..buf.area.width).map(|x| buf[(x, y)].symbol()).collect())
+            .collect();
+        let all = screen.join("\n");
+        for want in [
+            "line            line-7",
+            "controller      imc (steps 12, held 0)",
+            "cycle           4711 (3 ms since it advanced)",
+            "last traverse   9 (valid true, 8 profiles)",
+            "alarms          gauge-stale",
+            "unacknowledged  none",
+            "limits 5.00–95.00 %",
+            "HOLDING",
+            "applied%",
+        ] {
+            assert!(all.contains(want), "{want:?} missing from\n{all}");
+        }
+        let zone2 = screen
+            .iter()
+            .find(|l| l.contains("manual") && l.contains("48.50"))
+            .unwrap_or_else(|| panic!("no row for zone 2 in\n{all}"));
+        assert!(zone2.contains("NO") && zone2.contains(" - "), "{zone2}");
     }
 }
