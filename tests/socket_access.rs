@@ -149,3 +149,76 @@ fn operator_by_supplementary_group_may_change() {
     assert_eq!(l.writer.mode[8], filmcd::shm::ZONE_MANUAL);
     assert_eq!(l.writer.manual_pct[8], 47.5);
 }
+
+/// A process under uid `NOBODY` (group `NOGROUP`) holding `n` idle connections to the socket:
+/// the connections are made between fork and exec, after dropping to that uid, so the kernel
+/// records the viewer's credentials on each; `sleep` then keeps them open.
+fn idle_connections_as_nobody(h: &Harness, n: usize) -> std::process::Child {
+    let path = h.path().as_os_str().as_encoded_bytes().to_vec();
+    // SAFETY: sockaddr_un is plain data; zeroed is a valid (empty) address.
+    let mut addr: libc::sockaddr_un = unsafe { std::mem::zeroed() };
+    addr.sun_family = libc::AF_UNIX as libc::sa_family_t;
+    assert!(path.len() < addr.sun_path.len());
+    for (d, s) in addr.sun_path.iter_mut().zip(&path) {
+        *d = *s as libc::c_char;
+    }
+    let mut cmd = Command::new("sleep");
+    cmd.arg("60");
+    // SAFETY: only async-signal-safe calls (setgroups, setgid, setuid, socket, connect) between
+    // fork and exec, on memory prepared before the fork.
+    unsafe {
+        cmd.pre_exec(move || {
+            let groups = [NOGROUP];
+            if libc::setgroups(1, groups.as_ptr()) != 0
+                || libc::setgid(NOGROUP) != 0
+                || libc::setuid(NOBODY) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            for _ in 0..n {
+                // Without SOCK_CLOEXEC: `sleep` inherits and holds the connection.
+                let fd = libc::socket(libc::AF_UNIX, libc::SOCK_STREAM, 0);
+                let len = size_of::<libc::sockaddr_un>() as libc::socklen_t;
+                if fd < 0 || libc::connect(fd, (&raw const addr).cast(), len) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+            }
+            Ok(())
+        });
+    }
+    cmd.spawn().unwrap()
+}
+
+#[test]
+fn idle_viewers_at_their_limit_leave_room_for_an_operator() {
+    root_only!();
+    const OPERATOR: u32 = 65533;
+    let h = start_for(|r| {
+        r.viewer_uids = vec![NOBODY as i64];
+        r.operator_uids = vec![OPERATOR as i64];
+        r.max_connections = 23;
+        r.reserved_operator_connections = 2;
+        r.reserved_engineer_connections = 1;
+    });
+    let mut holder = idle_connections_as_nobody(&h, 20);
+    // Once the server has admitted the 20, the next viewer is refused.
+    let t = std::time::Instant::now();
+    let refused = loop {
+        let out = ctl_as(&h, NOBODY, NOGROUP, &["status"]);
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        if out.status.code() == Some(1) && stderr.contains("too-many-connections") {
+            break stderr;
+        }
+        assert!(
+            t.elapsed() < std::time::Duration::from_secs(10),
+            "a 21st viewer was never refused: {out:?}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    assert!(refused.contains("viewer"), "{refused}");
+    let out = ctl_as(&h, OPERATOR, NOGROUP, &["hold"]);
+    let _ = holder.kill();
+    let _ = holder.wait();
+    assert_eq!(out.status.code(), Some(0), "{out:?}");
+    assert_eq!(h.line.lock().unwrap().writer.holding, 1);
+}

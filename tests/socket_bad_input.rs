@@ -258,7 +258,12 @@ fn request_over_64_kib_refused_and_connection_closed() {
 
 #[test]
 fn connection_limit_refuses_extra_clients() {
-    let h = start_with(SetpointLimits::FULL, |r| r.max_connections = 2);
+    // The test's own uid is an engineer, so reserved slots do not change its limit.
+    let h = start_with(SetpointLimits::FULL, |r| {
+        r.max_connections = 2;
+        r.reserved_operator_connections = 0;
+        r.reserved_engineer_connections = 0;
+    });
     let mut a = h.client();
     let mut b = h.client();
     a.request(&json!({"cmd": "status"})).unwrap().unwrap();

@@ -1,56 +1,18 @@
-//! Who may do what: peer credentials (SO_PEERCRED, SO_PEERGROUPS) against the configured viewer
-//! uids/gids. Viewers read; operators also change. Root and the runtime's own user are always
-//! operators: they can write the shared memory directly anyway.
+//! The socket's peer as an [`Identity`]: its kernel credentials at connect (SO_PEERCRED,
+//! SO_PEERGROUPS). What the identity may do is decided in `crate::identity`.
 
-use super::config::SocketConfig;
+use crate::identity::{Identity, LocalPeer};
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Role {
-    Viewer,
-    Operator,
-}
-
-/// The process on the other end of a connection.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Peer {
-    pub uid: u32,
-    pub gid: u32,
-    pub pid: Option<i32>,
-    /// Supplementary groups at connect time (SO_PEERGROUPS).
-    pub groups: Vec<u32>,
-}
-
-impl Peer {
-    pub fn from_stream(s: &tokio::net::UnixStream) -> std::io::Result<Self> {
-        use std::os::fd::AsRawFd;
-        let c = s.peer_cred()?;
-        let groups = peer_groups(s.as_raw_fd())?;
-        Ok(Self {
-            uid: c.uid(),
-            gid: c.gid(),
-            pid: c.pid(),
-            groups,
-        })
-    }
-
-    fn in_any(&self, uids: &[u32], gids: &[u32]) -> bool {
-        uids.contains(&self.uid)
-            || gids.contains(&self.gid)
-            || self.groups.iter().any(|g| gids.contains(g))
-    }
-}
-
-/// The peer's role, or `None` for a peer that may not use the socket at all.
-pub fn role(cfg: &SocketConfig, peer: &Peer) -> Option<Role> {
-    // SAFETY: geteuid cannot fail and touches no memory.
-    let own = unsafe { libc::geteuid() };
-    if peer.uid == 0 || peer.uid == own || peer.in_any(&cfg.operator_uids, &cfg.operator_gids) {
-        Some(Role::Operator)
-    } else if peer.in_any(&cfg.viewer_uids, &cfg.viewer_gids) {
-        Some(Role::Viewer)
-    } else {
-        None
-    }
+/// The process on the other end of `s`.
+pub fn identity_of(s: &tokio::net::UnixStream) -> std::io::Result<Identity> {
+    use std::os::fd::AsRawFd;
+    let c = s.peer_cred()?;
+    Ok(Identity::Local(LocalPeer {
+        uid: c.uid(),
+        gid: c.gid(),
+        groups: peer_groups(s.as_raw_fd())?,
+        pid: c.pid(),
+    }))
 }
 
 /// The peer's supplementary groups as the kernel recorded them at connect (SO_PEERGROUPS,

@@ -8,6 +8,7 @@ use std::time::Duration;
 use serde::Deserialize;
 
 use crate::config::{FieldError, check};
+use crate::identity::{ConnectionLimits, Members, RoleMap};
 
 /// The `[socket]` table as written; every key has a default.
 #[derive(Debug, Clone, Deserialize)]
@@ -23,7 +24,13 @@ pub struct RawSocket {
     pub viewer_gids: Vec<i64>,
     pub operator_uids: Vec<i64>,
     pub operator_gids: Vec<i64>,
+    pub engineer_uids: Vec<i64>,
+    pub engineer_gids: Vec<i64>,
     pub max_connections: i64,
+    /// Connections viewers may not take (kept for operators and engineers).
+    pub reserved_operator_connections: i64,
+    /// Connections only engineers may take.
+    pub reserved_engineer_connections: i64,
     pub idle_timeout_s: f64,
     pub max_request_bytes: i64,
     /// How long a change waits for the bolt-writer to report it applied.
@@ -44,7 +51,11 @@ impl Default for RawSocket {
             viewer_gids: Vec::new(),
             operator_uids: Vec::new(),
             operator_gids: Vec::new(),
+            engineer_uids: Vec::new(),
+            engineer_gids: Vec::new(),
             max_connections: 16,
+            reserved_operator_connections: 2,
+            reserved_engineer_connections: 1,
             idle_timeout_s: 300.0,
             max_request_bytes: 64 * 1024,
             command_timeout_s: 2.0,
@@ -61,11 +72,10 @@ pub struct SocketConfig {
     /// Gid to chown the socket file to; `None` keeps the process's group.
     pub group: Option<u32>,
     pub mode: u32,
-    pub viewer_uids: Vec<u32>,
-    pub viewer_gids: Vec<u32>,
-    pub operator_uids: Vec<u32>,
-    pub operator_gids: Vec<u32>,
-    pub max_connections: usize,
+    /// Who is a viewer, an operator, an engineer.
+    pub roles: RoleMap,
+    /// The connection limit and its slots reserved for operators and engineers.
+    pub connections: ConnectionLimits,
     pub idle_timeout: Duration,
     pub max_request_bytes: usize,
     pub command_timeout: Duration,
@@ -117,20 +127,17 @@ pub fn validate(raw: RawSocket) -> Result<SocketConfig, FieldError> {
         60.0,
     )?;
     let poll = check::in_range("socket.poll_interval_ms", raw.poll_interval_ms, 1.0, 1000.0)?;
+    let connections = connection_limits(&raw)?;
     Ok(SocketConfig {
         path: PathBuf::from(raw.path),
         group,
         mode,
-        viewer_uids: ids("socket.viewer_uids", &raw.viewer_uids)?,
-        viewer_gids: ids("socket.viewer_gids", &raw.viewer_gids)?,
-        operator_uids: ids("socket.operator_uids", &raw.operator_uids)?,
-        operator_gids: ids("socket.operator_gids", &raw.operator_gids)?,
-        max_connections: check::int_in_range(
-            "socket.max_connections",
-            raw.max_connections,
-            1,
-            1024,
-        )? as usize,
+        roles: RoleMap::new(
+            members("viewer", &raw.viewer_uids, &raw.viewer_gids)?,
+            members("operator", &raw.operator_uids, &raw.operator_gids)?,
+            members("engineer", &raw.engineer_uids, &raw.engineer_gids)?,
+        ),
+        connections,
         idle_timeout: Duration::from_secs_f64(idle),
         max_request_bytes: check::int_in_range(
             "socket.max_request_bytes",
@@ -153,6 +160,36 @@ pub fn validate(raw: RawSocket) -> Result<SocketConfig, FieldError> {
                 ),
             ));
         },
+    })
+}
+
+fn members(role: &str, uids: &[i64], gids: &[i64]) -> Result<Members, FieldError> {
+    Ok(Members {
+        uids: ids(&format!("socket.{role}_uids"), uids)?,
+        gids: ids(&format!("socket.{role}_gids"), gids)?,
+    })
+}
+
+fn connection_limits(raw: &RawSocket) -> Result<ConnectionLimits, FieldError> {
+    let count = |key: &str, v: i64, min: i64| {
+        check::int_in_range(&format!("socket.{key}"), v, min, 1024).map(|x| x as usize)
+    };
+    let max = count("max_connections", raw.max_connections, 1)?;
+    let op = count(
+        "reserved_operator_connections",
+        raw.reserved_operator_connections,
+        0,
+    )?;
+    let eng = count(
+        "reserved_engineer_connections",
+        raw.reserved_engineer_connections,
+        0,
+    )?;
+    ConnectionLimits::new(max, op, eng).map_err(|e| {
+        FieldError::new(
+            "socket.reserved_operator_connections",
+            format!("with socket.reserved_engineer_connections and socket.max_connections: {e}"),
+        )
     })
 }
 
@@ -214,5 +251,24 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(validate(raw).unwrap_err().key, "socket.mode");
+    }
+
+    #[test]
+    fn reservations_beyond_the_limit_refused() {
+        let raw = RawSocket {
+            max_connections: 2,
+            ..Default::default()
+        };
+        let e = validate(raw).unwrap_err();
+        assert_eq!(e.key, "socket.reserved_operator_connections");
+        assert!(e.reason.contains("exceed the limit of 2"), "{}", e.reason);
+        let raw = RawSocket {
+            reserved_engineer_connections: -1,
+            ..Default::default()
+        };
+        assert_eq!(
+            validate(raw).unwrap_err().key,
+            "socket.reserved_engineer_connections"
+        );
     }
 }

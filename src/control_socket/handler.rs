@@ -8,11 +8,11 @@ use std::rc::Rc;
 use serde_json::{Value, json};
 use tokio::sync::Mutex;
 
-use super::access::{Peer, Role};
 use super::backend::Backend;
 use super::line::Line;
 use super::protocol::{ErrorCode, ProtoError, Request, ZoneMode, ZoneRange};
 use super::views;
+use crate::identity::{AuditRecord, Identity, Permission, Role};
 use crate::shm::{Command, ZONE_MANUAL};
 
 /// State shared by every connection of one socket thread.
@@ -37,26 +37,48 @@ fn show(r: ZoneRange) -> String {
     }
 }
 
-fn audit(peer: &Peer, change: &str, what: &str, old: &str, new: &str, outcome: &str) {
-    tracing::info!(
-        target: "filmcd::audit",
-        peer_uid = peer.uid, peer_pid = peer.pid, change, what, old, new, outcome,
-        "operator change"
-    );
+/// Audits one change as it ended.
+struct Auditor<'a> {
+    who: &'a Identity,
+    role: Role,
+}
+
+impl Auditor<'_> {
+    fn log(&self, change: &str, what: &str, old: &str, new: &str, outcome: &str) {
+        AuditRecord {
+            who: self.who,
+            role: self.role,
+            change,
+            what,
+            old,
+            new,
+            outcome,
+        }
+        .log();
+    }
 }
 
 pub async fn handle<B: Backend>(
     ctx: &Ctx<B>,
-    peer: &Peer,
+    who: &Identity,
     role: Role,
     req: Request,
 ) -> Result<Value, ProtoError> {
-    if req.is_change() && role != Role::Operator {
+    let needs = if req.is_change() {
+        Permission::Operate
+    } else {
+        Permission::Read
+    };
+    if !role.may(needs) {
         return Err(ProtoError::new(
             ErrorCode::Forbidden,
-            "viewers may read but not change; ask for operator access",
+            format!(
+                "{}s may read but not change; ask for operator access",
+                role.name()
+            ),
         ));
     }
+    let audit = Auditor { who, role };
     let line = &ctx.line;
     match req {
         Request::Status => {
@@ -98,15 +120,14 @@ pub async fn handle<B: Backend>(
                 vec![one.name]
             };
             for name in &acked {
-                audit(
-                    peer,
+                audit.log(
                     "ack-alarm",
                     name,
                     "unacknowledged",
                     "acknowledged",
                     "applied",
                 );
-                let ev = json!({"event": "alarm", "alarm": name, "state": "acknowledged", "uid": peer.uid});
+                let ev = json!({"event": "alarm", "alarm": name, "state": "acknowledged", "uid": who.uid()});
                 l.emit(&ev);
             }
             l.persist_now();
@@ -127,7 +148,7 @@ pub async fn handle<B: Backend>(
                     modes(&w.mode[r.first as usize..=r.last as usize])
                 };
                 let res = send(ctx, kind, r, 0.0).await;
-                audit(peer, "set-zone-mode", &show(r), &old, new, outcome(&res));
+                audit.log("set-zone-mode", &show(r), &old, new, outcome(&res));
                 done.push(partial(res, r, &done)?);
             }
             Ok(json!({"applied": done}))
@@ -169,8 +190,7 @@ pub async fn handle<B: Backend>(
                     values(&w.manual_pct[r.first as usize..=r.last as usize])
                 };
                 let res = send(ctx, Command::SET_MANUAL_SETPOINT, r, v).await;
-                audit(
-                    peer,
+                audit.log(
                     "set-zone-setpoint",
                     &show(r),
                     &old,
@@ -198,8 +218,7 @@ pub async fn handle<B: Backend>(
             )
             .await;
             let new = serde_json::to_value(c.controller).unwrap_or(Value::Null);
-            audit(
-                peer,
+            audit.log(
                 "set-controller",
                 "line",
                 &old.to_string(),
@@ -225,7 +244,7 @@ pub async fn handle<B: Backend>(
                     if w.holding == 1 { "holding" } else { "running" }
                 });
             let res = send(ctx, kind, ZoneRange { first: 0, last: 0 }, 0.0).await;
-            audit(peer, name, "line", old, name, outcome(&res));
+            audit.log(name, "line", old, name, outcome(&res));
             Ok(json!({"cycle": res?}))
         }
     }

@@ -2,7 +2,6 @@
 //! `LinesCodec`) with an idle timeout, one response per request, and the event stream after
 //! `subscribe`.
 
-use std::cell::Cell;
 use std::rc::Rc;
 
 use futures_util::StreamExt;
@@ -13,11 +12,12 @@ use tokio::sync::broadcast::error::RecvError;
 use tokio_util::bytes::BytesMut;
 use tokio_util::codec::{Decoder, FramedRead, LinesCodec, LinesCodecError};
 
-use super::access::{self, Peer};
+use super::access;
 use super::backend::Backend;
 use super::config::SocketConfig;
 use super::handler::{self, Ctx};
 use super::protocol::{self, ErrorCode, ProtoError, Request};
+use crate::identity::{self, Accounting};
 
 /// One request line as read (without its newline).
 #[derive(Debug, PartialEq)]
@@ -64,7 +64,8 @@ pub async fn accept_loop<B: Backend + 'static>(
     cfg: Rc<SocketConfig>,
     ctx: Rc<Ctx<B>>,
 ) {
-    let open = Rc::new(Cell::new(0usize));
+    // Per-role accounting: viewers cannot take the slots kept for operators and engineers.
+    let slots = Accounting::new(cfg.connections);
     loop {
         let stream = match listener.accept().await {
             Ok((s, _)) => s,
@@ -74,21 +75,11 @@ pub async fn accept_loop<B: Backend + 'static>(
                 continue;
             }
         };
-        if open.get() >= cfg.max_connections {
-            let e = ProtoError::new(
-                ErrorCode::TooManyConnections,
-                format!("at most {} connections", cfg.max_connections),
-            );
-            tokio::task::spawn_local(refuse(stream, e));
-            continue;
-        }
-        open.set(open.get() + 1);
-        let (cfg, ctx, open) = (cfg.clone(), ctx.clone(), open.clone());
+        let (cfg, ctx, slots) = (cfg.clone(), ctx.clone(), slots.clone());
         tokio::task::spawn_local(async move {
-            if let Err(e) = connection(stream, &cfg, &ctx).await {
+            if let Err(e) = connection(stream, &cfg, &ctx, &slots).await {
                 tracing::debug!(error = %e, "control socket: connection ended with an error");
             }
-            open.set(open.get() - 1);
         });
     }
 }
@@ -102,17 +93,27 @@ async fn connection<B: Backend + 'static>(
     stream: UnixStream,
     cfg: &SocketConfig,
     ctx: &Ctx<B>,
+    slots: &Accounting,
 ) -> std::io::Result<()> {
-    let peer = Peer::from_stream(&stream)?;
-    let Some(role) = access::role(cfg, &peer) else {
-        tracing::warn!(target: "filmcd::audit", peer_uid = peer.uid, peer_gid = peer.gid, peer_pid = peer.pid,
-            "control socket: connection refused, peer is neither viewer nor operator");
+    let who = access::identity_of(&stream)?;
+    let Some(role) = cfg.roles.role_of(&who) else {
+        identity::refused_connection(&who, "neither viewer, operator nor engineer");
         let e = ProtoError::new(
             ErrorCode::Unauthorised,
-            format!("uid {} may not use this socket", peer.uid),
+            format!("{who} may not use this socket"),
         );
         refuse(stream, e).await;
         return Ok(());
+    };
+    // Held until the connection ends: dropping it frees the slot.
+    let _slot = match slots.admit(role) {
+        Ok(slot) => slot,
+        Err(full) => {
+            identity::refused_connection(&who, &full.to_string());
+            let e = ProtoError::new(ErrorCode::TooManyConnections, full.to_string());
+            refuse(stream, e).await;
+            return Ok(());
+        }
     };
     let (rd, mut wr) = stream.into_split();
     let mut lines = FramedRead::new(rd, RequestCodec::new(cfg.max_request_bytes));
@@ -165,7 +166,7 @@ async fn connection<B: Backend + 'static>(
             Err(e) => (protocol::error_line(id, &e), false),
             Ok(req) => {
                 let sub = matches!(req, Request::Subscribe);
-                match handler::handle(ctx, &peer, role, req).await {
+                match handler::handle(ctx, &who, role, req).await {
                     Ok(v) => (protocol::ok_line(id, v), sub),
                     Err(e) => (protocol::error_line(id, &e), false),
                 }
