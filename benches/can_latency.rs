@@ -26,6 +26,7 @@ use filmcd::scheduler::{NoInputs, Scheduler};
 use filmcd::shm::{Setpoints, Stats, WriterStatus, topic};
 use filmcd::tasks::busrec::Unrecorded;
 use filmcd::tasks::writer::{WriterTask, ZoneStart};
+use filmcd_bench::quantile;
 use filmcd_core::wire::diebolt::{DieBoltMessage, ZoneMap};
 use filmcd_plant::bus::{CanHub, HubConfig};
 use filmcd_plant::heaters::{HeaterNodes, HeaterNodesConfigRaw};
@@ -269,10 +270,6 @@ fn run(period_ms: f64, samples: usize) -> anyhow::Result<Outcome> {
     })
 }
 
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
-}
-
 fn print_table(outcomes: &mut [Outcome]) {
     println!();
     println!(
@@ -296,8 +293,8 @@ fn print_table(outcomes: &mut [Outcome]) {
             o.period_ms,
             lat.len(),
             o.published,
-            percentile(lat, 0.5),
-            percentile(lat, 0.99),
+            quantile(lat, 0.5),
+            quantile(lat, 0.99),
             lat[lat.len() - 1],
             mean,
             o.stats.cycle_start_latency.p99_us,

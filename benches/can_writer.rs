@@ -10,6 +10,7 @@ use filmcd::can::cannelloni::{CannelloniBus, CannelloniConfig};
 use filmcd::can::memory::MemoryHub;
 use filmcd::can::writer::BoltWriter;
 use filmcd::can::{BoltWriterConfigRaw, CanBus};
+use filmcd_bench::quantile;
 use filmcd_plant::bus::{CanHub, HubConfig};
 use filmcd_plant::heaters::{HeaterNodes, HeaterNodesConfigRaw};
 use std::sync::Arc;
@@ -34,17 +35,13 @@ fn writer_cfg() -> BoltWriterConfigRaw {
     }
 }
 
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
-}
-
 fn report_latency(name: &str, mut us: Vec<f64>) {
     us.sort_by(f64::total_cmp);
     let mean = us.iter().sum::<f64>() / us.len() as f64;
     println!(
         "{name}: on_cycle µs mean {mean:.1}  p50 {:.1}  p99 {:.1}  max {:.1}  ({} cycles)",
-        percentile(&us, 0.5),
-        percentile(&us, 0.99),
+        quantile(&us, 0.5),
+        quantile(&us, 0.99),
         us[us.len() - 1],
         us.len()
     );

@@ -19,54 +19,39 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::time::Duration;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
+use clap::Parser;
 use filmcd::clock::{Clock, MonotonicClock, Nanos};
 use filmcd::config::{Placement, RtConfig, SchedulerConfig, TaskConfig, TaskId};
 use filmcd::rt;
 use filmcd::scheduler::{CycleContext, NoInputs, Scheduler, Task};
 use filmcd::stats::p99_refresh_due;
+use filmcd_bench::{quantile, sorted_us};
 
+/// `cargo bench -p filmcd --bench cycle_latency -- [flags]`
+#[derive(clap::Parser)]
 struct Args {
+    /// Cycle period, µs.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
     period_us: u64,
+    /// Cycles to run.
+    #[arg(long, default_value_t = 20_000, value_parser = clap::value_parser!(u64).range(2..))]
     cycles: u64,
-    /// 0 = do not ask for SCHED_FIFO.
+    /// SCHED_FIFO priority; 0 keeps the normal scheduler.
+    #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(i32).range(0..=99))]
     priority: i32,
+    /// Pin the cycle thread to this CPU.
+    #[arg(long)]
     cpu: Option<usize>,
+    /// The scheduler's `stats_publish_every`.
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..))]
     stats_every: u64,
+    /// Write every cycle's start latency in ns, one per line.
+    #[arg(long)]
     raw: Option<std::path::PathBuf>,
-}
-
-fn parse_args() -> anyhow::Result<Args> {
-    let mut a = Args {
-        period_us: 1000,
-        cycles: 20_000,
-        priority: 80,
-        cpu: None,
-        stats_every: 100,
-        raw: None,
-    };
-    let mut it = std::env::args().skip(1);
-    while let Some(flag) = it.next() {
-        let mut value = || it.next().with_context(|| format!("{flag}: missing value"));
-        match flag.as_str() {
-            "--period-us" => a.period_us = value()?.parse().context("--period-us")?,
-            "--cycles" => a.cycles = value()?.parse().context("--cycles")?,
-            "--priority" => a.priority = value()?.parse().context("--priority")?,
-            "--cpu" => a.cpu = Some(value()?.parse().context("--cpu")?),
-            "--stats-every" => a.stats_every = value()?.parse().context("--stats-every")?,
-            "--raw" => a.raw = Some(value()?.into()),
-            // `cargo bench` passes `--bench` to harness-less benches.
-            "--bench" => {}
-            other => bail!(
-                "unknown argument {other}; use --period-us, --cycles, --priority, --cpu, \
-                 --stats-every, --raw"
-            ),
-        }
-    }
-    if a.period_us == 0 || a.cycles < 2 || a.stats_every == 0 || !(0..=99).contains(&a.priority) {
-        bail!("--period-us and --stats-every must be > 0, --cycles >= 2, --priority in 0..=99");
-    }
-    Ok(a)
+    /// Passed by `cargo bench` to benches without the libtest harness.
+    #[arg(long, hide = true)]
+    bench: bool,
 }
 
 /// Raw per-cycle timings, preallocated; written only by the cycle thread through the clock.
@@ -132,16 +117,6 @@ impl Task for EmptyTask {
     }
 }
 
-/// Nearest-rank quantile of sorted nanoseconds, in µs (the same rule the script applies to
-/// cyclictest's histogram).
-fn quantile_us(sorted_ns: &[u64], q: f64) -> f64 {
-    if sorted_ns.is_empty() {
-        return f64::NAN;
-    }
-    let rank = ((q * sorted_ns.len() as f64).ceil() as usize).clamp(1, sorted_ns.len());
-    sorted_ns[rank - 1] as f64 / 1e3
-}
-
 struct Summary {
     p50: f64,
     p99: f64,
@@ -151,15 +126,16 @@ struct Summary {
     n: usize,
 }
 
-fn summarise(mut ns: Vec<u64>) -> Summary {
-    ns.sort_unstable();
+/// Exact percentiles (nearest rank, the rule the script applies to cyclictest's samples).
+fn summarise(ns: Vec<u64>) -> Summary {
+    let us = sorted_us(&ns);
     Summary {
-        p50: quantile_us(&ns, 0.5),
-        p99: quantile_us(&ns, 0.99),
-        p999: quantile_us(&ns, 0.999),
-        max: quantile_us(&ns, 1.0),
-        mean: ns.iter().sum::<u64>() as f64 / ns.len().max(1) as f64 / 1e3,
-        n: ns.len(),
+        p50: quantile(&us, 0.5),
+        p99: quantile(&us, 0.99),
+        p999: quantile(&us, 0.999),
+        max: quantile(&us, 1.0),
+        mean: us.iter().sum::<f64>() / us.len().max(1) as f64,
+        n: us.len(),
     }
 }
 
@@ -174,7 +150,7 @@ fn main() -> anyhow::Result<()> {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .init();
-    let a = parse_args()?;
+    let a = Args::parse();
     let granted = rt::apply(&RtConfig {
         mlockall: true,
         priority: (a.priority > 0).then_some(a.priority),

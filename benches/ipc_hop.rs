@@ -18,55 +18,44 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread;
 use std::time::Duration;
 
-use anyhow::{Context, bail};
+use anyhow::bail;
+use clap::Parser;
 use filmcd::clock::{Clock, MonotonicClock, Nanos};
 use filmcd::config::RtConfig;
 use filmcd::ipc::Ipc;
 use filmcd::rt;
 use filmcd::shm::{LaneProfile, Stats, topic};
+use filmcd_bench::{quantile, sorted_us};
 use filmcd_core::response::SpatialResponse;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// A hop that takes longer than this is a lost sample, not a slow one.
 const ACK_TIMEOUT: Duration = Duration::from_secs(2);
 
+/// `cargo bench -p filmcd --bench ipc_hop -- [flags]`
+#[derive(clap::Parser)]
 struct Args {
-    hops: usize,
-    warmup: usize,
-    /// 0 = normal scheduler, unpinned.
+    /// Measured hops.
+    #[arg(long, default_value_t = 100_000, value_parser = clap::value_parser!(u64).range(1..))]
+    hops: u64,
+    /// Hops sent before measuring.
+    #[arg(long, default_value_t = 1000)]
+    warmup: u64,
+    /// SCHED_FIFO priority of both threads, pinned to CPUs 0 and 1; 0 = normal scheduler, unpinned.
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(i32).range(0..=99))]
     priority: i32,
-    stats_payload: bool,
+    /// The payload to send.
+    #[arg(long, value_enum, default_value_t = Payload::LaneProfile)]
+    payload: Payload,
+    /// Passed by `cargo bench` to benches without the libtest harness.
+    #[arg(long, hide = true)]
+    bench: bool,
 }
 
-fn parse_args() -> anyhow::Result<Args> {
-    let mut a = Args {
-        hops: 100_000,
-        warmup: 1000,
-        priority: 0,
-        stats_payload: false,
-    };
-    let mut it = std::env::args().skip(1);
-    while let Some(flag) = it.next() {
-        let mut value = || it.next().with_context(|| format!("{flag}: missing value"));
-        match flag.as_str() {
-            "--hops" => a.hops = value()?.parse().context("--hops")?,
-            "--warmup" => a.warmup = value()?.parse().context("--warmup")?,
-            "--priority" => a.priority = value()?.parse().context("--priority")?,
-            "--payload" => match value()?.as_str() {
-                "lane-profile" => a.stats_payload = false,
-                "stats" => a.stats_payload = true,
-                other => bail!("--payload: lane-profile or stats, got {other}"),
-            },
-            "--bench" => {}
-            other => {
-                bail!("unknown argument {other}; use --hops, --warmup, --priority, --payload")
-            }
-        }
-    }
-    if a.hops == 0 || !(0..=99).contains(&a.priority) {
-        bail!("--hops must be > 0 and --priority in 0..=99");
-    }
-    Ok(a)
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Payload {
+    LaneProfile,
+    Stats,
 }
 
 /// What the two threads share: the subscriber's readiness, its acknowledgement (hops
@@ -226,21 +215,13 @@ fn subscriber<P: HopPayload>(line: &str, total: usize, hs: &Handshake) -> anyhow
     Ok(hop_ns)
 }
 
-fn quantile_us(sorted_ns: &[u64], q: f64) -> f64 {
-    if sorted_ns.is_empty() {
-        return f64::NAN;
-    }
-    let rank = ((q * sorted_ns.len() as f64).ceil() as usize).clamp(1, sorted_ns.len());
-    sorted_ns[rank - 1] as f64 / 1e3
-}
-
-fn row(name: &str, mut ns: Vec<u64>) -> (f64, f64) {
-    ns.sort_unstable();
-    let mean = ns.iter().sum::<u64>() as f64 / ns.len() as f64 / 1e3;
-    let q = |p| quantile_us(&ns, p);
+fn row(name: &str, ns: &[u64]) -> (f64, f64) {
+    let us = sorted_us(ns);
+    let mean = us.iter().sum::<f64>() / us.len() as f64;
+    let q = |p| quantile(&us, p);
     println!(
         "| {name} | {} | {mean:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
-        ns.len(),
+        us.len(),
         q(0.5),
         q(0.9),
         q(0.99),
@@ -254,8 +235,8 @@ fn main() -> anyhow::Result<()> {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .init();
-    let a = parse_args()?;
-    if a.stats_payload {
+    let a = Args::parse();
+    if a.payload == Payload::Stats {
         run::<Stats>(&a, "Stats")
     } else {
         run::<LaneProfile>(&a, "LaneProfile")
@@ -263,7 +244,8 @@ fn main() -> anyhow::Result<()> {
 }
 
 fn run<P: HopPayload>(a: &Args, name: &str) -> anyhow::Result<()> {
-    let total = a.warmup + a.hops;
+    let warmup = a.warmup as usize;
+    let total = warmup + a.hops as usize;
     let line = format!("bench-hop-{}", std::process::id());
     let hs = Arc::new(Handshake::default());
 
@@ -299,8 +281,8 @@ fn run<P: HopPayload>(a: &Args, name: &str) -> anyhow::Result<()> {
     println!();
     println!("| µs | samples | mean | p50 | p90 | p99 | p99.9 | max |");
     println!("|---|---|---|---|---|---|---|---|");
-    let (hop_p50, hop_p99) = row("hop: publish → received copy", hop_ns[a.warmup..].to_vec());
-    row("publish() call alone", publish_ns[a.warmup..].to_vec());
+    let (hop_p50, hop_p99) = row("hop: publish → received copy", &hop_ns[warmup..]);
+    row("publish() call alone", &publish_ns[warmup..]);
     println!(
         "RESULT hops={} priority={prio} bytes={} hop_p50_us={hop_p50:.2} \
          hop_p99_us={hop_p99:.2}",

@@ -11,8 +11,9 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use anyhow::{Context, bail};
+use clap::Parser;
 use filmcd::stats::{HISTOGRAMS, Timing};
+use filmcd_bench::{quantile, sorted_us};
 use hdrhistogram::Histogram;
 
 /// xorshift64*: deterministic values without a dependency.
@@ -29,39 +30,36 @@ impl Values {
     }
 }
 
-fn parse() -> anyhow::Result<(u64, usize)> {
-    let (mut samples, mut reps) = (100_000u64, 2_000usize);
-    let mut args = std::env::args().skip(1);
-    while let Some(a) = args.next() {
-        let mut value = || args.next().with_context(|| format!("{a} needs a value"));
-        match a.as_str() {
-            "--samples" => samples = value()?.parse().context("--samples")?,
-            "--reps" => reps = value()?.parse().context("--reps")?,
-            "--bench" => {}
-            other => bail!("unknown argument {other}"),
-        }
-    }
-    if samples == 0 || reps == 0 {
-        bail!("--samples and --reps must be positive");
-    }
-    Ok((samples, reps))
+/// `cargo bench -p filmcd --bench stats_summary -- [flags]`
+#[derive(clap::Parser)]
+struct Args {
+    /// Values per histogram.
+    #[arg(long, default_value_t = 100_000, value_parser = clap::value_parser!(u64).range(1..))]
+    samples: u64,
+    /// Timed repetitions of each row.
+    #[arg(long, default_value_t = 2_000, value_parser = clap::value_parser!(u64).range(1..))]
+    reps: u64,
+    /// Passed by `cargo bench` to benches without the libtest harness.
+    #[arg(long, hide = true)]
+    bench: bool,
 }
 
 /// p50 and max of `reps` timings of `f`, in µs.
 fn time(reps: usize, mut f: impl FnMut()) -> (f64, f64) {
-    let mut ns: Vec<u64> = (0..reps)
+    let ns: Vec<u64> = (0..reps)
         .map(|_| {
             let t = Instant::now();
             f();
             t.elapsed().as_nanos() as u64
         })
         .collect();
-    ns.sort_unstable();
-    (ns[reps / 2] as f64 / 1e3, ns[reps - 1] as f64 / 1e3)
+    let us = sorted_us(&ns);
+    (quantile(&us, 0.5), quantile(&us, 1.0))
 }
 
 fn main() -> anyhow::Result<()> {
-    let (samples, reps) = parse()?;
+    let Args { samples, reps, .. } = Args::parse();
+    let reps = reps as usize;
     let mut values = Values(0x9E37_79B9_7F4A_7C15);
     let mut timings: Vec<Timing> = (0..HISTOGRAMS).map(|_| Timing::new()).collect();
     let mut former: Vec<Histogram<u64>> = (0..HISTOGRAMS)

@@ -5,9 +5,9 @@
 //!
 //! Run: `cargo bench -p filmcd-core --bench control_step`
 
-use std::fmt::Write as _;
 use std::time::Instant;
 
+use filmcd_bench::quantile;
 use filmcd_core::control::{
     CdController, ControlInput, ControlModel, Imc, ImcTuning, Industrial, IndustrialTuning,
     ZoneRole, controlled_lanes, optimal_setpoints,
@@ -55,10 +55,6 @@ fn roles(n: usize) -> Vec<ZoneRole> {
     r
 }
 
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
-}
-
 /// Times `steps` closed-loop steps (after 10 warm-up steps); returns (p50, p99) in seconds.
 fn time_steps(ctrl: &mut dyn CdController, m: &ControlModel, steps: usize) -> (f64, f64) {
     let roles = roles(m.zones);
@@ -98,19 +94,7 @@ fn time_steps(ctrl: &mut dyn CdController, m: &ControlModel, steps: usize) -> (f
         }
     }
     times.sort_by(f64::total_cmp);
-    (percentile(&times, 0.5), percentile(&times, 0.99))
-}
-
-fn json_array(v: impl IntoIterator<Item = f64>) -> String {
-    let mut s = String::from("[");
-    for (i, x) in v.into_iter().enumerate() {
-        if i > 0 {
-            s.push(',');
-        }
-        let _ = write!(s, "{x:e}");
-    }
-    s.push(']');
-    s
+    (quantile(&times, 0.5), quantile(&times, 0.99))
 }
 
 fn main() {
@@ -155,32 +139,29 @@ fn main() {
 
         let mut weights = vec![false; m.lanes];
         controlled_lanes(&m, &roles, &mut weights);
-        let json = format!(
-            "{{\"zones\":{},\"lanes\":{},\"kp\":{},\"sigma2\":{},\"lanes_per_zone\":{},\"centre_offset\":{},\
-             \"operating_mean_pct\":{},\"bending_limit_pct\":{},\"rho\":1e-6,\"auto\":{},\"held_pct\":{},\
-             \"weights\":{},\"disturbance_pct\":{},\"clarabel_u\":{},\"imc_step_p50_s\":{:e},\"optimal_total_s\":{:e}}}",
-            m.zones,
-            m.lanes,
-            m.kp,
-            m.sigma2,
-            m.lanes_per_zone,
-            m.centre_offset,
-            t.operating_mean_pct,
-            t.bending_limit_pct.unwrap_or(1e4),
-            json_array(
-                roles
-                    .iter()
-                    .map(|r| if *r == ZoneRole::Auto { 1.0 } else { 0.0 })
-            ),
-            json_array(held.iter().copied()),
-            json_array(weights.iter().map(|w| if *w { 1.0 } else { 0.0 })),
-            json_array(dist.iter().copied()),
-            json_array(u.iter().copied()),
-            imc50,
-            opt_s,
-        );
+        let flags = |v: &mut dyn Iterator<Item = bool>| -> Vec<f64> {
+            v.map(|b| if b { 1.0 } else { 0.0 }).collect()
+        };
+        let json = serde_json::json!({
+            "zones": m.zones,
+            "lanes": m.lanes,
+            "kp": m.kp,
+            "sigma2": m.sigma2,
+            "lanes_per_zone": m.lanes_per_zone,
+            "centre_offset": m.centre_offset,
+            "operating_mean_pct": t.operating_mean_pct,
+            "bending_limit_pct": t.bending_limit_pct.unwrap_or(1e4),
+            "rho": 1e-6,
+            "auto": flags(&mut roles.iter().map(|r| *r == ZoneRole::Auto)),
+            "held_pct": held,
+            "weights": flags(&mut weights.iter().copied()),
+            "disturbance_pct": dist,
+            "clarabel_u": u,
+            "imc_step_p50_s": imc50,
+            "optimal_total_s": opt_s,
+        });
         let path = format!("{out_dir}/control_qp_{}.json", m.zones);
-        std::fs::write(&path, json).expect("write json");
+        std::fs::write(&path, json.to_string()).expect("write json");
         println!("       QP for the comparison: {path}");
     }
 }
