@@ -57,6 +57,40 @@ pub struct Summary {
     imc: ImcTuning,
 }
 
+/// Process time, s, and the true lane profile, % off the mean, of one truth record.
+type TrueProfile = (f64, Vec<f64>);
+
+/// The plant's truth log: its header, checked against the runtime's size, and its records.
+/// Errors name the file and the line.
+fn read_truth(
+    truth: &Path,
+    zones: usize,
+    lanes: usize,
+) -> anyhow::Result<(TruthHeader, Vec<TrueProfile>)> {
+    let file = truth.display();
+    let text = std::fs::read_to_string(truth).with_context(|| format!("reading {file}"))?;
+    let mut lines = text.lines();
+    let head: TruthHeader = serde_json::from_str(lines.next().unwrap_or_default())
+        .with_context(|| format!("{file}: line 1: not a truth log header"))?;
+    head.validate().with_context(|| format!("{file}: line 1"))?;
+    if (head.zones, head.lanes) != (zones, lanes) {
+        bail!(
+            "{file}: line 1: the plant has {} zones × {} lanes, the runtime {zones} × {lanes}",
+            head.zones,
+            head.lanes,
+        );
+    }
+    let records = lines
+        .enumerate()
+        .map(|(i, l)| {
+            let r: TruthRecord = serde_json::from_str(l)
+                .with_context(|| format!("{file}: line {}: not a truth record", i + 2))?;
+            Ok((r.t_s, r.lane_pct.into_owned()))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    Ok((head, records))
+}
+
 fn mean(v: impl Iterator<Item = f64>) -> f64 {
     let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
     if n == 0 { f64::NAN } else { s / n as f64 }
@@ -125,33 +159,15 @@ impl Summary {
     ) -> anyhow::Result<Self> {
         self.overruns = stats.overruns;
         self.start_latency_p99_us = stats.cycle_start_latency.p99_us;
-        let file = truth.display();
-        let text = std::fs::read_to_string(truth).with_context(|| format!("reading {file}"))?;
-        let mut lines = text.lines();
-        let head: TruthHeader = serde_json::from_str(lines.next().unwrap_or_default())
-            .with_context(|| format!("{file}: line 1: not a truth log header"))?;
-        head.validate().with_context(|| format!("{file}: line 1"))?;
-        if (head.zones, head.lanes) != (self.zones, self.lanes) {
-            bail!(
-                "{file}: line 1: the plant has {} zones × {} lanes, the runtime {} × {}",
-                head.zones,
-                head.lanes,
-                self.zones,
-                self.lanes
-            );
-        }
+        let (head, records) = read_truth(truth, self.zones, self.lanes)?;
         let (model, from) = self.optimum_model(&head.response);
         self.optimum_model = from;
         let mut mask = vec![false; self.lanes];
         controlled_lanes(&model, &self.roles, &mut mask);
-        let mut series = Vec::new();
-        for (i, l) in lines.enumerate() {
-            let r: TruthRecord = serde_json::from_str(l)
-                .with_context(|| format!("{file}: line {}: not a truth record", i + 2))?;
-            if let Some(s) = two_sigma(&r.lane_pct, &mask) {
-                series.push((r.t_s, s));
-            }
-        }
+        let series: Vec<(f64, f64)> = records
+            .iter()
+            .filter_map(|(t, p)| Some((*t, two_sigma(p, &mask)?)))
+            .collect();
         let close = closed_at.unwrap_or(f64::INFINITY);
         let t_end = series.last().map_or(0.0, |x| x.0);
         let t_start = self.steady_from.unwrap_or(close + 0.8 * (t_end - close));
@@ -281,5 +297,59 @@ impl Summary {
         }
         println!("overruns              {}", self.overruns);
         println!("start latency p99     {:.1} µs", self.start_latency_p99_us);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use filmcd_core::truth::TRUTH_VERSION;
+
+    fn header() -> TruthHeader {
+        TruthHeader {
+            version: TRUTH_VERSION,
+            zones: 2,
+            lanes: 4,
+            reference_pct: 50.0,
+            disturbance_pct: vec![0.5, -0.5, 0.0, 0.0],
+            response: TrueResponse::NoClosedForm,
+        }
+    }
+
+    /// Reads `text` as a truth log of 2 zones × 4 lanes; the error as the demo prints it.
+    fn read(name: &str, text: &str, zones: usize) -> Result<(TruthHeader, usize), String> {
+        let path = std::env::temp_dir().join(format!("filmcd-truth-{}-{name}", std::process::id()));
+        std::fs::write(&path, text).unwrap();
+        let got = read_truth(&path, zones, 4)
+            .map(|(h, records)| (h, records.len()))
+            .map_err(|e| format!("{e:#}").replace(&path.display().to_string(), "FILE"));
+        let _ = std::fs::remove_file(&path);
+        got
+    }
+
+    #[test]
+    fn truth_log_faults_name_the_file_the_line_and_the_key() {
+        let h = serde_json::to_string(&header()).unwrap();
+        let rec = r#"{"t_s":1.0,"lane_pct":[0.1,-0.1,0.0,0.0],"applied_pct":[50.0,50.0]}"#;
+        let log = format!("{h}\n{rec}\n{rec}\n");
+        assert_eq!(read("ok", &log, 2), Ok((header(), 2)));
+        assert_eq!(
+            read("size", &log, 3).unwrap_err(),
+            "FILE: line 1: the plant has 2 zones × 4 lanes, the runtime 3 × 4"
+        );
+        let torn = format!("{h}\n{rec}\n{{\"t_s\":2.0}}\n");
+        let e = read("record", &torn, 2).unwrap_err();
+        assert!(
+            e.starts_with("FILE: line 3: not a truth record: missing field"),
+            "{e}"
+        );
+        let short = TruthHeader {
+            disturbance_pct: vec![0.0; 3],
+            ..header()
+        };
+        let e = read("header", &serde_json::to_string(&short).unwrap(), 2).unwrap_err();
+        assert_eq!(e, "FILE: line 1: disturbance_pct: expected 4 values, got 3");
+        let e = read("empty", "", 2).unwrap_err();
+        assert!(e.starts_with("FILE: line 1: not a truth log header"), "{e}");
     }
 }
