@@ -105,6 +105,10 @@ impl Clock for LoggingClock {
         self.inner.now()
     }
 
+    fn utc(&self) -> filmcd::clock::UtcNanos {
+        self.inner.utc()
+    }
+
     fn sleep_until(&self, deadline: Nanos) {
         let entry = self.inner.now();
         let i = self.log.wakes.load(Ordering::Relaxed);

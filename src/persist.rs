@@ -1,5 +1,5 @@
 //! Operator state kept across restarts: zone modes, manual setpoints, the chosen controller,
-//! the last sent setpoints and the alarms nobody has acknowledged yet.
+//! the last sent setpoints, the alarms nobody has acknowledged yet and the shelved alarms.
 //!
 //! The file is replaced atomically (write a temporary file in the same directory, fsync it,
 //! rename it over the old one, fsync the directory), so a crash at any point leaves either the
@@ -22,8 +22,23 @@ pub const FORMAT: u32 = 1;
 #[serde(deny_unknown_fields)]
 pub struct PersistedAlarm {
     pub name: String,
+    /// 1-based, as operators name zones; absent for line-wide alarms.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zone: Option<u32>,
     pub first_raised_cycle: u64,
+    /// UTC, ms since the Unix epoch.
     pub first_raised_unix_ms: u64,
+}
+
+/// A shelve an operator made; it still expires at its time after a restart.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PersistedShelve {
+    pub name: String,
+    /// 1-based; absent for line-wide alarms.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zone: Option<u32>,
+    pub until_unix_ms: u64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -37,6 +52,9 @@ pub struct PersistedState {
     pub controller: ControllerKind,
     pub sent_pct: Vec<f64>,
     pub unacknowledged_alarms: Vec<PersistedAlarm>,
+    /// Absent in files written before shelving existed.
+    #[serde(default)]
+    pub shelved_alarms: Vec<PersistedShelve>,
 }
 
 #[derive(Debug, thiserror::Error)]

@@ -1,7 +1,8 @@
 //! Recording of the runtime's external inputs, and their replay.
 //!
 //! Everything that enters the task graph from outside — gauge datagrams, what the CAN bus
-//! answered, operator commands, and which cycle numbers ran (with the safe-state flag) — is
+//! answered, operator commands, which cycle numbers ran (with the safe-state flag) and the UTC
+//! each cycle ran at — is
 //! recorded with the cycle that consumed it. Replaying a recording through the same tasks gives
 //! bit-identical outputs, because tasks take time only from the cycle number.
 //!
@@ -19,7 +20,8 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-pub const RECORDING_VERSION: u32 = 1;
+/// 2: a UTC record per cycle.
+pub const RECORDING_VERSION: u32 = 2;
 const MAGIC: &[u8; 8] = b"FILMCDRC";
 const HEADER: usize = 8 + 1 + 2;
 /// Largest payload of one record.
@@ -38,6 +40,8 @@ pub enum Kind {
     Command = 4,
     /// The recorder lost records (a ring was full); payload: u64 count.
     Lost = 5,
+    /// The UTC a cycle ran at; payload: u64 ns since the Unix epoch.
+    Utc = 6,
 }
 
 impl Kind {
@@ -48,6 +52,7 @@ impl Kind {
             3 => Kind::Can,
             4 => Kind::Command,
             5 => Kind::Lost,
+            6 => Kind::Utc,
             _ => return None,
         })
     }
@@ -210,7 +215,7 @@ fn drain(r: &mut rtrb::Consumer<u8>, out: &mut impl Write) -> std::io::Result<()
 #[derive(Debug, Default)]
 pub struct Player {
     cycles: Vec<(u64, bool)>,
-    queues: [VecDeque<(u64, Vec<u8>)>; 6],
+    queues: [VecDeque<(u64, Vec<u8>)>; 7],
     lost: u64,
 }
 

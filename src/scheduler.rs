@@ -7,7 +7,7 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use crate::clock::{Clock, Nanos};
+use crate::clock::{Clock, Nanos, UtcNanos};
 use crate::config::{SchedulerConfig, TaskConfig};
 use crate::ids::TaskId;
 use crate::ipc::Pub;
@@ -23,6 +23,8 @@ pub struct CycleContext<'a> {
     pub cycle: u64,
     /// Nominal period, for converting timeouts to cycles.
     pub period_ns: Nanos,
+    /// UTC at the cycle's start, read once at the boundary (recorded, so a replay sees the same).
+    pub utc: UtcNanos,
     /// Latched by consecutive overruns; the writer holds its setpoints while set.
     pub safe_state: bool,
     /// Operator commands that take effect in this cycle, in arrival order.
@@ -48,6 +50,11 @@ pub trait CycleInputs {
     /// For replay: the safe-state flag recorded for this cycle, overriding the live one.
     fn recorded_safe_state(&mut self, _cycle: u64) -> Option<bool> {
         None
+    }
+    /// The UTC the cycle runs at, given the clock's reading: live, recorded and passed on;
+    /// in a replay, the recorded one.
+    fn cycle_utc(&mut self, _cycle: u64, clock_utc: UtcNanos) -> UtcNanos {
+        clock_utc
     }
 }
 
@@ -237,9 +244,11 @@ impl<C: Clock> Scheduler<C> {
             self.safe_state = s;
         }
         self.inputs.cycle_begins(k, self.safe_state);
+        let utc = self.inputs.cycle_utc(k, self.clock.utc());
         let cx = CycleContext {
             cycle: k,
             period_ns: self.period_ns(),
+            utc,
             safe_state: self.safe_state,
             commands: &self.commands[..n],
         };

@@ -8,7 +8,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bump whenever any payload below changes layout or meaning.
-pub const SHM_VERSION: u32 = 1;
+pub const SHM_VERSION: u32 = 2;
 
 /// Largest configured lane count (the 1500-lane real-life case fits).
 pub const MAX_LANES: usize = 1536;
@@ -78,13 +78,15 @@ pub struct ShmProfileStats {
 /// lane-map → control: the latest mapped profile (re-sent every cycle; `traverse` tells new ones).
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("filmcd.LaneProfile.v1")]
+#[type_name("filmcd.LaneProfile.v2")]
 pub struct LaneProfile {
     pub stamp: Stamp,
     /// Id of the traverse this profile comes from; 0 before the first.
     pub traverse: u64,
     /// Number of profiles completed since start (a new one arrived when this increases).
     pub profiles: u64,
+    /// UTC (ns since the Unix epoch) of the cycle that completed the traverse; 0 before the first.
+    pub completed_utc_ns: u64,
     pub lanes: u32,
     pub zones: u32,
     /// 1 when the traverse may be used for control.
@@ -270,6 +272,7 @@ mod tests {
         assert_eq!(
             size_of::<LaneProfile>(),
             16 + 8
+                + 8
                 + 8
                 + 4
                 + 4

@@ -91,3 +91,27 @@ fn unacknowledged_alarm_survives_a_restart() {
     wait_file(&f, |s| s.unacknowledged_alarms.is_empty());
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn shelve_survives_a_restart() {
+    let dir = socket_common::temp_dir("restart-shelve");
+    let f = dir.join("state.json");
+    let fs = f.to_string_lossy().into_owned();
+    let until = {
+        let fs = fs.clone();
+        let h = start_with(SetpointLimits::FULL, move |r| r.persist_path = fs);
+        let r = h
+            .ask(json!({"cmd": "shelve-alarm", "alarm": "zone-unavailable", "zone": 7, "minutes": 60}))
+            .unwrap();
+        let s = wait_file(&f, |s| !s.shelved_alarms.is_empty());
+        assert_eq!(s.shelved_alarms[0].zone, Some(7));
+        r["until_unix_ms"].clone()
+    };
+    let h = start_with(SetpointLimits::FULL, move |r| r.persist_path = fs);
+    let a = h.ask(json!({"cmd": "alarms"})).unwrap();
+    assert_eq!(a["alarms"][0]["alarm"], "zone-unavailable");
+    assert_eq!(a["alarms"][0]["zone"], 7);
+    assert_eq!(a["alarms"][0]["state"], "shelved");
+    assert_eq!(a["alarms"][0]["shelved_until_unix_ms"], until);
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -5,7 +5,9 @@ mod socket_common;
 
 use std::path::PathBuf;
 
-use filmcd::persist::{self, FORMAT, PersistError, PersistedAlarm, PersistedState};
+use filmcd::persist::{
+    self, FORMAT, PersistError, PersistedAlarm, PersistedShelve, PersistedState,
+};
 use filmcd_core::control::ControllerKind;
 use filmcd_core::zone::ZoneMode;
 
@@ -23,8 +25,14 @@ fn state(manual7: f64) -> PersistedState {
         sent_pct: (0..49).map(|z| 30.0 + z as f64 * 0.5).collect(),
         unacknowledged_alarms: vec![PersistedAlarm {
             name: "gauge-stale".into(),
+            zone: None,
             first_raised_cycle: 1234,
             first_raised_unix_ms: 1_700_000_000_000,
+        }],
+        shelved_alarms: vec![PersistedShelve {
+            name: "zone-unavailable".into(),
+            zone: Some(7),
+            until_unix_ms: 1_700_000_600_000,
         }],
     }
 }

@@ -105,6 +105,17 @@ fn viewer_reads_but_may_not_change() {
     );
     let out = ctl_as(&h, NOBODY, NOGROUP, &["ack", "all"]);
     assert_eq!(out.status.code(), Some(1), "{out:?}");
+    let out = ctl_as(
+        &h,
+        NOBODY,
+        NOGROUP,
+        &["shelve", "gauge-stale", "--for", "5"],
+    );
+    assert_eq!(out.status.code(), Some(1), "{out:?}");
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("forbidden"),
+        "{out:?}"
+    );
     assert!(h.sent().is_empty());
     assert_eq!(h.line.lock().unwrap().writer.holding, 0);
 }

@@ -64,4 +64,28 @@ fn zone_mode_change_audited_with_peer_and_old_new() {
         "{}",
         audit[1]
     );
+    // Shelving is audited like any other change, per instance.
+    h.ask(json!({"cmd": "shelve-alarm", "alarm": "zone-unavailable", "zone": 7, "minutes": 5}))
+        .unwrap();
+    h.ask(json!({"cmd": "unshelve-alarm", "alarm": "zone-unavailable", "zone": 7}))
+        .unwrap();
+    let log = String::from_utf8(cap.0.lock().unwrap().clone()).unwrap();
+    let shelve: Vec<&str> = log
+        .lines()
+        .filter(|l| l.contains("filmcd::audit") && l.contains("shelve-alarm"))
+        .collect();
+    assert_eq!(shelve.len(), 2, "{log}");
+    assert!(
+        shelve[0].contains("change=\"shelve-alarm\"")
+            && shelve[0].contains("what=\"zone-unavailable zone 7\"")
+            && shelve[0].contains("old=\"normal\"")
+            && shelve[0].contains("new=\"shelved\""),
+        "{}",
+        shelve[0]
+    );
+    assert!(
+        shelve[1].contains("change=\"unshelve-alarm\"") && shelve[1].contains("new=\"normal\""),
+        "{}",
+        shelve[1]
+    );
 }

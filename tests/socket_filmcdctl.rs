@@ -96,3 +96,34 @@ fn status_controller_hold_resume_alarms_ack() {
         "already acknowledged"
     );
 }
+
+#[test]
+fn shelve_and_unshelve() {
+    let h = start();
+    let o = ctl(&h, &["shelve", "gauge-stale", "--for", "30"]);
+    assert_eq!(o.status.code(), Some(0), "{o:?}");
+    assert_eq!(stdout(&o), "gauge-stale: shelved\n");
+    let o = ctl(
+        &h,
+        &["shelve", "zone-unavailable", "--zone", "7", "--for", "5"],
+    );
+    assert_eq!(stdout(&o), "zone-unavailable zone 7: shelved\n", "{o:?}");
+    let table = stdout(&ctl(&h, &["alarms"]));
+    assert!(
+        table.lines().any(|l| l.starts_with("zone-unavailable")
+            && l.contains(" 7 ")
+            && l.contains("shelved")),
+        "{table}"
+    );
+    assert_eq!(ctl(&h, &["unshelve", "gauge-stale"]).status.code(), Some(0));
+    assert_eq!(
+        ctl(&h, &["unshelve", "gauge-stale"]).status.code(),
+        Some(1),
+        "not shelved any more"
+    );
+    assert_eq!(
+        ctl(&h, &["shelve", "gauge-stale"]).status.code(),
+        Some(2),
+        "--for is required"
+    );
+}

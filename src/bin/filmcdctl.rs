@@ -59,7 +59,28 @@ enum Cmd {
     /// Active and unacknowledged alarms
     Alarms,
     /// Acknowledge an alarm by name, or all
-    Ack { alarm: String },
+    Ack {
+        alarm: String,
+        /// Only this zone of a zoned alarm (1-based)
+        #[arg(long)]
+        zone: Option<u64>,
+    },
+    /// Take an alarm off the list for a while (at most 24 h); it returns when the time is up
+    Shelve {
+        alarm: String,
+        /// Only this zone of a zoned alarm (1-based)
+        #[arg(long)]
+        zone: Option<u64>,
+        /// Minutes until the alarm returns
+        #[arg(long = "for", value_name = "MINUTES")]
+        minutes: u64,
+    },
+    /// End a shelve before its time
+    Unshelve {
+        alarm: String,
+        #[arg(long)]
+        zone: Option<u64>,
+    },
     /// Stream traverse summaries and alarm events (one JSON object per line)
     Subscribe,
     /// Live view refreshing in place (Ctrl-C to quit)
@@ -124,8 +145,29 @@ fn run(cli: &Cli, path: &std::path::Path, timeout: Duration) -> Result<(), Failu
         Cmd::Zones => out(&ask(&mut c, json!({"cmd": "zones"}))?, zones_table),
         Cmd::Profile => out(&ask(&mut c, json!({"cmd": "profile"}))?, profile_table),
         Cmd::Alarms => out(&ask(&mut c, json!({"cmd": "alarms"}))?, alarms_table),
-        Cmd::Ack { alarm } => out(
-            &ask(&mut c, json!({"cmd": "ack-alarm", "alarm": alarm}))?,
+        Cmd::Ack { alarm, zone } => out(
+            &ask(
+                &mut c,
+                json!({"cmd": "ack-alarm", "alarm": alarm, "zone": zone}),
+            )?,
+            applied,
+        ),
+        Cmd::Shelve {
+            alarm,
+            zone,
+            minutes,
+        } => out(
+            &ask(
+                &mut c,
+                json!({"cmd": "shelve-alarm", "alarm": alarm, "zone": zone, "minutes": minutes}),
+            )?,
+            applied,
+        ),
+        Cmd::Unshelve { alarm, zone } => out(
+            &ask(
+                &mut c,
+                json!({"cmd": "unshelve-alarm", "alarm": alarm, "zone": zone}),
+            )?,
             applied,
         ),
         Cmd::Manual { zones, setpoint } => {
@@ -353,13 +395,16 @@ fn alarms_table(v: &Value) -> String {
         return "no alarms\n".into();
     }
     let mut s = format!(
-        "{:<28} {:<8} {:<13} {}\n",
-        "alarm", "active", "acknowledged", "first raised (cycle)"
+        "{:<26} {:>4} {:<8} {:<24} {:<8} {:<13} {}\n",
+        "alarm", "zone", "priority", "state", "active", "acknowledged", "first raised (cycle)"
     );
     for a in list {
         s.push_str(&format!(
-            "{:<28} {:<8} {:<13} {}\n",
+            "{:<26} {:>4} {:<8} {:<24} {:<8} {:<13} {}\n",
             text(&a["alarm"]),
+            text(&a["zone"]),
+            text(&a["priority"]),
+            text(&a["state"]),
             text(&a["active"]),
             text(&a["acknowledged"]),
             text(&a["first_raised_cycle"])
@@ -384,6 +429,17 @@ fn applied(v: &Value) -> String {
     }
     if let Some(list) = v["acknowledged"].as_array() {
         return format!("acknowledged: {}\n", text(&Value::Array(list.clone())));
+    }
+    for key in ["shelved", "unshelved"] {
+        if let Some(list) = v[key].as_array() {
+            return list
+                .iter()
+                .map(|a| match &a["zone"] {
+                    Value::Null => format!("{}: {key}\n", text(&a["alarm"])),
+                    z => format!("{} zone {}: {key}\n", text(&a["alarm"]), text(z)),
+                })
+                .collect();
+        }
     }
     match (&v["controller"], &v["cycle"]) {
         (Value::String(c), cycle) => format!("controller {c}: applied at cycle {}\n", text(cycle)),

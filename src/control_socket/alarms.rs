@@ -1,169 +1,145 @@
-//! The alarm log: what the payloads' alarm bits say now, plus what was raised and not yet
-//! acknowledged by an operator. An alarm leaves the log once it is both cleared and
-//! acknowledged, so a short-lived fault is never lost just because it went away by itself.
+//! The socket's alarm log: the shared alarm model ([`crate::alarm`]) fed, at every poll, from the
+//! latest payloads. This file only derives the model's inputs (conditions and plant context)
+//! from a [`Snapshot`]; what the states mean lives in the model.
 
-use crate::alarm::{self, Alarm};
+use filmcd_core::zone::{ZoneFacts, ZoneMode, ZoneState};
 
-#[derive(Debug, Clone, PartialEq)]
-pub struct AlarmEntry {
-    pub alarm: Alarm,
-    /// The bit is set in the latest payloads.
-    pub active: bool,
-    pub acknowledged: bool,
-    pub first_raised_cycle: u64,
-    pub first_raised_unix_ms: u64,
-}
+use super::backend::Snapshot;
+use crate::alarm::{self, AlarmModel, At, Context, Inputs, Transition};
+use crate::shm::ZONE_MANUAL;
 
-/// What one [`AlarmLog::update`] changed, as bit sets.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct AlarmChanges {
-    pub raised: u64,
-    pub cleared: u64,
-}
-
-#[derive(Debug, thiserror::Error, PartialEq, Eq)]
-pub enum AckError {
-    #[error("unknown alarm {0:?}")]
-    Unknown(String),
-    #[error("alarm {0:?} is not raised")]
-    NotRaised(&'static str),
-}
-
-#[derive(Debug, Default)]
 pub struct AlarmLog {
-    /// One slot per entry of [`alarm::ALL`], in bit order.
-    slots: Vec<Option<AlarmEntry>>,
-    active_bits: u64,
+    pub model: AlarmModel,
+    zone_bits: Vec<u64>,
+    zone_states: Vec<ZoneState>,
 }
 
 impl AlarmLog {
-    pub fn new() -> Self {
+    pub fn new(zones: usize) -> Self {
         Self {
-            slots: vec![None; alarm::ALL.len()],
-            active_bits: 0,
+            model: AlarmModel::new(alarm::ALL, zones as u32),
+            zone_bits: vec![0; zones],
+            zone_states: vec![ZoneState::Auto; zones],
         }
     }
 
-    /// Takes the OR of the payloads' alarm bits seen at `cycle`.
-    pub fn update(&mut self, bits: u64, cycle: u64, now_unix_ms: u64) -> AlarmChanges {
-        let changes = AlarmChanges {
-            raised: bits & !self.active_bits,
-            cleared: self.active_bits & !bits,
+    /// One step of the model on the snapshot seen at UTC `utc_ms`.
+    pub fn observe(&mut self, s: &Snapshot, utc_ms: u64, on: impl FnMut(&Transition)) {
+        let bits = s.alarm_bits();
+        self.zone_bits.fill(0);
+        self.zone_states.fill(ZoneState::Auto);
+        if let Some(w) = s.writer.as_deref() {
+            let n = (w.zones as usize).min(self.zone_bits.len());
+            // With the bus down every node is silent; can-bus-error says so once, not per zone.
+            let bus_up = bits & alarm::CAN_BUS_ERROR.bit == 0;
+            for z in 0..n {
+                let available = w.available[z] == 1;
+                if bus_up && !available {
+                    self.zone_bits[z] = alarm::ZONE_UNAVAILABLE.bit;
+                }
+                let mode = if w.mode[z] == ZONE_MANUAL {
+                    ZoneMode::Manual
+                } else {
+                    ZoneMode::Auto
+                };
+                self.zone_states[z] = ZoneState::derive(ZoneFacts {
+                    available,
+                    mode,
+                    ..ZoneFacts::default()
+                });
+            }
+        }
+        let start_up = s.writer.as_ref().is_none_or(|w| w.started == 0)
+            || s.setpoints.as_ref().is_some_and(|p| p.initialised == 0);
+        let inputs = Inputs {
+            at: At {
+                cycle: s.cycle(),
+                utc_ms,
+            },
+            traverses: s.profile.as_ref().map_or(0, |p| p.profiles),
+            bits,
+            zone_bits: &self.zone_bits,
+            context: Context {
+                // The runtime has no line-speed signal; the gauge stops sending samples when
+                // the line stops, which is what gauge-stale reports.
+                line_stopped: bits & alarm::GAUGE_STALE.bit != 0,
+                start_up,
+                zone_states: &self.zone_states,
+            },
         };
-        for (slot, a) in self.slots.iter_mut().zip(alarm::ALL) {
-            let on = bits & a.bit != 0;
-            match slot {
-                Some(e) if on => e.active = true,
-                Some(e) => {
-                    e.active = false;
-                    if e.acknowledged {
-                        *slot = None;
-                    }
-                }
-                None if on => {
-                    *slot = Some(AlarmEntry {
-                        alarm: *a,
-                        active: true,
-                        acknowledged: false,
-                        first_raised_cycle: cycle,
-                        first_raised_unix_ms: now_unix_ms,
-                    })
-                }
-                None => {}
-            }
-        }
-        self.active_bits = bits;
-        changes
+        self.model.update(&inputs, on);
     }
 
-    /// Acknowledges one alarm by name; returns it.
-    pub fn ack(&mut self, name: &str) -> Result<Alarm, AckError> {
-        let a = alarm::by_name(name).ok_or_else(|| AckError::Unknown(name.to_string()))?;
-        let i = alarm::ALL
-            .iter()
-            .position(|x| x.bit == a.bit)
-            .ok_or_else(|| AckError::Unknown(name.into()))?;
-        match &mut self.slots[i] {
-            Some(e) if !e.acknowledged => {
-                e.acknowledged = true;
-                if !e.active {
-                    self.slots[i] = None;
-                }
-                Ok(a)
-            }
-            _ => Err(AckError::NotRaised(a.name)),
-        }
-    }
-
-    /// Acknowledges every unacknowledged alarm; returns their names.
-    pub fn ack_all(&mut self) -> Vec<&'static str> {
-        let names: Vec<_> = self.unacknowledged().map(|e| e.alarm.name).collect();
-        for n in &names {
-            let _ = self.ack(n);
-        }
-        names
-    }
-
-    pub fn active_bits(&self) -> u64 {
-        self.active_bits
-    }
-
-    /// Every logged alarm (active, or raised and unacknowledged), in bit order.
-    pub fn entries(&self) -> impl Iterator<Item = &AlarmEntry> {
-        self.slots.iter().flatten()
-    }
-
-    pub fn unacknowledged(&self) -> impl Iterator<Item = &AlarmEntry> {
-        self.entries().filter(|e| !e.acknowledged)
-    }
-
-    /// Puts back unacknowledged alarms from a previous run (inactive until the bits say so).
-    /// Unknown names are skipped: the persisted file may come from another version.
-    pub fn restore(&mut self, name: &str, first_raised_cycle: u64, first_raised_unix_ms: u64) {
-        if let Some(i) = alarm::ALL.iter().position(|a| a.name == name) {
-            self.slots[i] = Some(AlarmEntry {
-                alarm: alarm::ALL[i],
-                active: false,
-                acknowledged: false,
-                first_raised_cycle,
-                first_raised_unix_ms,
-            });
-        }
+    /// Names of the alarms awaiting an acknowledgement, each once.
+    pub fn unacknowledged_names(&self) -> Vec<&'static str> {
+        let mut v: Vec<&'static str> = self.model.unacknowledged().map(|i| i.def.name).collect();
+        v.dedup();
+        v
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::alarm::{GAUGE_STALE, SOLVER_FAILURE};
+    use crate::alarm::State;
+    use crate::shm::WriterStatus;
 
-    #[test]
-    fn cleared_alarm_stays_until_acknowledged() {
-        let mut log = AlarmLog::new();
-        let c = log.update(GAUGE_STALE.bit, 10, 1000);
-        assert_eq!(c.raised, GAUGE_STALE.bit);
-        let c = log.update(0, 11, 1010);
-        assert_eq!(c.cleared, GAUGE_STALE.bit);
-        let e: Vec<_> = log.entries().collect();
-        assert_eq!(e.len(), 1);
-        assert!(!e[0].active);
-        assert_eq!(e[0].first_raised_cycle, 10);
-        log.ack("gauge-stale").unwrap();
-        assert_eq!(log.entries().count(), 0);
+    fn snap(cycle: u64) -> Snapshot {
+        let mut w: Box<WriterStatus> = Box::default();
+        w.zones = 4;
+        w.started = 1;
+        w.stamp.cycle = cycle;
+        w.available[..4].fill(1);
+        Snapshot {
+            writer: Some(w),
+            ..Snapshot::default()
+        }
     }
 
     #[test]
-    fn acknowledged_active_alarm_leaves_when_it_clears() {
-        let mut log = AlarmLog::new();
-        log.update(SOLVER_FAILURE.bit, 1, 0);
-        log.ack("solver-failure").unwrap();
-        assert_eq!(log.entries().count(), 1);
+    fn unavailable_zone_raises_its_own_instance_unless_the_bus_is_down() {
+        let mut log = AlarmLog::new(4);
+        let mut seen = Vec::new();
+        for c in 1..=4 {
+            let mut s = snap(c);
+            s.writer.as_mut().unwrap().available[2] = 0;
+            log.observe(&s, c * 100, |t| seen.push((t.zone, t.to, t.at)));
+        }
+        // On-delay of two cycles.
         assert_eq!(
-            log.ack("solver-failure"),
-            Err(AckError::NotRaised("solver-failure"))
+            seen,
+            [(
+                Some(2),
+                State::Unacknowledged,
+                At {
+                    cycle: 3,
+                    utc_ms: 300
+                }
+            )]
         );
-        log.update(0, 2, 0);
-        assert_eq!(log.entries().count(), 0);
-        assert!(matches!(log.ack("no-such"), Err(AckError::Unknown(_))));
+        let mut s = snap(5);
+        let w = s.writer.as_mut().unwrap();
+        w.available[..4].fill(0);
+        w.stamp.alarms = alarm::CAN_BUS_ERROR.bit;
+        seen.clear();
+        log.observe(&s, 500, |t| seen.push((t.zone, t.to, t.at)));
+        assert_eq!(seen[0].0, None, "can-bus-error, line-wide");
+        assert_eq!(seen[1].1, State::ReturnedUnacknowledged, "zone 3 cleared");
+        assert_eq!(seen.len(), 2);
+    }
+
+    #[test]
+    fn start_up_records_profile_invalid_as_suppressed() {
+        let mut log = AlarmLog::new(4);
+        let mut s = snap(1);
+        s.writer.as_mut().unwrap().started = 0;
+        s.writer.as_mut().unwrap().stamp.alarms = alarm::PROFILE_INVALID.bit;
+        log.observe(&s, 0, |_| {});
+        let i = log.model.logged().next().unwrap();
+        assert_eq!(
+            (i.def.name, i.state),
+            ("profile-invalid", State::Suppressed)
+        );
+        assert!(log.unacknowledged_names().is_empty());
     }
 }

@@ -9,6 +9,7 @@ use serde_json::{Value, json};
 use tokio::sync::Mutex;
 
 use super::access::{Peer, Role};
+use super::alarm_requests;
 use super::backend::Backend;
 use super::line::Line;
 use super::protocol::{ErrorCode, ProtoError, Request, ZoneRange};
@@ -38,7 +39,7 @@ fn show(r: ZoneRange) -> String {
     }
 }
 
-fn audit(peer: &Peer, change: &str, what: &str, old: &str, new: &str, outcome: &str) {
+pub(super) fn audit(peer: &Peer, change: &str, what: &str, old: &str, new: &str, outcome: &str) {
     tracing::info!(
         target: "filmcd::audit",
         peer_uid = peer.uid, peer_pid = peer.pid, change, what, old, new, outcome,
@@ -83,36 +84,9 @@ pub async fn handle<B: Backend>(
         }),
         Request::Alarms => Ok(views::alarms(&line.borrow().alarms)),
         Request::Subscribe => Ok(json!({"subscribed": ["traverse", "alarm"]})),
-        Request::AckAlarm(a) => {
-            let mut l = line.borrow_mut();
-            let acked = if a.alarm == "all" {
-                l.alarms.ack_all()
-            } else {
-                let one = l.alarms.ack(&a.alarm).map_err(|e| match e {
-                    super::alarms::AckError::Unknown(_) => {
-                        ProtoError::new(ErrorCode::UnknownAlarm, e.to_string())
-                    }
-                    super::alarms::AckError::NotRaised(_) => {
-                        ProtoError::new(ErrorCode::NotRaised, e.to_string())
-                    }
-                })?;
-                vec![one.name]
-            };
-            for name in &acked {
-                audit(
-                    peer,
-                    "ack-alarm",
-                    name,
-                    "unacknowledged",
-                    "acknowledged",
-                    "applied",
-                );
-                let ev = json!({"event": "alarm", "alarm": name, "state": "acknowledged", "uid": peer.uid});
-                l.emit(&ev);
-            }
-            l.persist_now();
-            Ok(json!({"acknowledged": acked}))
-        }
+        Request::AckAlarm(a) => alarm_requests::ack(&mut line.borrow_mut(), peer, a),
+        Request::ShelveAlarm(a) => alarm_requests::shelve(&mut line.borrow_mut(), peer, a),
+        Request::UnshelveAlarm(a) => alarm_requests::unshelve(&mut line.borrow_mut(), peer, a),
         Request::SetZoneMode(m) => {
             let ranges = m.zones.ranges(line.borrow().zones)?;
             let (kind, new) = match m.mode {

@@ -11,20 +11,15 @@ use super::SetpointLimits;
 use super::alarms::AlarmLog;
 use super::backend::{Backend, Snapshot};
 use super::views;
-use crate::alarm;
-use crate::persist::{self, PersistedAlarm, PersistedState};
+use crate::alarm::{At, State, Transition};
+use crate::clock::Clock;
+use crate::persist::{self, PersistedAlarm, PersistedShelve, PersistedState};
 use crate::shm::{WriterStatus, ZONE_MANUAL};
 use filmcd_core::control::ControllerKind;
 use filmcd_core::zone::ZoneMode;
 
 /// How often a change of the sent setpoints alone is written (modes and alarms go at once).
 const SENT_PERSIST_EVERY: Duration = Duration::from_secs(1);
-
-pub fn unix_ms() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis() as u64)
-}
 
 pub struct Line<B: Backend> {
     pub backend: B,
@@ -33,6 +28,8 @@ pub struct Line<B: Backend> {
     pub limits: SetpointLimits,
     pub command_timeout: Duration,
     pub alarms: AlarmLog,
+    /// The wall clock alarm times are taken from.
+    clock: Box<dyn Clock>,
     persister: Option<Persister>,
     next_command_id: u64,
     last_profiles: u64,
@@ -53,8 +50,9 @@ impl<B: Backend> Line<B> {
         limits: SetpointLimits,
         command_timeout: Duration,
         persist_path: Option<PathBuf>,
+        clock: Box<dyn Clock>,
     ) -> Self {
-        let mut alarms = AlarmLog::new();
+        let mut alarms = AlarmLog::new(zones);
         let persister = persist_path.map(|path| {
             let last = match persist::load(&path) {
                 Ok(s) => s.filter(|s| s.fits(&path, &line_id, zones).is_ok()),
@@ -63,8 +61,8 @@ impl<B: Backend> Line<B> {
                     None
                 }
             };
-            for a in last.iter().flat_map(|s| &s.unacknowledged_alarms) {
-                alarms.restore(&a.name, a.first_raised_cycle, a.first_raised_unix_ms);
+            if let Some(s) = &last {
+                restore(&mut alarms, s);
             }
             Persister { path, last, last_write: None, refused: false }
         });
@@ -80,6 +78,7 @@ impl<B: Backend> Line<B> {
             limits,
             command_timeout,
             alarms,
+            clock,
             persister,
             next_command_id,
             last_profiles: 0,
@@ -98,6 +97,37 @@ impl<B: Backend> Line<B> {
 
     pub fn snapshot(&self) -> &Snapshot {
         self.backend.snapshot()
+    }
+
+    /// Now, for alarm times: the cycle last seen and the wall clock's UTC.
+    pub fn now(&self) -> At {
+        At {
+            cycle: self.backend.snapshot().cycle(),
+            utc_ms: self.clock.utc() / 1_000_000,
+        }
+    }
+
+    /// Emits and logs one alarm transition, with the peer that caused it if any.
+    pub fn emit_alarm(&self, t: &Transition, uid: Option<u32>) {
+        let ev = views::alarm_event(t, uid);
+        if t.to == State::Unacknowledged || t.to == State::Suppressed {
+            tracing::warn!(
+                alarm = t.def.name,
+                zone = t.zone.map(|z| z + 1),
+                state = t.cause.name(),
+                cycle = t.at.cycle,
+                "alarm"
+            );
+        } else {
+            tracing::info!(
+                alarm = t.def.name,
+                zone = t.zone.map(|z| z + 1),
+                state = t.cause.name(),
+                cycle = t.at.cycle,
+                "alarm"
+            );
+        }
+        self.emit(&ev);
     }
 
     /// Time since the cycle number last advanced; `None` before any payload.
@@ -122,17 +152,11 @@ impl<B: Backend> Line<B> {
             self.last_cycle = cycle;
             self.last_advance = Some(Instant::now());
         }
-        let changes = self.alarms.update(snap.alarm_bits(), cycle, unix_ms());
-        for a in alarm::ALL {
-            let state = if changes.raised & a.bit != 0 {
-                "raised"
-            } else if changes.cleared & a.bit != 0 {
-                "cleared"
-            } else {
-                continue;
-            };
-            tracing::warn!(alarm = a.name, state, cycle, "alarm");
-            self.emit(&serde_json::json!({"event": "alarm", "alarm": a.name, "state": state, "cycle": cycle}));
+        let mut changes = Vec::new();
+        let utc_ms = self.clock.utc() / 1_000_000;
+        self.alarms.observe(snap, utc_ms, |t| changes.push(*t));
+        for t in &changes {
+            self.emit_alarm(t, None);
         }
         if let Some(p) = &snap.profile
             && p.profiles != self.last_profiles
@@ -157,7 +181,7 @@ impl<B: Backend> Line<B> {
         let _ = self.events.send(Arc::from(format!("{v}\n")));
     }
 
-    /// Persist now (after an acknowledgement, which changes no payload).
+    /// Persist now (after an acknowledgement or a shelve, which change no payload).
     pub fn persist_now(&mut self) {
         if let Some(p) = &mut self.persister {
             p.observe(
@@ -232,6 +256,31 @@ fn same_but_sent(a: &PersistedState, b: &PersistedState) -> bool {
         && a.manual_pct == b.manual_pct
         && a.controller == b.controller
         && a.unacknowledged_alarms == b.unacknowledged_alarms
+        && a.shelved_alarms == b.shelved_alarms
+}
+
+/// Puts back the alarms a previous run left unacknowledged or shelved. Entries the model does
+/// not know (another version's file) are skipped.
+fn restore(log: &mut AlarmLog, s: &PersistedState) {
+    // Files name zones 1-based; a zone 0 is not a zone.
+    let zone = |z: Option<u32>| match z {
+        None => Some(None),
+        Some(z) => z.checked_sub(1).map(Some),
+    };
+    for a in &s.unacknowledged_alarms {
+        let at = At {
+            cycle: a.first_raised_cycle,
+            utc_ms: a.first_raised_unix_ms,
+        };
+        if let Some(z) = zone(a.zone) {
+            let _ = log.model.restore_unacknowledged(&a.name, z, at);
+        }
+    }
+    for a in &s.shelved_alarms {
+        if let Some(z) = zone(a.zone) {
+            let _ = log.model.restore_shelved(&a.name, z, a.until_unix_ms);
+        }
+    }
 }
 
 fn state_of(
@@ -258,11 +307,24 @@ fn state_of(
         controller,
         sent_pct: w.sent_pct[..n].to_vec(),
         unacknowledged_alarms: alarms
+            .model
             .unacknowledged()
-            .map(|e| PersistedAlarm {
-                name: e.alarm.name.into(),
-                first_raised_cycle: e.first_raised_cycle,
-                first_raised_unix_ms: e.first_raised_unix_ms,
+            .map(|i| PersistedAlarm {
+                name: i.def.name.into(),
+                zone: i.zone.map(|z| z + 1),
+                first_raised_cycle: i.first_raised.cycle,
+                first_raised_unix_ms: i.first_raised.utc_ms,
+            })
+            .collect(),
+        shelved_alarms: alarms
+            .model
+            .logged()
+            .filter_map(|i| {
+                Some(PersistedShelve {
+                    name: i.def.name.into(),
+                    zone: i.zone.map(|z| z + 1),
+                    until_unix_ms: i.shelved_until_utc_ms?,
+                })
             })
             .collect(),
     }

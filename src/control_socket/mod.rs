@@ -2,11 +2,13 @@
 //! thread of its own (a current-thread tokio runtime) that meets the cycle only through
 //! iceoryx2. Protocol: docs/control-socket.md.
 //!
-//! Entry points: [`spawn`] (the real line over shared memory) and [`spawn_with_backend`]
-//! (any [`Backend`], e.g. a fake in tests). The returned [`SocketHandle`] stops the thread and
+//! Entry points: [`spawn`] (the real line over shared memory), [`spawn_with_backend`] (any
+//! [`Backend`], e.g. a fake in tests) and [`spawn_with_clock`] (also the wall clock alarm times
+//! and shelve expiries are taken from). The returned [`SocketHandle`] stops the thread and
 //! removes the socket file when dropped.
 
 pub mod access;
+mod alarm_requests;
 pub mod alarms;
 pub mod backend;
 pub mod client;
@@ -26,6 +28,7 @@ use std::thread::JoinHandle;
 
 pub use backend::{Backend, BackendError, IpcBackend, Snapshot};
 
+use crate::clock::{Clock, MonotonicClock};
 use crate::config::FieldError;
 use crate::config::socket::SocketConfig;
 use crate::shm::MAX_ZONES;
@@ -121,6 +124,22 @@ where
     B: Backend + 'static,
     F: FnOnce() -> Result<B, String> + Send + 'static,
 {
+    spawn_with_clock(cfg, line_id, zones, limits, Box::new(MonotonicClock), make)
+}
+
+/// [`spawn_with_backend`] with the wall clock given (the live one reads CLOCK_REALTIME).
+pub fn spawn_with_clock<B, F>(
+    cfg: SocketConfig,
+    line_id: String,
+    zones: usize,
+    limits: SetpointLimits,
+    clock: Box<dyn Clock>,
+    make: F,
+) -> io::Result<SocketHandle>
+where
+    B: Backend + 'static,
+    F: FnOnce() -> Result<B, String> + Send + 'static,
+{
     if zones == 0 || zones > MAX_ZONES {
         return Err(io::Error::new(
             io::ErrorKind::InvalidInput,
@@ -173,6 +192,7 @@ where
                     limits,
                     cfg.command_timeout,
                     cfg.persist_path.clone(),
+                    clock,
                 );
                 let ctx = Rc::new(handler::Ctx {
                     line: Rc::new(RefCell::new(line)),

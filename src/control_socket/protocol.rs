@@ -18,6 +18,7 @@ pub enum ErrorCode {
     NotManual,
     UnknownAlarm,
     NotRaised,
+    NotShelved,
     RequestTooLarge,
     Unauthorised,
     Forbidden,
@@ -40,6 +41,7 @@ impl ErrorCode {
             ErrorCode::NotManual => "not-manual",
             ErrorCode::UnknownAlarm => "unknown-alarm",
             ErrorCode::NotRaised => "not-raised",
+            ErrorCode::NotShelved => "not-shelved",
             ErrorCode::RequestTooLarge => "request-too-large",
             ErrorCode::Unauthorised => "unauthorised",
             ErrorCode::Forbidden => "forbidden",
@@ -174,6 +176,31 @@ pub struct SetController {
 pub struct AckAlarm {
     /// An alarm name, or `"all"`.
     pub alarm: String,
+    /// 1-based; for a zoned alarm without it, every zone.
+    #[serde(default)]
+    pub zone: Option<u64>,
+}
+
+/// Longest shelve: ISA-18.2 wants shelving time-limited, so a forgotten one still ends.
+pub const MAX_SHELVE_MINUTES: u64 = 24 * 60;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShelveAlarm {
+    pub alarm: String,
+    /// 1-based; for a zoned alarm without it, every zone.
+    #[serde(default)]
+    pub zone: Option<u64>,
+    /// 1 to [`MAX_SHELVE_MINUTES`].
+    pub minutes: u64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UnshelveAlarm {
+    pub alarm: String,
+    #[serde(default)]
+    pub zone: Option<u64>,
 }
 
 /// A parsed request.
@@ -189,6 +216,8 @@ pub enum Request {
     Resume,
     Alarms,
     AckAlarm(AckAlarm),
+    ShelveAlarm(ShelveAlarm),
+    UnshelveAlarm(UnshelveAlarm),
     Profile,
     Subscribe,
 }
@@ -204,6 +233,8 @@ impl Request {
                 | Request::Hold
                 | Request::Resume
                 | Request::AckAlarm(_)
+                | Request::ShelveAlarm(_)
+                | Request::UnshelveAlarm(_)
         )
     }
 }
@@ -281,6 +312,8 @@ fn request(cmd: &str, args: Value) -> Result<Request, ProtoError> {
         "set-zone-setpoint" => typed(cmd, args).map(Request::SetZoneSetpoint),
         "set-controller" => typed(cmd, args).map(Request::SetController),
         "ack-alarm" => typed(cmd, args).map(Request::AckAlarm),
+        "shelve-alarm" => typed(cmd, args).map(Request::ShelveAlarm),
+        "unshelve-alarm" => typed(cmd, args).map(Request::UnshelveAlarm),
         other => Err(ProtoError::new(
             ErrorCode::UnknownCommand,
             format!("unknown command {other:?}"),

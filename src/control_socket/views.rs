@@ -7,7 +7,7 @@ use serde_json::{Value, json};
 use super::SetpointLimits;
 use super::alarms::AlarmLog;
 use super::backend::Snapshot;
-use crate::alarm;
+use crate::alarm::{self, Instance, State, Transition};
 use crate::ids::TaskId;
 use crate::shm::{TimingSummary, ZONE_MANUAL};
 
@@ -59,9 +59,10 @@ pub fn status(
         "ms_since_cycle_advanced": since_advance_ms,
         "last_traverse": s.profile.as_ref().map(|p| json!({
             "traverse": p.traverse, "profiles": p.profiles, "valid": p.valid == 1, "cycle": p.stamp.cycle,
+            "completed_utc_ms": utc_ms(p.completed_utc_ns),
         })),
         "alarms": alarm_names(s.alarm_bits()),
-        "unacknowledged_alarms": log.unacknowledged().map(|e| e.alarm.name).collect::<Vec<_>>(),
+        "unacknowledged_alarms": log.unacknowledged_names(),
     })
 }
 
@@ -120,6 +121,7 @@ pub fn profile(s: &Snapshot) -> Option<Value> {
     let st = &p.stats;
     Some(json!({
         "cycle": p.stamp.cycle, "traverse": p.traverse, "profiles": p.profiles, "valid": p.valid == 1,
+        "completed_utc_ms": utc_ms(p.completed_utc_ns),
         "direction": if p.direction == 0 { "forward" } else { "reverse" },
         "left_edge_mm": p.left_edge_mm, "right_edge_mm": p.right_edge_mm,
         "stats": {
@@ -135,17 +137,48 @@ pub fn profile(s: &Snapshot) -> Option<Value> {
     }))
 }
 
+/// A traverse's UTC in ms, `null` before the first traverse.
+fn utc_ms(ns: u64) -> Value {
+    if ns == 0 {
+        Value::Null
+    } else {
+        json!(ns / 1_000_000)
+    }
+}
+
+/// 1-based as operators name zones; `null` for a line-wide alarm.
+fn zone(z: Option<u32>) -> Value {
+    z.map_or(Value::Null, |z| json!(z + 1))
+}
+
+fn instance(i: &Instance) -> Value {
+    json!({
+        "alarm": i.def.name, "zone": zone(i.zone), "priority": i.def.priority.name(),
+        "state": i.state.name(), "active": i.active, "acknowledged": i.state == State::Acknowledged,
+        "suppressed": i.state == State::Suppressed, "shelved": i.state == State::Shelved,
+        "shelved_until_unix_ms": i.shelved_until_utc_ms,
+        "first_raised_cycle": i.first_raised.cycle, "first_raised_unix_ms": i.first_raised.utc_ms,
+        "cleared_cycle": i.cleared.map(|c| c.cycle), "cleared_unix_ms": i.cleared.map(|c| c.utc_ms),
+    })
+}
+
+/// Every instance that is not normal, in definition then zone order.
 pub fn alarms(log: &AlarmLog) -> Value {
-    let list: Vec<Value> = log
-        .entries()
-        .map(|e| {
-            json!({
-                "alarm": e.alarm.name, "active": e.active, "acknowledged": e.acknowledged,
-                "first_raised_cycle": e.first_raised_cycle, "first_raised_unix_ms": e.first_raised_unix_ms,
-            })
-        })
-        .collect();
+    let list: Vec<Value> = log.model.logged().map(instance).collect();
     json!({ "alarms": list })
+}
+
+/// The subscribers' event for one alarm transition; `state` names what happened (raised,
+/// cleared, acknowledged, suppressed, unsuppressed, shelved, unshelved, shelve-expired).
+pub fn alarm_event(t: &Transition, uid: Option<u32>) -> Value {
+    let mut v = json!({
+        "event": "alarm", "alarm": t.def.name, "zone": zone(t.zone), "priority": t.def.priority.name(),
+        "state": t.cause.name(), "alarm_state": t.to.name(), "cycle": t.at.cycle, "utc_ms": t.at.utc_ms,
+    });
+    if let Some(uid) = uid {
+        v["uid"] = json!(uid);
+    }
+    v
 }
 
 /// The subscribers' summary of a new traverse.
@@ -155,6 +188,7 @@ pub fn traverse_event(s: &Snapshot) -> Value {
     };
     json!({
         "event": "traverse", "cycle": p.stamp.cycle, "traverse": p.traverse, "profiles": p.profiles,
+        "completed_utc_ms": utc_ms(p.completed_utc_ns),
         "valid": p.valid == 1, "mean_um": p.stats.mean_um, "raw_2sigma_pct": p.stats.raw_2sigma_pct,
         "filtered_2sigma_pct": p.stats.filtered_2sigma_pct, "range_pct": p.stats.range_pct,
         "controller": s.setpoints.as_ref().map_or(Value::Null, |x| controller_name(x.controller)),

@@ -1,6 +1,7 @@
 //! The scheduler's per-cycle inputs: operator commands (live from the command service,
 //! recorded; or from a recording) and the record of which cycles ran.
 
+use crate::clock::UtcNanos;
 use crate::ipc::Sub;
 use crate::record::{Kind, SharedPlayer, Site};
 use crate::scheduler::CycleInputs;
@@ -71,6 +72,13 @@ impl CycleInputs for LiveInputs {
             site.record(cycle, Kind::Cycle, &[safe_state as u8]);
         }
     }
+
+    fn cycle_utc(&mut self, cycle: u64, clock_utc: UtcNanos) -> UtcNanos {
+        if let Some(site) = &mut self.site {
+            site.record(cycle, Kind::Utc, &clock_utc.to_le_bytes());
+        }
+        clock_utc
+    }
 }
 
 /// Commands and safe-state flags from a recording.
@@ -100,6 +108,15 @@ impl CycleInputs for ReplayInputs {
             .binary_search_by_key(&cycle, |(c, _)| *c)
             .ok()
             .map(|i| p.cycles()[i].1)
+    }
+
+    fn cycle_utc(&mut self, cycle: u64, clock_utc: UtcNanos) -> UtcNanos {
+        let Ok(mut p) = self.0.lock() else {
+            return clock_utc;
+        };
+        p.next(Kind::Utc, cycle)
+            .and_then(|b| b.get(..8).and_then(|b| b.try_into().ok()))
+            .map_or(clock_utc, u64::from_le_bytes)
     }
 }
 

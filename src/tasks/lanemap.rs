@@ -42,11 +42,13 @@ impl LaneMapTask {
         }
     }
 
-    fn copy_profile(&mut self) {
+    /// `utc`: of the cycle that completed the traverse.
+    fn copy_profile(&mut self, utc: u64) {
         let p = self.mapper.profile();
         let m = &mut *self.msg;
         m.traverse = p.traverse as u64;
         m.profiles += 1;
+        m.completed_utc_ns = utc;
         m.valid = p.is_valid() as u8;
         m.direction = (p.direction == Direction::Reverse) as u8;
         m.left_edge_mm = p.left_edge_mm;
@@ -101,7 +103,7 @@ impl Task for LaneMapTask {
             for i in 0..self.batch.count as usize {
                 let s = from_shm(&self.batch.samples[i]);
                 if self.mapper.push(&s) == PushOutcome::Completed {
-                    self.copy_profile();
+                    self.copy_profile(cx.utc);
                 }
             }
         }

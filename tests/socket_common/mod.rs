@@ -7,6 +7,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use filmcd::clock::{Clock, MonotonicClock, VirtualClock};
 use filmcd::config::socket::RawSocket;
 use filmcd::control_socket::client::Client;
 use filmcd::control_socket::{self, Backend, BackendError, SetpointLimits, Snapshot, SocketHandle};
@@ -226,6 +227,15 @@ pub fn start_full(
     tune: impl FnOnce(&mut RawSocket),
     prep: impl FnOnce(&mut FakeLine),
 ) -> Harness {
+    launch(limits, tune, prep, Box::new(MonotonicClock))
+}
+
+fn launch(
+    limits: SetpointLimits,
+    tune: impl FnOnce(&mut RawSocket),
+    prep: impl FnOnce(&mut FakeLine),
+    clock: Box<dyn Clock>,
+) -> Harness {
     let dir = temp_dir("sock");
     let mut raw = RawSocket {
         path: dir.join("control.sock").to_string_lossy().into_owned(),
@@ -239,14 +249,20 @@ pub fn start_full(
     prep(&mut fake);
     let line = Arc::new(Mutex::new(fake));
     let l2 = line.clone();
-    let handle =
-        control_socket::spawn_with_backend(cfg, "test-line".into(), ZONES, limits, move || {
+    let handle = control_socket::spawn_with_clock(
+        cfg,
+        "test-line".into(),
+        ZONES,
+        limits,
+        clock,
+        move || {
             Ok(FakeBackend {
                 line: l2,
                 snap: Snapshot::default(),
             })
-        })
-        .unwrap();
+        },
+    )
+    .unwrap();
     let h = Harness {
         line,
         dir,
@@ -255,6 +271,11 @@ pub fn start_full(
     // The first poll fills the snapshot; before it, reads answer "unavailable".
     h.wait_for("first poll", |l| l.writer.stamp.cycle > 1);
     h
+}
+
+/// A socket whose alarm times and shelve expiries follow `clock`.
+pub fn start_on_clock(clock: Arc<VirtualClock>) -> Harness {
+    launch(SetpointLimits::FULL, |_| {}, |_| {}, Box::new(clock))
 }
 
 pub fn start() -> Harness {

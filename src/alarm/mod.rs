@@ -1,0 +1,152 @@
+//! The alarm model, shared by every part of the product that shows or handles alarms (the
+//! control socket today; fault detection per die bolt, a web HMI, OPC UA events and MQTT later).
+//!
+//! This module holds the definitions: per alarm a stable name, a bit (tasks raise line-wide
+//! alarms as bits in their payload's [`crate::shm::Stamp`]; zoned alarms are raised per zone
+//! with the same bit), a priority, an on-delay and an off-delay, and the plant states that
+//! suppress it. [`model`] is the ISA-18.2 state machine over instances of these definitions.
+//! Neither reads a clock nor does I/O: both sit low in the dependency order.
+
+pub mod model;
+#[cfg(test)]
+mod tests;
+
+pub use model::{AlarmError, AlarmModel, At, Cause, Context, Inputs, Instance, State, Transition};
+
+/// How urgently an operator must act.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Priority {
+    Low,
+    Medium,
+    High,
+    Critical,
+}
+
+impl Priority {
+    pub fn name(self) -> &'static str {
+        match self {
+            Priority::Low => "low",
+            Priority::Medium => "medium",
+            Priority::High => "high",
+            Priority::Critical => "critical",
+        }
+    }
+}
+
+/// A debounce delay, counted by the model's inputs — never wall time, so an alarm's behaviour is
+/// the same live and in a replay.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Delay {
+    Cycles(u64),
+    Traverses(u64),
+}
+
+impl Delay {
+    pub const NONE: Delay = Delay::Cycles(0);
+}
+
+/// Plant states in which a definition is suppressed (not annunciated, but recorded).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Suppress {
+    /// The instance's zone is not in [`filmcd_core::zone::ZoneState::Auto`] (zoned alarms only).
+    pub zone_not_auto: bool,
+    pub line_stopped: bool,
+    /// Start-up or open loop: the writer or the controller has not taken its start values yet.
+    pub start_up: bool,
+}
+
+impl Suppress {
+    pub const NEVER: Suppress = Suppress {
+        zone_not_auto: false,
+        line_stopped: false,
+        start_up: false,
+    };
+}
+
+/// One alarm definition. `name` and `bit` are stable: operators, files and tests name them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Definition {
+    pub bit: u64,
+    pub name: &'static str,
+    pub priority: Priority,
+    pub on_delay: Delay,
+    pub off_delay: Delay,
+    /// Raised per zone: an instance is (name, zone).
+    pub zoned: bool,
+    pub suppress: Suppress,
+}
+
+const fn line(bit: u32, name: &'static str, priority: Priority) -> Definition {
+    Definition {
+        bit: 1 << bit,
+        name,
+        priority,
+        on_delay: Delay::NONE,
+        off_delay: Delay::NONE,
+        zoned: false,
+        suppress: Suppress::NEVER,
+    }
+}
+
+use Priority::{Critical, High, Low, Medium};
+
+pub const CONTROL_TASK_LOST: Definition = line(0, "control-task-lost", Critical);
+pub const GAUGE_STALE: Definition = line(1, "gauge-stale", High);
+pub const CYCLE_OVERRUN_SAFE_STATE: Definition = line(2, "cycle-overrun-safe-state", Critical);
+pub const CAN_BUS_ERROR: Definition = line(3, "can-bus-error", High);
+pub const HEATER_NODE_SILENT: Definition = line(4, "heater-node-silent", High);
+pub const SOLVER_FAILURE: Definition = line(5, "solver-failure", Medium);
+/// Invalid traverses are expected while the line is stopped or starting (no film, edges not
+/// found yet), so they are not annunciated then.
+pub const PROFILE_INVALID: Definition = Definition {
+    suppress: Suppress {
+        zone_not_auto: false,
+        line_stopped: true,
+        start_up: true,
+    },
+    ..line(6, "profile-invalid", Low)
+};
+pub const WRITER_STARTUP_INCOMPLETE: Definition = line(7, "writer-startup-incomplete", Medium);
+pub const SETPOINT_REJECTED: Definition = line(8, "setpoint-rejected", Medium);
+pub const LANE_MAP_INPUT_LOST: Definition = line(9, "lane-map-input-lost", High);
+pub const GAUGE_MALFORMED_FRAMES: Definition = line(10, "gauge-malformed-frames", Low);
+/// A zone's heater node does not answer (`WriterStatus.available`). Zoned, so an operator sees
+/// which bolt; on-delay of two cycles so one missed status frame is not an alarm; not during
+/// start-up (nodes report in one by one) or with the line stopped.
+pub const ZONE_UNAVAILABLE: Definition = Definition {
+    on_delay: Delay::Cycles(2),
+    zoned: true,
+    suppress: Suppress {
+        zone_not_auto: false,
+        line_stopped: true,
+        start_up: true,
+    },
+    ..line(11, "zone-unavailable", Medium)
+};
+
+/// Every alarm the runtime can raise, in bit order.
+pub const ALL: &[Definition] = &[
+    CONTROL_TASK_LOST,
+    GAUGE_STALE,
+    CYCLE_OVERRUN_SAFE_STATE,
+    CAN_BUS_ERROR,
+    HEATER_NODE_SILENT,
+    SOLVER_FAILURE,
+    PROFILE_INVALID,
+    WRITER_STARTUP_INCOMPLETE,
+    SETPOINT_REJECTED,
+    LANE_MAP_INPUT_LOST,
+    GAUGE_MALFORMED_FRAMES,
+    ZONE_UNAVAILABLE,
+];
+
+/// Names of the alarms set in `bits`, in bit order, without allocating.
+pub fn names(bits: u64) -> impl Iterator<Item = &'static str> {
+    ALL.iter()
+        .filter(move |a| bits & a.bit != 0)
+        .map(|a| a.name)
+}
+
+pub fn by_name(name: &str) -> Option<Definition> {
+    ALL.iter().copied().find(|a| a.name == name)
+}
