@@ -21,7 +21,7 @@ use linux_futex::{AsFutex, Shared};
 use memmap2::MmapMut;
 
 use crate::can::{CanBus, CanBusError, CanFrame};
-use crate::clock::{Clock, Nanos};
+use crate::clock::{Clock, MonotonicClock, Nanos, UtcNanos};
 use crate::tasks::ingest::GaugeSource;
 
 #[derive(Debug, thiserror::Error)]
@@ -237,6 +237,8 @@ impl Lockstep {
 pub struct LockstepClock {
     link: Arc<Lockstep>,
     now: AtomicU64,
+    /// UTC at the run's start; the run's UTC advances with its own time, not the wall's.
+    utc_start: UtcNanos,
 }
 
 impl LockstepClock {
@@ -247,6 +249,7 @@ impl LockstepClock {
         Self {
             link,
             now: AtomicU64::new(0),
+            utc_start: MonotonicClock.utc(),
         }
     }
 }
@@ -254,6 +257,10 @@ impl LockstepClock {
 impl Clock for LockstepClock {
     fn now(&self) -> Nanos {
         self.now.load(Ordering::Relaxed)
+    }
+
+    fn utc(&self) -> UtcNanos {
+        self.utc_start + self.now()
     }
 
     fn sleep_until(&self, deadline: Nanos) {
