@@ -353,3 +353,202 @@ fn module_graph_sees_the_runtime_layers_and_a_planted_cycle() {
         "a planted config → tasks edge must close a cycle: {cycles:?}"
     );
 }
+
+/// The "must not import" column of ARCHITECTURE.md's module map, for the top-level modules.
+const FORBIDDEN: &[(&str, &str, &[&str])] = &[
+    (
+        "filmcd (lib)",
+        "ids",
+        &[
+            "alarm",
+            "can",
+            "clock",
+            "config",
+            "control_socket",
+            "identity",
+            "ipc",
+            "lockstep",
+            "monitor",
+            "persist",
+            "record",
+            "rt",
+            "runtime",
+            "scheduler",
+            "shm",
+            "stats",
+            "tasks",
+        ],
+    ),
+    (
+        "filmcd (lib)",
+        "shm",
+        &[
+            "alarm",
+            "can",
+            "clock",
+            "config",
+            "control_socket",
+            "identity",
+            "ipc",
+            "lockstep",
+            "monitor",
+            "persist",
+            "record",
+            "rt",
+            "runtime",
+            "scheduler",
+            "stats",
+            "tasks",
+        ],
+    ),
+    (
+        "filmcd (lib)",
+        "clock",
+        &[
+            "alarm",
+            "can",
+            "config",
+            "control_socket",
+            "identity",
+            "ids",
+            "ipc",
+            "lockstep",
+            "monitor",
+            "persist",
+            "record",
+            "rt",
+            "runtime",
+            "scheduler",
+            "shm",
+            "stats",
+            "tasks",
+        ],
+    ),
+    (
+        "filmcd (lib)",
+        "identity",
+        &[
+            "alarm",
+            "can",
+            "clock",
+            "config",
+            "control_socket",
+            "ids",
+            "ipc",
+            "lockstep",
+            "monitor",
+            "persist",
+            "record",
+            "rt",
+            "runtime",
+            "scheduler",
+            "shm",
+            "stats",
+            "tasks",
+        ],
+    ),
+    (
+        "filmcd (lib)",
+        "alarm",
+        &["control_socket", "tasks", "runtime"],
+    ),
+    (
+        "filmcd (lib)",
+        "config",
+        &["can", "tasks", "control_socket", "runtime"],
+    ),
+    (
+        "filmcd (lib)",
+        "stats",
+        &[
+            "alarm",
+            "can",
+            "clock",
+            "config",
+            "control_socket",
+            "identity",
+            "ids",
+            "ipc",
+            "lockstep",
+            "monitor",
+            "persist",
+            "record",
+            "rt",
+            "runtime",
+            "scheduler",
+            "tasks",
+        ],
+    ),
+    ("filmcd (lib)", "persist", &["control_socket"]),
+    ("filmcd (lib)", "ipc", &["config", "tasks"]),
+    ("filmcd (lib)", "can", &["tasks", "runtime"]),
+    ("filmcd (lib)", "scheduler", &["tasks", "runtime"]),
+    ("filmcd (lib)", "record", &["tasks", "runtime"]),
+    (
+        "filmcd (lib)",
+        "tasks",
+        &["config", "runtime", "control_socket"],
+    ),
+    ("filmcd (lib)", "lockstep", &["runtime", "control_socket"]),
+    ("filmcd (lib)", "monitor", &["tasks", "runtime"]),
+    (
+        "filmcd (lib)",
+        "control_socket",
+        &["tasks", "runtime", "scheduler"],
+    ),
+    ("filmcd (lib)", "runtime", &["control_socket"]),
+    (
+        "filmcd-core",
+        "response",
+        &[
+            "control", "ident", "lanemap", "model", "truth", "wire", "zone",
+        ],
+    ),
+    (
+        "filmcd-core",
+        "zone",
+        &[
+            "control", "ident", "lanemap", "model", "response", "truth", "wire",
+        ],
+    ),
+    ("filmcd-core", "control", &["ident", "model", "wire"]),
+    ("filmcd-core", "model", &["ident"]),
+    ("filmcd-core", "lanemap", &["control", "model", "ident"]),
+    (
+        "filmcd-core",
+        "wire",
+        &[
+            "control", "ident", "lanemap", "model", "response", "truth", "zone",
+        ],
+    ),
+    ("filmcd-core", "truth", &["control", "ident"]),
+];
+
+#[test]
+fn modules_import_nothing_architecture_md_forbids_them() {
+    let crates = crates();
+    let mut broken = Vec::new();
+    for (krate, module, forbidden) in FORBIDDEN {
+        let c = crates
+            .iter()
+            .find(|c| c.name == *krate)
+            .unwrap_or_else(|| panic!("no crate {krate}"));
+        assert!(
+            c.modules.contains_key(&vec![module.to_string()]),
+            "{krate} has no module {module}: keep ARCHITECTURE.md and this table current"
+        );
+        for ((from, to), at) in &c.edges {
+            let (Some(f), Some(t)) = (from.first(), to.first()) else {
+                continue;
+            };
+            if f == module && forbidden.contains(&t.as_str()) {
+                broken.push(format!("{krate}: {module} → {t} at {at}"));
+            }
+        }
+    }
+    assert!(
+        broken.is_empty(),
+        "forbidden imports:\n{}",
+        broken.join("\n")
+    );
+}

@@ -208,6 +208,16 @@ impl Hil {
     }
 }
 
+/// A passing test leaves nothing behind; a failing one keeps its folder (configs, logs, the
+/// truth log) for the reader of the failure.
+impl Drop for Hil {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
 /// Polls `f` until it returns Some or the timeout passes.
 pub fn wait_for<T>(timeout: Duration, mut f: impl FnMut() -> Option<T>) -> Option<T> {
     let t = Instant::now();

@@ -150,6 +150,9 @@ fn write_model(a: &N4sidArgs, rec: &Record, m: &IdentifiedModel) -> Result<(), F
     text.push('\n');
     text.push_str(&body);
     write_file(&a.out, &text)?;
+    // Read back through the one loader the runtime uses: what was written must load, stable
+    // and with its modal form intact, or the experiment is reported failed now, not at use.
+    filmcd::config::load_state_space(&a.out).map_err(|e| Failure::Run(e.into()))?;
     println!("wrote {}", a.out.display());
     Ok(())
 }
