@@ -460,6 +460,8 @@ mod tests {
         link.can_sent.store(4, Ordering::Relaxed);
         let clock = LockstepClock::new(link.clone());
         assert_eq!(plant.block().runtime_state(), SideState::Running);
+        // Taken before the plant's thread starts its 30 ms, so the wait is at least that.
+        let t = Instant::now();
         std::thread::scope(|s| {
             s.spawn(|| {
                 let b = plant.block();
@@ -470,7 +472,6 @@ mod tests {
                 b.publish_plant(10_000_000, Counters::default());
                 AsFutex::<Shared>::as_futex(b.seq()).wake(i32::MAX);
             });
-            let t = Instant::now();
             clock.sleep_until(10_000_000);
             assert!(t.elapsed() >= Duration::from_millis(30), "did not wait");
         });

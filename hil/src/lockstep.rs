@@ -237,6 +237,8 @@ mod tests {
         }
         let stop = AtomicBool::new(false);
         let mut ids = Vec::new();
+        // Taken before the runtime's thread starts its 30 ms, so the wait is at least that.
+        let t = std::time::Instant::now();
         std::thread::scope(|s| {
             s.spawn(|| {
                 std::thread::sleep(Duration::from_millis(30));
@@ -249,7 +251,6 @@ mod tests {
                 );
                 AsFutex::<Shared>::as_futex(rt.seq()).wake(i32::MAX);
             });
-            let t = std::time::Instant::now();
             let go = ls.before_step(&hub, &stop, |f| ids.push(f.id())).unwrap();
             assert!(go && t.elapsed() >= Duration::from_millis(30));
         });
