@@ -187,9 +187,10 @@ impl Lockstep {
         }
     }
 
-    /// Marks the runtime's run over (normally, or failed), so the plant stops waiting for it.
-    pub fn finish(&self) {
-        let s = if self.failure().is_some() {
+    /// Marks the runtime's run over (normally, or failed: `failed` or a lockstep failure), so
+    /// the plant stops waiting for it.
+    pub fn finish(&self, failed: bool) {
+        let s = if failed || self.failure().is_some() {
             SideState::Failed
         } else {
             SideState::Ended
@@ -479,7 +480,7 @@ mod tests {
         assert_eq!(plant.block().runtime(), (10_000_000, link.counters()));
         assert_eq!(plant.block().runtime().1.can_sent, 4);
         assert!(!stop.load(Ordering::Relaxed) && link.failure().is_none());
-        link.finish();
+        link.finish(false);
         assert_eq!(plant.block().runtime_state(), SideState::Ended);
     }
 
@@ -559,7 +560,7 @@ mod tests {
             "{why}"
         );
         assert!(stop.load(Ordering::Relaxed));
-        link.finish();
+        link.finish(false);
         assert_eq!(plant.block().runtime_state(), SideState::Failed);
     }
 }

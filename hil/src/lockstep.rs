@@ -125,6 +125,9 @@ impl PlantLockstep {
             })
             .map_err(|e| LockstepError::Wait(e.to_string()))?;
         if !go {
+            if b.runtime_state() == SideState::Failed {
+                tracing::warn!(block = %self.path.display(), "lockstep: the runtime failed; the plant stops");
+            }
             return Ok(false);
         }
         let want = b.runtime().1.can_sent;

@@ -291,7 +291,7 @@ pub fn run_live(
                     let link = Lockstep::attach(path)?;
                     let clock = LockstepClock::new(link.clone());
                     let r = cycle_thread(&cfg, &opts, stop, clock, Some(&link));
-                    link.finish();
+                    link.finish(r.is_err());
                     match link.failure() {
                         Some(why) => Err(RuntimeError::LockstepFailed(why.to_string())),
                         None => r,
