@@ -187,9 +187,10 @@ impl Lockstep {
         }
     }
 
-    /// Marks the runtime's run over (normally, or failed), so the plant stops waiting for it.
-    pub fn finish(&self) {
-        let s = if self.failure().is_some() {
+    /// Marks the runtime's run over (normally, or failed: `failed` or a lockstep failure), so
+    /// the plant stops waiting for it.
+    pub fn finish(&self, failed: bool) {
+        let s = if failed || self.failure().is_some() {
             SideState::Failed
         } else {
             SideState::Ended
@@ -460,6 +461,8 @@ mod tests {
         link.can_sent.store(4, Ordering::Relaxed);
         let clock = LockstepClock::new(link.clone());
         assert_eq!(plant.block().runtime_state(), SideState::Running);
+        // Taken before the plant's thread starts its 30 ms, so the wait is at least that.
+        let t = Instant::now();
         std::thread::scope(|s| {
             s.spawn(|| {
                 let b = plant.block();
@@ -470,7 +473,6 @@ mod tests {
                 b.publish_plant(10_000_000, Counters::default());
                 AsFutex::<Shared>::as_futex(b.seq()).wake(i32::MAX);
             });
-            let t = Instant::now();
             clock.sleep_until(10_000_000);
             assert!(t.elapsed() >= Duration::from_millis(30), "did not wait");
         });
@@ -478,7 +480,7 @@ mod tests {
         assert_eq!(plant.block().runtime(), (10_000_000, link.counters()));
         assert_eq!(plant.block().runtime().1.can_sent, 4);
         assert!(!stop.load(Ordering::Relaxed) && link.failure().is_none());
-        link.finish();
+        link.finish(false);
         assert_eq!(plant.block().runtime_state(), SideState::Ended);
     }
 
@@ -558,7 +560,7 @@ mod tests {
             "{why}"
         );
         assert!(stop.load(Ordering::Relaxed));
-        link.finish();
+        link.finish(false);
         assert_eq!(plant.block().runtime_state(), SideState::Failed);
     }
 }

@@ -125,6 +125,9 @@ impl PlantLockstep {
             })
             .map_err(|e| LockstepError::Wait(e.to_string()))?;
         if !go {
+            if b.runtime_state() == SideState::Failed {
+                tracing::warn!(block = %self.path.display(), "lockstep: the runtime failed; the plant stops");
+            }
             return Ok(false);
         }
         let want = b.runtime().1.can_sent;
@@ -237,6 +240,8 @@ mod tests {
         }
         let stop = AtomicBool::new(false);
         let mut ids = Vec::new();
+        // Taken before the runtime's thread starts its 30 ms, so the wait is at least that.
+        let t = std::time::Instant::now();
         std::thread::scope(|s| {
             s.spawn(|| {
                 std::thread::sleep(Duration::from_millis(30));
@@ -249,7 +254,6 @@ mod tests {
                 );
                 AsFutex::<Shared>::as_futex(rt.seq()).wake(i32::MAX);
             });
-            let t = std::time::Instant::now();
             let go = ls.before_step(&hub, &stop, |f| ids.push(f.id())).unwrap();
             assert!(go && t.elapsed() >= Duration::from_millis(30));
         });
