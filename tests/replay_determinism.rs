@@ -172,5 +172,12 @@ fn replay_of_a_10000_cycle_recording_is_bit_identical_to_the_live_run() {
     let last_lp = r.iter().rev().find(|(k, _)| k.0 == 1).unwrap().1;
     let profiles = u64::from_le_bytes(last_lp[24..32].try_into().unwrap());
     assert!(profiles >= 10, "only {profiles} traverses mapped");
+    // The traverse's UTC is the live run's wall clock (after 2020-01-01), replayed from the
+    // recording: the replay's own virtual clock starts at the epoch.
+    let utc = u64::from_le_bytes(last_lp[32..40].try_into().unwrap());
+    assert!(
+        utc > 1_577_836_800_000_000_000,
+        "traverse UTC {utc} not the live clock's"
+    );
     assert!(matched > 0);
 }

@@ -1,11 +1,10 @@
-//! The alarm requests: `ack-alarm`, `shelve-alarm`, `unshelve-alarm`. Each is carried out on the
-//! shared alarm model, every transition audited and sent to subscribers, and the log persisted.
+//! The alarm requests: `ack-alarm`, `shelve-alarm`, `unshelve-alarm`, carried out on the shared
+//! alarm model. Each returns its answer and the transitions it made, which the handler audits,
+//! sends to subscribers and persists.
 
 use serde_json::{Value, json};
 
-use super::access::Peer;
 use super::backend::Backend;
-use super::handler::audit;
 use super::line::Line;
 use super::protocol::{
     AckAlarm, ErrorCode, MAX_SHELVE_MINUTES, ProtoError, ShelveAlarm, UnshelveAlarm,
@@ -36,7 +35,7 @@ fn zone(z: Option<u64>, zones: usize) -> Result<Option<u32>, ProtoError> {
 }
 
 /// `name` or `name zone n`, as the audit names an instance.
-fn label(t: &Transition) -> String {
+pub fn label(t: &Transition) -> String {
     match t.zone {
         None => t.def.name.to_string(),
         Some(z) => format!("{} zone {}", t.def.name, z + 1),
@@ -47,20 +46,10 @@ fn instance(t: &Transition) -> Value {
     json!({"alarm": t.def.name, "zone": t.zone.map(|z| z + 1), "state": t.to.name()})
 }
 
-/// Audits, announces and persists what an operator's request changed.
-fn record<B: Backend>(l: &mut Line<B>, peer: &Peer, change: &str, done: &[Transition]) {
-    for t in done {
-        let new = match t.to {
-            crate::alarm::State::Shelved => "shelved".to_string(),
-            s => s.name().to_string(),
-        };
-        audit(peer, change, &label(t), t.from.name(), &new, "applied");
-        l.emit_alarm(t, Some(peer.uid));
-    }
-    l.persist_now();
-}
+/// What a request answers, and the transitions it made.
+pub type Done = (Value, Vec<Transition>);
 
-pub fn ack<B: Backend>(l: &mut Line<B>, peer: &Peer, a: AckAlarm) -> Result<Value, ProtoError> {
+pub fn ack<B: Backend>(l: &mut Line<B>, a: AckAlarm) -> Result<Done, ProtoError> {
     let z = zone(a.zone, l.zones)?;
     let at = l.now();
     let mut done = Vec::new();
@@ -78,18 +67,13 @@ pub fn ack<B: Backend>(l: &mut Line<B>, peer: &Peer, a: AckAlarm) -> Result<Valu
             .ack(&a.alarm, z, at, |t| done.push(*t))
             .map_err(refusal)?;
     }
-    record(l, peer, "ack-alarm", &done);
     let mut names: Vec<&str> = done.iter().map(|t| t.def.name).collect();
     names.dedup();
     let instances: Vec<Value> = done.iter().map(instance).collect();
-    Ok(json!({"acknowledged": names, "instances": instances}))
+    Ok((json!({"acknowledged": names, "instances": instances}), done))
 }
 
-pub fn shelve<B: Backend>(
-    l: &mut Line<B>,
-    peer: &Peer,
-    s: ShelveAlarm,
-) -> Result<Value, ProtoError> {
+pub fn shelve<B: Backend>(l: &mut Line<B>, s: ShelveAlarm) -> Result<Done, ProtoError> {
     if !(1..=MAX_SHELVE_MINUTES).contains(&s.minutes) {
         return Err(ProtoError::new(
             ErrorCode::OutOfRange,
@@ -104,16 +88,11 @@ pub fn shelve<B: Backend>(
         .model
         .shelve(&s.alarm, z, until, at, |t| done.push(*t))
         .map_err(refusal)?;
-    record(l, peer, "shelve-alarm", &done);
     let instances: Vec<Value> = done.iter().map(instance).collect();
-    Ok(json!({"shelved": instances, "until_unix_ms": until}))
+    Ok((json!({"shelved": instances, "until_unix_ms": until}), done))
 }
 
-pub fn unshelve<B: Backend>(
-    l: &mut Line<B>,
-    peer: &Peer,
-    u: UnshelveAlarm,
-) -> Result<Value, ProtoError> {
+pub fn unshelve<B: Backend>(l: &mut Line<B>, u: UnshelveAlarm) -> Result<Done, ProtoError> {
     let z = zone(u.zone, l.zones)?;
     let at = l.now();
     let mut done = Vec::new();
@@ -121,7 +100,6 @@ pub fn unshelve<B: Backend>(
         .model
         .unshelve(&u.alarm, z, at, |t| done.push(*t))
         .map_err(refusal)?;
-    record(l, peer, "unshelve-alarm", &done);
     let instances: Vec<Value> = done.iter().map(instance).collect();
-    Ok(json!({"unshelved": instances}))
+    Ok((json!({"unshelved": instances}), done))
 }

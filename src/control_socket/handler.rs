@@ -39,7 +39,7 @@ fn show(r: ZoneRange) -> String {
     }
 }
 
-pub(super) fn audit(peer: &Peer, change: &str, what: &str, old: &str, new: &str, outcome: &str) {
+fn audit(peer: &Peer, change: &str, what: &str, old: &str, new: &str, outcome: &str) {
     tracing::info!(
         target: "filmcd::audit",
         peer_uid = peer.uid, peer_pid = peer.pid, change, what, old, new, outcome,
@@ -84,9 +84,13 @@ pub async fn handle<B: Backend>(
         }),
         Request::Alarms => Ok(views::alarms(&line.borrow().alarms)),
         Request::Subscribe => Ok(json!({"subscribed": ["traverse", "alarm"]})),
-        Request::AckAlarm(a) => alarm_requests::ack(&mut line.borrow_mut(), peer, a),
-        Request::ShelveAlarm(a) => alarm_requests::shelve(&mut line.borrow_mut(), peer, a),
-        Request::UnshelveAlarm(a) => alarm_requests::unshelve(&mut line.borrow_mut(), peer, a),
+        Request::AckAlarm(a) => alarm_change(ctx, peer, "ack-alarm", |l| alarm_requests::ack(l, a)),
+        Request::ShelveAlarm(a) => {
+            alarm_change(ctx, peer, "shelve-alarm", |l| alarm_requests::shelve(l, a))
+        }
+        Request::UnshelveAlarm(a) => alarm_change(ctx, peer, "unshelve-alarm", |l| {
+            alarm_requests::unshelve(l, a)
+        }),
         Request::SetZoneMode(m) => {
             let ranges = m.zones.ranges(line.borrow().zones)?;
             let (kind, new) = match m.mode {
@@ -204,6 +208,25 @@ pub async fn handle<B: Backend>(
             Ok(json!({"cycle": res?}))
         }
     }
+}
+
+/// An alarm request: every transition it made audited and sent to subscribers, then persisted
+/// (the model's state is in no payload).
+fn alarm_change<B: Backend>(
+    ctx: &Ctx<B>,
+    peer: &Peer,
+    change: &str,
+    f: impl FnOnce(&mut Line<B>) -> Result<alarm_requests::Done, ProtoError>,
+) -> Result<Value, ProtoError> {
+    let mut l = ctx.line.borrow_mut();
+    let (answer, done) = f(&mut l)?;
+    for t in &done {
+        let what = alarm_requests::label(t);
+        audit(peer, change, &what, t.from.name(), t.to.name(), "applied");
+        l.emit_alarm(t, Some(peer.uid));
+    }
+    l.persist_now();
+    Ok(answer)
 }
 
 fn modes(m: &[u8]) -> String {

@@ -135,4 +135,25 @@ mod tests {
         assert_eq!(super::command_from(&super::command_bytes(&c)), Some(c));
         assert_eq!(super::command_from(&[1, 2, 3]), None);
     }
+
+    #[test]
+    fn replay_takes_each_cycles_recorded_utc() {
+        use crate::record::{Kind, Player, Recorder};
+        use crate::scheduler::CycleInputs;
+        let f = std::env::temp_dir().join(format!("filmcd-utc-{}", std::process::id()));
+        let mut rec = Recorder::new(&f);
+        let mut site = rec.site(1 << 12);
+        rec.start().unwrap();
+        for k in [3u64, 4, 6] {
+            site.record(k, Kind::Utc, &(1_700_000_000_000_000_000 + k).to_le_bytes());
+        }
+        rec.finish().unwrap();
+        let player = Player::load(&f).unwrap();
+        let mut r = super::ReplayInputs(std::sync::Arc::new(std::sync::Mutex::new(player)));
+        assert_eq!(r.cycle_utc(3, 7), 1_700_000_000_000_000_003);
+        assert_eq!(r.cycle_utc(4, 7), 1_700_000_000_000_000_004);
+        assert_eq!(r.cycle_utc(5, 7), 7, "no record: the clock's reading");
+        assert_eq!(r.cycle_utc(6, 7), 1_700_000_000_000_000_006);
+        std::fs::remove_file(&f).ok();
+    }
 }
