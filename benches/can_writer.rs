@@ -11,6 +11,7 @@ use filmcd::can::cannelloni::{CannelloniBus, CannelloniConfig};
 use filmcd::can::memory::MemoryHub;
 use filmcd::can::writer::BoltWriter;
 use filmcd::config::writer::BoltWriterConfigRaw;
+use filmcd_bench::quantile;
 use filmcd_plant::bus::{CanHub, HubConfig};
 use filmcd_plant::heaters::{HeaterNodes, HeaterNodesConfigRaw};
 use std::sync::Arc;
@@ -32,11 +33,9 @@ fn writer_cfg() -> BoltWriterConfigRaw {
         reconnect_backoff_min_cycles: 1,
         reconnect_backoff_max_cycles: 16,
         safe_start_pct: 50.0,
+        setpoint_min_pct: 0.0,
+        setpoint_max_pct: 100.0,
     }
-}
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
 }
 
 fn report_latency(name: &str, mut us: Vec<f64>) {
@@ -44,8 +43,8 @@ fn report_latency(name: &str, mut us: Vec<f64>) {
     let mean = us.iter().sum::<f64>() / us.len() as f64;
     println!(
         "{name}: on_cycle µs mean {mean:.1}  p50 {:.1}  p99 {:.1}  max {:.1}  ({} cycles)",
-        percentile(&us, 0.5),
-        percentile(&us, 0.99),
+        quantile(&us, 0.5),
+        quantile(&us, 0.99),
         us[us.len() - 1],
         us.len()
     );

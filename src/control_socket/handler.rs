@@ -8,12 +8,12 @@ use std::rc::Rc;
 use serde_json::{Value, json};
 use tokio::sync::Mutex;
 
-use super::access::{Peer, Role};
 use super::alarm_requests;
 use super::backend::Backend;
 use super::line::Line;
 use super::protocol::{ErrorCode, ProtoError, Request, ZoneRange};
 use super::views;
+use crate::identity::{AuditRecord, Identity, Permission, Role};
 use crate::shm::{Command, ZONE_MANUAL};
 use filmcd_core::zone::ZoneMode;
 
@@ -39,26 +39,48 @@ fn show(r: ZoneRange) -> String {
     }
 }
 
-fn audit(peer: &Peer, change: &str, what: &str, old: &str, new: &str, outcome: &str) {
-    tracing::info!(
-        target: "filmcd::audit",
-        peer_uid = peer.uid, peer_pid = peer.pid, change, what, old, new, outcome,
-        "operator change"
-    );
+/// Audits one change as it ended.
+struct Auditor<'a> {
+    who: &'a Identity,
+    role: Role,
+}
+
+impl Auditor<'_> {
+    fn log(&self, change: &str, what: &str, old: &str, new: &str, outcome: &str) {
+        AuditRecord {
+            who: self.who,
+            role: self.role,
+            change,
+            what,
+            old,
+            new,
+            outcome,
+        }
+        .log();
+    }
 }
 
 pub async fn handle<B: Backend>(
     ctx: &Ctx<B>,
-    peer: &Peer,
+    who: &Identity,
     role: Role,
     req: Request,
 ) -> Result<Value, ProtoError> {
-    if req.is_change() && role != Role::Operator {
+    let needs = if req.is_change() {
+        Permission::Operate
+    } else {
+        Permission::Read
+    };
+    if !role.may(needs) {
         return Err(ProtoError::new(
             ErrorCode::Forbidden,
-            "viewers may read but not change; ask for operator access",
+            format!(
+                "{}s may read but not change; ask for operator access",
+                role.name()
+            ),
         ));
     }
+    let audit = Auditor { who, role };
     let line = &ctx.line;
     match req {
         Request::Status => {
@@ -84,11 +106,13 @@ pub async fn handle<B: Backend>(
         }),
         Request::Alarms => Ok(views::alarms(&line.borrow().alarms)),
         Request::Subscribe => Ok(json!({"subscribed": ["traverse", "alarm"]})),
-        Request::AckAlarm(a) => alarm_change(ctx, peer, "ack-alarm", |l| alarm_requests::ack(l, a)),
-        Request::ShelveAlarm(a) => {
-            alarm_change(ctx, peer, "shelve-alarm", |l| alarm_requests::shelve(l, a))
+        Request::AckAlarm(a) => {
+            alarm_change(ctx, &audit, "ack-alarm", |l| alarm_requests::ack(l, a))
         }
-        Request::UnshelveAlarm(a) => alarm_change(ctx, peer, "unshelve-alarm", |l| {
+        Request::ShelveAlarm(a) => alarm_change(ctx, &audit, "shelve-alarm", |l| {
+            alarm_requests::shelve(l, a)
+        }),
+        Request::UnshelveAlarm(a) => alarm_change(ctx, &audit, "unshelve-alarm", |l| {
             alarm_requests::unshelve(l, a)
         }),
         Request::SetZoneMode(m) => {
@@ -106,7 +130,7 @@ pub async fn handle<B: Backend>(
                     modes(&w.mode[r.first as usize..=r.last as usize])
                 };
                 let res = send(ctx, kind, r, 0.0).await;
-                audit(peer, "set-zone-mode", &show(r), &old, new, outcome(&res));
+                audit.log("set-zone-mode", &show(r), &old, new, outcome(&res));
                 done.push(partial(res, r, &done)?);
             }
             Ok(json!({"applied": done}))
@@ -148,8 +172,7 @@ pub async fn handle<B: Backend>(
                     values(&w.manual_pct[r.first as usize..=r.last as usize])
                 };
                 let res = send(ctx, Command::SET_MANUAL_SETPOINT, r, v).await;
-                audit(
-                    peer,
+                audit.log(
                     "set-zone-setpoint",
                     &show(r),
                     &old,
@@ -177,8 +200,7 @@ pub async fn handle<B: Backend>(
             )
             .await;
             let new = serde_json::to_value(c.controller).unwrap_or(Value::Null);
-            audit(
-                peer,
+            audit.log(
                 "set-controller",
                 "line",
                 &old.to_string(),
@@ -204,7 +226,7 @@ pub async fn handle<B: Backend>(
                     if w.holding == 1 { "holding" } else { "running" }
                 });
             let res = send(ctx, kind, ZoneRange { first: 0, last: 0 }, 0.0).await;
-            audit(peer, name, "line", old, name, outcome(&res));
+            audit.log(name, "line", old, name, outcome(&res));
             Ok(json!({"cycle": res?}))
         }
     }
@@ -214,7 +236,7 @@ pub async fn handle<B: Backend>(
 /// (the model's state is in no payload).
 fn alarm_change<B: Backend>(
     ctx: &Ctx<B>,
-    peer: &Peer,
+    audit: &Auditor,
     change: &str,
     f: impl FnOnce(&mut Line<B>) -> Result<alarm_requests::Done, ProtoError>,
 ) -> Result<Value, ProtoError> {
@@ -222,8 +244,8 @@ fn alarm_change<B: Backend>(
     let (answer, done) = f(&mut l)?;
     for t in &done {
         let what = alarm_requests::label(t);
-        audit(peer, change, &what, t.from.name(), t.to.name(), "applied");
-        l.emit_alarm(t, Some(peer.uid));
+        audit.log(change, &what, t.from.name(), t.to.name(), "applied");
+        l.emit_alarm(t, audit.who.uid());
     }
     l.persist_now();
     Ok(answer)
@@ -337,6 +359,7 @@ fn refusal(code: u32) -> String {
         Command::REFUSED_ZONE_RANGE => "zone range outside the line",
         Command::REFUSED_VALUE => "value out of range",
         Command::REFUSED_NOT_MANUAL => "zone not in manual",
+        Command::REFUSED_ZONE_STATE => "zone is disabled",
         _ => "unknown reason",
     };
     format!("the bolt-writer refused the command: {why} (code {code})")

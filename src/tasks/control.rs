@@ -8,7 +8,7 @@ use crate::alarm;
 use crate::ids::TaskId;
 use crate::ipc::{Pub, Sub};
 use crate::scheduler::{CycleContext, Task};
-use crate::shm::{Command, LaneProfile, Setpoints, Stamp, WriterStatus, ZONE_MANUAL};
+use crate::shm::{Command, LaneProfile, Setpoints, Stamp, WriterStatus};
 use crate::tasks::solver::{Job, SolverLink};
 use filmcd_core::control::ControllerKind;
 
@@ -16,12 +16,11 @@ pub struct ControlSettings {
     pub zones: usize,
     pub lanes: usize,
     pub controller: ControllerKind,
-    /// Zones at each edge that stay open loop.
-    pub edge_zones: usize,
     /// Cycles after posting at which a step's result takes effect.
     pub due_cycles: u64,
-    /// Replay: wait for the worker at the due cycle instead of declaring it late.
-    pub wait_for_worker: bool,
+    /// Replay and lockstep: wait for the worker at the due cycle, at most this much wall time,
+    /// instead of declaring the result late. `None`: live, a late result is held.
+    pub wait_for_worker: Option<std::time::Duration>,
 }
 
 pub struct ControlTask {
@@ -85,17 +84,9 @@ impl ControlTask {
         }
     }
 
+    /// The writer's zone state; a zone it has not reported yet is held.
     fn role(&self, zone: usize) -> ZoneState {
-        let n = self.s.zones;
-        if zone < self.s.edge_zones || zone + self.s.edge_zones >= n {
-            ZoneState::Edge
-        } else if self.writer.available[zone] == 0 {
-            ZoneState::Unavailable
-        } else if self.writer.mode[zone] == ZONE_MANUAL {
-            ZoneState::Manual
-        } else {
-            ZoneState::Auto
-        }
+        ZoneState::from_code(self.writer.state[zone]).unwrap_or(ZoneState::Unavailable)
     }
 
     fn fill(&self, job: &mut Job) {
@@ -138,6 +129,7 @@ impl ControlTask {
         if cycle < due {
             return;
         }
+        let mut waiting_since = None;
         loop {
             match self.link.poll() {
                 Some(job) if job.seq == seq => {
@@ -148,8 +140,22 @@ impl ControlTask {
                 }
                 // A result that came too late for its due cycle: drop it.
                 Some(job) => self.link.give_back(job),
-                None if self.s.wait_for_worker => std::thread::yield_now(),
+                None if self.s.wait_for_worker.is_some_and(|limit| {
+                    // Wall time bounds the wait only; which cycle takes the result does not
+                    // depend on it.
+                    let since = *waiting_since.get_or_insert_with(std::time::Instant::now);
+                    since.elapsed() < limit
+                }) =>
+                {
+                    std::thread::yield_now()
+                }
                 None => {
+                    if waiting_since.is_some() {
+                        tracing::error!(
+                            seq,
+                            "controller step not done within the wait limit: held"
+                        );
+                    }
                     // Late: hold the last targets, raise the alarm, take the result never.
                     self.alarms |= alarm::SOLVER_FAILURE.bit;
                     self.pending = None;

@@ -8,5 +8,6 @@ pub mod ident;
 pub mod lanemap;
 pub mod model;
 pub mod response;
+pub mod truth;
 pub mod wire;
 pub mod zone;

@@ -9,7 +9,8 @@ use filmcd::shm::Stats;
 use filmcd_core::control::{
     ControlModel, ImcTuning, ZoneState, controlled_lanes, optimal_setpoints, two_sigma,
 };
-use filmcd_plant::config::{LineModelConfig, PlantConfig};
+use filmcd_core::response::SpatialResponse;
+use filmcd_core::truth::{TrueResponse, TruthHeader, TruthRecord};
 use serde::Serialize;
 
 use super::DemoArgs;
@@ -35,6 +36,9 @@ pub struct Summary {
     pub steady_from_s: f64,
     pub settled_from_s: f64,
     pub operating_mean_pct: f64,
+    /// Whose response the optimum is computed with: `plant` (the plant's own, from its truth
+    /// log) or `controller` (the controllers' model, where the plant has no closed form).
+    pub optimum_model: &'static str,
     #[serde(flatten)]
     pub setpoint_figures: Option<SetpointFigures>,
     #[serde(skip)]
@@ -46,13 +50,45 @@ pub struct Summary {
     #[serde(skip)]
     measured: Vec<(bool, f64)>,
     #[serde(skip)]
-    plant_model: Option<ControlModel>,
-    #[serde(skip)]
-    reference_pct: f64,
+    controller_model: ControlModel,
     #[serde(skip)]
     roles: Vec<ZoneState>,
     #[serde(skip)]
     imc: ImcTuning,
+}
+
+/// Process time, s, and the true lane profile, % off the mean, of one truth record.
+type TrueProfile = (f64, Vec<f64>);
+
+/// The plant's truth log: its header, checked against the runtime's size, and its records.
+/// Errors name the file and the line.
+fn read_truth(
+    truth: &Path,
+    zones: usize,
+    lanes: usize,
+) -> anyhow::Result<(TruthHeader, Vec<TrueProfile>)> {
+    let file = truth.display();
+    let text = std::fs::read_to_string(truth).with_context(|| format!("reading {file}"))?;
+    let mut lines = text.lines();
+    let head: TruthHeader = serde_json::from_str(lines.next().unwrap_or_default())
+        .with_context(|| format!("{file}: line 1: not a truth log header"))?;
+    head.validate().with_context(|| format!("{file}: line 1"))?;
+    if (head.zones, head.lanes) != (zones, lanes) {
+        bail!(
+            "{file}: line 1: the plant has {} zones × {} lanes, the runtime {zones} × {lanes}",
+            head.zones,
+            head.lanes,
+        );
+    }
+    let records = lines
+        .enumerate()
+        .map(|(i, l)| {
+            let r: TruthRecord = serde_json::from_str(l)
+                .with_context(|| format!("{file}: line {}: not a truth record", i + 2))?;
+            Ok((r.t_s, r.lane_pct.into_owned()))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    Ok((head, records))
 }
 
 fn mean(v: impl Iterator<Item = f64>) -> f64 {
@@ -61,7 +97,7 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
 }
 
 impl Summary {
-    pub fn new(a: &DemoArgs, cfg: &RuntimeConfig, plant: &PlantConfig) -> Self {
+    pub fn new(a: &DemoArgs, cfg: &RuntimeConfig) -> Self {
         let n = cfg.zones;
         let edge = cfg.control.edge_zones;
         let roles = (0..n)
@@ -73,30 +109,6 @@ impl Summary {
                 }
             })
             .collect();
-        let (plant_model, reference_pct) = match &plant.line.model {
-            LineModelConfig::DieResponse(p) => (
-                Some(ControlModel {
-                    zones: p.spatial.zones,
-                    lanes: p.spatial.lanes,
-                    kp: p.kp,
-                    sigma2: p.spatial.sigma2,
-                    lanes_per_zone: p.spatial.lanes_per_zone,
-                    centre_offset: p.spatial.centre_offset,
-                    alpha: 0.5,
-                    delay: 1,
-                    // The plant's own centres, neck-in included: the optimum is the plant's.
-                    zone_centres: (p.neck_in_lanes != 0.0).then(|| {
-                        (0..p.spatial.zones)
-                            .map(|n| p.zone_centre_lane(n))
-                            .collect()
-                    }),
-                }),
-                p.reference_pct,
-            ),
-            // The first-principles line has no closed-form Gr: its optimum is taken with the
-            // controllers' own response model, against the plant's settled disturbance.
-            LineModelConfig::FirstPrinciples { .. } => (Some(cfg.control.model.clone()), 50.0),
-        };
         Self {
             controller: a.controller.clone(),
             zones: n,
@@ -114,13 +126,13 @@ impl Summary {
             steady_from_s: f64::NAN,
             settled_from_s: f64::NAN,
             operating_mean_pct: cfg.control.imc.operating_mean_pct,
+            optimum_model: "",
             setpoint_figures: None,
             open_traverses: 0,
             setpoints: SetpointLog::default(),
             steady_from: a.steady_from,
             measured: Vec::new(),
-            plant_model,
-            reference_pct,
+            controller_model: cfg.control.model.clone(),
             roles,
             imc: ImcTuning {
                 max_move_pct: None,
@@ -147,26 +159,15 @@ impl Summary {
     ) -> anyhow::Result<Self> {
         self.overruns = stats.overruns;
         self.start_latency_p99_us = stats.cycle_start_latency.p99_us;
-        let text = std::fs::read_to_string(truth)
-            .with_context(|| format!("reading {}", truth.display()))?;
-        let mut lines = text.lines();
-        let head: serde_json::Value =
-            serde_json::from_str(lines.next().context("empty truth log")?)?;
-        let d: Vec<f64> = serde_json::from_value(head["disturbance_pct"].clone())?;
+        let (head, records) = read_truth(truth, self.zones, self.lanes)?;
+        let (model, from) = self.optimum_model(&head.response);
+        self.optimum_model = from;
         let mut mask = vec![false; self.lanes];
-        let Some(model) = self.plant_model.clone() else {
-            bail!("the demo's optimum needs the die-response plant")
-        };
         controlled_lanes(&model, &self.roles, &mut mask);
-        let mut series = Vec::new();
-        for l in lines {
-            let v: serde_json::Value = serde_json::from_str(l)?;
-            let t = v["t_s"].as_f64().context("t_s")?;
-            let p: Vec<f64> = serde_json::from_value(v["lane_pct"].clone())?;
-            if let Some(s) = two_sigma(&p, &mask) {
-                series.push((t, s));
-            }
-        }
+        let series: Vec<(f64, f64)> = records
+            .iter()
+            .filter_map(|(t, p)| Some((*t, two_sigma(p, &mask)?)))
+            .collect();
         let close = closed_at.unwrap_or(f64::INFINITY);
         let t_end = series.last().map_or(0.0, |x| x.0);
         let t_start = self.steady_from.unwrap_or(close + 0.8 * (t_end - close));
@@ -181,7 +182,8 @@ impl Summary {
         ));
         self.open_loop_2sigma_pct = mean(series.iter().filter(|x| x.0 < close).map(|x| x.1));
         self.closed_loop_2sigma_pct = mean(series.iter().filter(|x| x.0 >= t_start).map(|x| x.1));
-        self.optimal_2sigma_pct = self.optimum(&model, &d, &mask)?;
+        self.optimal_2sigma_pct =
+            self.optimum(&model, head.reference_pct, &head.disturbance_pct, &mask)?;
         let open_measured = mean(self.measured.iter().filter(|m| !m.0).map(|m| m.1));
         self.measured_open_loop_2sigma_pct = open_measured;
         let closed: Vec<f64> = self.measured.iter().filter(|m| m.0).map(|m| m.1).collect();
@@ -198,14 +200,62 @@ impl Summary {
         Ok(self)
     }
 
+    /// The response the optimum is taken with, and whose it is: the plant's own where its truth
+    /// log gives one in closed form; else (the first-principles line) the controllers' model,
+    /// against the plant's settled disturbance.
+    fn optimum_model(&self, response: &TrueResponse) -> (ControlModel, &'static str) {
+        let TrueResponse::DieResponse {
+            kp,
+            sigma2,
+            lanes_per_zone,
+            centre_offset,
+            zone_centres,
+        } = response
+        else {
+            return (self.controller_model.clone(), "controller");
+        };
+        let line = SpatialResponse {
+            zones: self.zones,
+            lanes: self.lanes,
+            lanes_per_zone: *lanes_per_zone,
+            sigma2: *sigma2,
+            centre_offset: *centre_offset,
+        };
+        // Centres on the straight line (no neck-in) are given as the line, as the controllers'
+        // model gives them, so both assign the lanes to zones alike.
+        let bent = zone_centres
+            .iter()
+            .enumerate()
+            .any(|(n, &c)| c != line.centre_lane(n));
+        let model = ControlModel {
+            zones: self.zones,
+            lanes: self.lanes,
+            kp: *kp,
+            sigma2: *sigma2,
+            lanes_per_zone: *lanes_per_zone,
+            centre_offset: *centre_offset,
+            // The optimum is a steady state: the dynamics do not enter it.
+            alpha: 0.5,
+            delay: 1,
+            zone_centres: bent.then(|| zone_centres.clone()),
+        };
+        (model, "plant")
+    }
+
     /// Best reachable 2σ: min over u of ‖d + kp·Gr·(u − u_ref)‖ under the IMC's constraints.
-    fn optimum(&self, model: &ControlModel, d: &[f64], mask: &[bool]) -> anyhow::Result<f64> {
+    fn optimum(
+        &self,
+        model: &ControlModel,
+        reference_pct: f64,
+        d: &[f64],
+        mask: &[bool],
+    ) -> anyhow::Result<f64> {
         let gr = model.gr();
         let n = model.zones;
-        let reference = nalgebra::DVector::from_element(n, self.reference_pct);
+        let reference = nalgebra::DVector::from_element(n, reference_pct);
         let shift = &gr * reference * model.kp;
         let dd: Vec<f64> = d.iter().zip(shift.iter()).map(|(a, b)| a - b).collect();
-        let held = vec![self.reference_pct; n];
+        let held = vec![reference_pct; n];
         let mut u = vec![0.0; n];
         let valid = vec![true; model.lanes];
         optimal_setpoints(model, &self.imc, &self.roles, &held, &dd, &valid, &mut u)
@@ -227,7 +277,14 @@ impl Summary {
             "closed-loop CD 2σ     {:.3} %   (measured {:.3} %)",
             self.closed_loop_2sigma_pct, self.measured_closed_loop_2sigma_pct
         );
-        println!("optimal CD 2σ         {:.3} %", self.optimal_2sigma_pct);
+        let with = match self.optimum_model {
+            "plant" => "the plant's own response",
+            _ => "the controllers' model",
+        };
+        println!(
+            "optimal CD 2σ         {:.3} %   (with {with})",
+            self.optimal_2sigma_pct
+        );
         match self.traverses_to_half {
             Some(t) => println!("traverses to halve    {t}"),
             None => println!("traverses to halve    not reached"),
@@ -240,5 +297,59 @@ impl Summary {
         }
         println!("overruns              {}", self.overruns);
         println!("start latency p99     {:.1} µs", self.start_latency_p99_us);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use filmcd_core::truth::TRUTH_VERSION;
+
+    fn header() -> TruthHeader {
+        TruthHeader {
+            version: TRUTH_VERSION,
+            zones: 2,
+            lanes: 4,
+            reference_pct: 50.0,
+            disturbance_pct: vec![0.5, -0.5, 0.0, 0.0],
+            response: TrueResponse::NoClosedForm,
+        }
+    }
+
+    /// Reads `text` as a truth log of 2 zones × 4 lanes; the error as the demo prints it.
+    fn read(name: &str, text: &str, zones: usize) -> Result<(TruthHeader, usize), String> {
+        let path = std::env::temp_dir().join(format!("filmcd-truth-{}-{name}", std::process::id()));
+        std::fs::write(&path, text).unwrap();
+        let got = read_truth(&path, zones, 4)
+            .map(|(h, records)| (h, records.len()))
+            .map_err(|e| format!("{e:#}").replace(&path.display().to_string(), "FILE"));
+        let _ = std::fs::remove_file(&path);
+        got
+    }
+
+    #[test]
+    fn truth_log_faults_name_the_file_the_line_and_the_key() {
+        let h = serde_json::to_string(&header()).unwrap();
+        let rec = r#"{"t_s":1.0,"lane_pct":[0.1,-0.1,0.0,0.0],"applied_pct":[50.0,50.0]}"#;
+        let log = format!("{h}\n{rec}\n{rec}\n");
+        assert_eq!(read("ok", &log, 2), Ok((header(), 2)));
+        assert_eq!(
+            read("size", &log, 3).unwrap_err(),
+            "FILE: line 1: the plant has 2 zones × 4 lanes, the runtime 3 × 4"
+        );
+        let torn = format!("{h}\n{rec}\n{{\"t_s\":2.0}}\n");
+        let e = read("record", &torn, 2).unwrap_err();
+        assert!(
+            e.starts_with("FILE: line 3: not a truth record: missing field"),
+            "{e}"
+        );
+        let short = TruthHeader {
+            disturbance_pct: vec![0.0; 3],
+            ..header()
+        };
+        let e = read("header", &serde_json::to_string(&short).unwrap(), 2).unwrap_err();
+        assert_eq!(e, "FILE: line 1: disturbance_pct: expected 4 values, got 3");
+        let e = read("empty", "", 2).unwrap_err();
+        assert!(e.starts_with("FILE: line 1: not a truth log header"), "{e}");
     }
 }
