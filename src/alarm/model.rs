@@ -123,8 +123,9 @@ pub struct Instance {
     pub suppressed: bool,
     /// UTC (ms) a shelve ends, while shelved.
     pub shelved_until_utc_ms: Option<u64>,
-    /// When the instance last left normal.
-    pub first_raised: At,
+    /// When the condition came, for an instance not normal; `None` for one shelved before its
+    /// condition ever came.
+    pub first_raised: Option<At>,
     /// When the condition last went away, if it has since it was raised.
     pub cleared: Option<At>,
     /// Where the raw condition began to differ from `active` (the delay runs from here).
@@ -196,7 +197,7 @@ impl Instance {
             active: false,
             suppressed: false,
             shelved_until_utc_ms: None,
-            first_raised: At::default(),
+            first_raised: None,
             cleared: None,
             pending: None,
         }
@@ -250,8 +251,8 @@ impl Instance {
 
     fn go(&mut self, to: State, cause: Cause, at: At) -> Transition {
         let from = self.state;
-        if from == State::Normal && to != State::Normal {
-            self.first_raised = at;
+        if to == State::Normal {
+            self.first_raised = None;
             self.cleared = None;
         }
         self.state = to;
@@ -271,8 +272,15 @@ impl Instance {
     /// One step; at most one transition per instance and step.
     fn step(&mut self, i: &Inputs) -> Option<Transition> {
         let edge = self.debounce(i);
-        if edge == Some(false) {
-            self.cleared = Some(i.at);
+        match edge {
+            // A new record starts where there is none, and under a shelve (what came before
+            // the shelve was the operator's to dismiss).
+            Some(true) if matches!(self.state, State::Normal | State::Shelved) => {
+                self.first_raised = Some(i.at);
+                self.cleared = None;
+            }
+            Some(false) => self.cleared = Some(i.at),
+            _ => {}
         }
         self.suppressed = self.suppressed_by(&i.context);
         let (active, sup, at) = (self.active, self.suppressed, i.at);
@@ -466,7 +474,7 @@ impl AlarmModel {
         let r = self.select(name, zone)?;
         for inst in &mut self.instances[r] {
             inst.state = State::ReturnedUnacknowledged;
-            inst.first_raised = first_raised;
+            inst.first_raised = Some(first_raised);
         }
         Ok(())
     }

@@ -134,7 +134,7 @@ fn raise_clear_and_ack_in_every_state() {
         r.step(1),
         [("plain", None, State::Unacknowledged, Cause::Raised)]
     );
-    let first = r.m.logged().next().unwrap().first_raised;
+    let first = r.m.logged().next().unwrap().first_raised.unwrap();
     assert_eq!(first.cycle, 1);
     assert_eq!(r.ack("plain"), Ok(1), "unacknowledged → acknowledged");
     assert_eq!(r.state("plain", None), State::Acknowledged);
@@ -148,11 +148,14 @@ fn raise_clear_and_ack_in_every_state() {
         [("plain", None, State::ReturnedUnacknowledged, Cause::Cleared)]
     );
     let i = r.m.logged().next().unwrap();
-    assert_eq!((i.first_raised.cycle, i.cleared.unwrap().cycle), (3, 4));
+    assert_eq!(
+        (i.first_raised.unwrap().cycle, i.cleared.unwrap().cycle),
+        (3, 4)
+    );
     // Back before the acknowledgement: active again, first raised unchanged.
     r.step(1);
     assert_eq!(r.state("plain", None), State::Unacknowledged);
-    assert_eq!(r.m.logged().next().unwrap().first_raised.cycle, 3);
+    assert_eq!(r.m.logged().next().unwrap().first_raised.unwrap().cycle, 3);
     r.step(0);
     assert_eq!(r.ack("plain"), Ok(1), "returned → normal");
     assert_eq!(r.state("plain", None), State::Normal);
@@ -173,7 +176,7 @@ fn on_delay_counts_cycles_and_off_delay_traverses() {
         r.step(2),
         [("delayed", None, State::Unacknowledged, Cause::Raised)]
     );
-    assert_eq!(r.m.logged().next().unwrap().first_raised.cycle, 7);
+    assert_eq!(r.m.logged().next().unwrap().first_raised.unwrap().cycle, 7);
     // Off-delay: two traverses without the condition, however many cycles that takes.
     for _ in 0..20 {
         assert!(r.step(0).is_empty());
@@ -287,12 +290,21 @@ fn shelve_hides_until_expiry_or_unshelve() {
         r.step(1),
         [("plain", None, State::Unacknowledged, Cause::ShelveExpired)]
     );
+    let i = r.m.logged().next().unwrap();
+    assert_eq!(
+        (i.first_raised.unwrap().cycle, i.cleared),
+        (3, None),
+        "raised again under the shelve: the record starts there"
+    );
     // Unshelve by hand, condition gone meanwhile.
     let at = r.at();
     r.m.shelve("plain", None, u64::MAX, at, |_| {}).unwrap();
     r.step(0);
     assert_eq!(r.m.unshelve("plain", None, at, |_| {}), Ok(1));
     assert_eq!(r.state("plain", None), State::Normal);
+    // Shelved before its condition ever came: listed, with no time raised.
+    r.m.shelve("delayed", None, u64::MAX, at, |_| {}).unwrap();
+    assert_eq!(r.m.logged().next().unwrap().first_raised, None);
     assert_eq!(
         r.m.unshelve("plain", None, at, |_| {}),
         Err(AlarmError::NotShelved("plain"))

@@ -312,8 +312,9 @@ fn state_of(
             .map(|i| PersistedAlarm {
                 name: i.def.name.into(),
                 zone: i.zone.map(|z| z + 1),
-                first_raised_cycle: i.first_raised.cycle,
-                first_raised_unix_ms: i.first_raised.utc_ms,
+                // Unacknowledged states come only from a raise, so the time is there.
+                first_raised_cycle: i.first_raised.map_or(0, |a| a.cycle),
+                first_raised_unix_ms: i.first_raised.map_or(0, |a| a.utc_ms),
             })
             .collect(),
         shelved_alarms: alarms

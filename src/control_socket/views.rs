@@ -159,7 +159,7 @@ fn instance(i: &Instance) -> Value {
         "state": i.state.name(), "active": i.active, "acknowledged": i.state == State::Acknowledged,
         "suppressed": i.state == State::Suppressed, "shelved": i.state == State::Shelved,
         "shelved_until_unix_ms": i.shelved_until_utc_ms,
-        "first_raised_cycle": i.first_raised.cycle, "first_raised_unix_ms": i.first_raised.utc_ms,
+        "first_raised_cycle": i.first_raised.map(|a| a.cycle), "first_raised_unix_ms": i.first_raised.map(|a| a.utc_ms),
         "cleared_cycle": i.cleared.map(|c| c.cycle), "cleared_unix_ms": i.cleared.map(|c| c.utc_ms),
     })
 }
