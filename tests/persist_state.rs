@@ -55,6 +55,22 @@ fn atomic_write_round_trip() {
 }
 
 #[test]
+fn file_from_before_shelving_loads_without_shelves() {
+    let f = file();
+    let mut v = serde_json::to_value(state(48.5)).unwrap();
+    v.as_object_mut().unwrap().remove("shelved_alarms");
+    v["unacknowledged_alarms"][0]
+        .as_object_mut()
+        .unwrap()
+        .remove("zone");
+    std::fs::write(&f, v.to_string()).unwrap();
+    let s = persist::load(&f).unwrap().unwrap();
+    assert!(s.shelved_alarms.is_empty());
+    assert_eq!(s.unacknowledged_alarms[0].zone, None);
+    assert_eq!(s.unacknowledged_alarms[0].name, "gauge-stale");
+}
+
+#[test]
 fn missing_file_is_first_start() {
     assert_eq!(persist::load(&file()).unwrap(), None);
 }
