@@ -40,13 +40,13 @@ fn show(r: ZoneRange) -> String {
 }
 
 /// Audits one change as it ended.
-pub(super) struct Auditor<'a> {
-    pub(super) who: &'a Identity,
+struct Auditor<'a> {
+    who: &'a Identity,
     role: Role,
 }
 
 impl Auditor<'_> {
-    pub(super) fn log(&self, change: &str, what: &str, old: &str, new: &str, outcome: &str) {
+    fn log(&self, change: &str, what: &str, old: &str, new: &str, outcome: &str) {
         AuditRecord {
             who: self.who,
             role: self.role,
@@ -106,9 +106,15 @@ pub async fn handle<B: Backend>(
         }),
         Request::Alarms => Ok(views::alarms(&line.borrow().alarms)),
         Request::Subscribe => Ok(json!({"subscribed": ["traverse", "alarm"]})),
-        Request::AckAlarm(a) => alarm_requests::ack(&mut line.borrow_mut(), &audit, a),
-        Request::ShelveAlarm(a) => alarm_requests::shelve(&mut line.borrow_mut(), &audit, a),
-        Request::UnshelveAlarm(a) => alarm_requests::unshelve(&mut line.borrow_mut(), &audit, a),
+        Request::AckAlarm(a) => {
+            alarm_change(ctx, &audit, "ack-alarm", |l| alarm_requests::ack(l, a))
+        }
+        Request::ShelveAlarm(a) => alarm_change(ctx, &audit, "shelve-alarm", |l| {
+            alarm_requests::shelve(l, a)
+        }),
+        Request::UnshelveAlarm(a) => alarm_change(ctx, &audit, "unshelve-alarm", |l| {
+            alarm_requests::unshelve(l, a)
+        }),
         Request::SetZoneMode(m) => {
             let ranges = m.zones.ranges(line.borrow().zones)?;
             let (kind, new) = match m.mode {
@@ -224,6 +230,25 @@ pub async fn handle<B: Backend>(
             Ok(json!({"cycle": res?}))
         }
     }
+}
+
+/// An alarm request: every transition it made audited and sent to subscribers, then persisted
+/// (the model's state is in no payload).
+fn alarm_change<B: Backend>(
+    ctx: &Ctx<B>,
+    audit: &Auditor,
+    change: &str,
+    f: impl FnOnce(&mut Line<B>) -> Result<alarm_requests::Done, ProtoError>,
+) -> Result<Value, ProtoError> {
+    let mut l = ctx.line.borrow_mut();
+    let (answer, done) = f(&mut l)?;
+    for t in &done {
+        let what = alarm_requests::label(t);
+        audit.log(change, &what, t.from.name(), t.to.name(), "applied");
+        l.emit_alarm(t, audit.who.uid());
+    }
+    l.persist_now();
+    Ok(answer)
 }
 
 fn modes(m: &[u8]) -> String {
