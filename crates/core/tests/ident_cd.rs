@@ -83,7 +83,14 @@ fn check_model(data: &IoData, basis: &SpatialBasis, split: usize) {
         .as_ref()
         .expect("a CD model keeps its modal form");
     assert_eq!(modal.modes().len(), basis.modes());
-    assert_eq!(modal.to_full().unwrap(), full);
+    let assembled = modal.to_full().unwrap();
+    assert_eq!(
+        (assembled.a(), assembled.b(), assembled.c(), assembled.d()),
+        (full.a(), full.b(), full.c(), full.d())
+    );
+    // The operating point is split between the modes and the rest: equal up to rounding.
+    let offset = (assembled.output_offset() - full.output_offset()).amax();
+    assert!(offset < 1e-12, "output offset differs by {offset}");
     // Validating it at full size gives the per-lane fits the reduced path reported.
     let direct = validate(&full, &val).unwrap();
     for (a, b) in direct.fit_percent.iter().zip(&model.meta.fit_percent) {
