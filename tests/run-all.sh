@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Runs every test of the workspace: the unit, property and HIL tests (plant and runtime as
+# Runs every test of the workspace: the unit, integration and HIL tests (plant and runtime as
 # separate processes on loopback). Sets up what the tests use first: the python-can venv for
 # the cannelloni interop test. Idempotent; safe to run again.
 set -euo pipefail
