@@ -354,181 +354,87 @@ fn module_graph_sees_the_runtime_layers_and_a_planted_cycle() {
     );
 }
 
+/// What a top-level module may import of its own crate: only the listed modules, or anything
+/// but the listed ones.
+enum Rule {
+    Only(&'static [&'static str]),
+    Not(&'static [&'static str]),
+}
+
+impl Rule {
+    fn forbids(&self, target: &str) -> bool {
+        match self {
+            Rule::Only(allowed) => !allowed.contains(&target),
+            Rule::Not(forbidden) => forbidden.contains(&target),
+        }
+    }
+}
+
 /// The "must not import" column of ARCHITECTURE.md's module map, for the top-level modules.
-const FORBIDDEN: &[(&str, &str, &[&str])] = &[
-    (
-        "filmcd (lib)",
-        "ids",
-        &[
-            "alarm",
-            "can",
-            "clock",
-            "config",
-            "control_socket",
-            "identity",
-            "ipc",
-            "lockstep",
-            "monitor",
-            "persist",
-            "record",
-            "rt",
-            "runtime",
-            "scheduler",
-            "shm",
-            "stats",
-            "tasks",
-        ],
-    ),
-    (
-        "filmcd (lib)",
-        "shm",
-        &[
-            "alarm",
-            "can",
-            "clock",
-            "config",
-            "control_socket",
-            "identity",
-            "ipc",
-            "lockstep",
-            "monitor",
-            "persist",
-            "record",
-            "rt",
-            "runtime",
-            "scheduler",
-            "stats",
-            "tasks",
-        ],
-    ),
-    (
-        "filmcd (lib)",
-        "clock",
-        &[
-            "alarm",
-            "can",
-            "config",
-            "control_socket",
-            "identity",
-            "ids",
-            "ipc",
-            "lockstep",
-            "monitor",
-            "persist",
-            "record",
-            "rt",
-            "runtime",
-            "scheduler",
-            "shm",
-            "stats",
-            "tasks",
-        ],
-    ),
-    (
-        "filmcd (lib)",
-        "identity",
-        &[
-            "alarm",
-            "can",
-            "clock",
-            "config",
-            "control_socket",
-            "ids",
-            "ipc",
-            "lockstep",
-            "monitor",
-            "persist",
-            "record",
-            "rt",
-            "runtime",
-            "scheduler",
-            "shm",
-            "stats",
-            "tasks",
-        ],
-    ),
+const RULES: &[(&str, &str, Rule)] = &[
+    ("filmcd (lib)", "ids", Rule::Only(&[])),
+    ("filmcd (lib)", "shm", Rule::Only(&["ids"])),
+    ("filmcd (lib)", "clock", Rule::Only(&[])),
+    ("filmcd (lib)", "identity", Rule::Only(&[])),
+    ("filmcd (lib)", "stats", Rule::Only(&["shm"])),
     (
         "filmcd (lib)",
         "alarm",
-        &["control_socket", "tasks", "runtime"],
+        Rule::Not(&["control_socket", "tasks", "runtime"]),
     ),
     (
         "filmcd (lib)",
         "config",
-        &["can", "tasks", "control_socket", "runtime"],
+        Rule::Not(&["can", "tasks", "control_socket", "runtime"]),
     ),
+    ("filmcd (lib)", "persist", Rule::Not(&["control_socket"])),
+    ("filmcd (lib)", "ipc", Rule::Not(&["config", "tasks"])),
+    ("filmcd (lib)", "can", Rule::Not(&["tasks", "runtime"])),
     (
         "filmcd (lib)",
-        "stats",
-        &[
-            "alarm",
-            "can",
-            "clock",
-            "config",
-            "control_socket",
-            "identity",
-            "ids",
-            "ipc",
-            "lockstep",
-            "monitor",
-            "persist",
-            "record",
-            "rt",
-            "runtime",
-            "scheduler",
-            "tasks",
-        ],
+        "scheduler",
+        Rule::Not(&["tasks", "runtime"]),
     ),
-    ("filmcd (lib)", "persist", &["control_socket"]),
-    ("filmcd (lib)", "ipc", &["config", "tasks"]),
-    ("filmcd (lib)", "can", &["tasks", "runtime"]),
-    ("filmcd (lib)", "scheduler", &["tasks", "runtime"]),
-    ("filmcd (lib)", "record", &["tasks", "runtime"]),
+    ("filmcd (lib)", "record", Rule::Not(&["tasks", "runtime"])),
     (
         "filmcd (lib)",
         "tasks",
-        &["config", "runtime", "control_socket"],
+        Rule::Not(&["config", "runtime", "control_socket"]),
     ),
-    ("filmcd (lib)", "lockstep", &["runtime", "control_socket"]),
-    ("filmcd (lib)", "monitor", &["tasks", "runtime"]),
+    (
+        "filmcd (lib)",
+        "lockstep",
+        Rule::Not(&["runtime", "control_socket"]),
+    ),
+    ("filmcd (lib)", "monitor", Rule::Not(&["tasks", "runtime"])),
     (
         "filmcd (lib)",
         "control_socket",
-        &["tasks", "runtime", "scheduler"],
+        Rule::Not(&["tasks", "runtime", "scheduler"]),
     ),
-    ("filmcd (lib)", "runtime", &["control_socket"]),
+    ("filmcd (lib)", "runtime", Rule::Not(&["control_socket"])),
+    ("filmcd-core", "response", Rule::Only(&[])),
+    ("filmcd-core", "zone", Rule::Only(&[])),
+    ("filmcd-core", "wire", Rule::Only(&[])),
     (
         "filmcd-core",
-        "response",
-        &[
-            "control", "ident", "lanemap", "model", "truth", "wire", "zone",
-        ],
+        "control",
+        Rule::Not(&["ident", "model", "wire"]),
     ),
+    ("filmcd-core", "model", Rule::Not(&["ident"])),
     (
         "filmcd-core",
-        "zone",
-        &[
-            "control", "ident", "lanemap", "model", "response", "truth", "wire",
-        ],
+        "lanemap",
+        Rule::Not(&["control", "model", "ident"]),
     ),
-    ("filmcd-core", "control", &["ident", "model", "wire"]),
-    ("filmcd-core", "model", &["ident"]),
-    ("filmcd-core", "lanemap", &["control", "model", "ident"]),
-    (
-        "filmcd-core",
-        "wire",
-        &[
-            "control", "ident", "lanemap", "model", "response", "truth", "zone",
-        ],
-    ),
-    ("filmcd-core", "truth", &["control", "ident"]),
+    ("filmcd-core", "truth", Rule::Not(&["control", "ident"])),
 ];
 
 #[test]
 fn modules_import_nothing_architecture_md_forbids_them() {
     let crates = crates();
     let mut broken = Vec::new();
-    for (krate, module, forbidden) in FORBIDDEN {
+    for (krate, module, rule) in RULES {
         let c = crates
             .iter()
             .find(|c| c.name == *krate)
@@ -541,7 +447,7 @@ fn modules_import_nothing_architecture_md_forbids_them() {
             let (Some(f), Some(t)) = (from.first(), to.first()) else {
                 continue;
             };
-            if f == module && forbidden.contains(&t.as_str()) {
+            if f == module && t != module && rule.forbids(t) {
                 broken.push(format!("{krate}: {module} → {t} at {at}"));
             }
         }
@@ -551,4 +457,12 @@ fn modules_import_nothing_architecture_md_forbids_them() {
         "forbidden imports:\n{}",
         broken.join("\n")
     );
+}
+
+#[test]
+fn a_forbidden_import_is_reported() {
+    assert!(Rule::Only(&["shm"]).forbids("config"));
+    assert!(!Rule::Only(&["shm"]).forbids("shm"));
+    assert!(Rule::Not(&["tasks"]).forbids("tasks"));
+    assert!(!Rule::Not(&["tasks"]).forbids("ipc"));
 }
