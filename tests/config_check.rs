@@ -5,8 +5,7 @@ mod common;
 use std::process::Command;
 
 fn check(text: &str) -> (i32, String, String) {
-    let dir = std::env::temp_dir().join(common::unique("cfg"));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::WorkDir::new("cfg");
     let f = dir.join("line.toml");
     std::fs::write(&f, text).unwrap();
     let out = Command::new(common::filmcd_bin())

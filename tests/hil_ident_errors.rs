@@ -25,10 +25,8 @@ fn assert_refused(out: &Output, needles: &[&str]) {
     }
 }
 
-fn work(tag: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("filmcd-{}", unique(tag)));
-    std::fs::create_dir_all(&d).unwrap();
-    d
+fn work(tag: &str) -> WorkDir {
+    WorkDir::new(tag)
 }
 
 /// A valid record of `rows` traverses: two pseudo-random binary inputs (an LCG's top bit) and

@@ -218,6 +218,33 @@ impl Drop for Hil {
     }
 }
 
+/// A test's own folder under the temp dir, removed when the test passes and kept (for the
+/// reader of the failure) when it panics, like [`Hil`]'s.
+pub struct WorkDir(PathBuf);
+
+impl WorkDir {
+    pub fn new(tag: &str) -> Self {
+        let d = std::env::temp_dir().join(format!("filmcd-{}", unique(tag)));
+        std::fs::create_dir_all(&d).unwrap();
+        Self(d)
+    }
+}
+
+impl std::ops::Deref for WorkDir {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for WorkDir {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
 /// Polls `f` until it returns Some or the timeout passes.
 pub fn wait_for<T>(timeout: Duration, mut f: impl FnMut() -> Option<T>) -> Option<T> {
     let t = Instant::now();
