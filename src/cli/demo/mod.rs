@@ -152,15 +152,17 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         );
     }
     let lanes = a.zones * 5;
-    let tmp;
+    // Declared before the processes' guards, so it is dropped after them.
+    let mut scratch = Scratch::default();
     let work = match &a.work_dir {
         Some(d) => {
             std::fs::create_dir_all(d)?;
             d.clone()
         }
         None => {
-            tmp = tempdir()?;
-            tmp.clone()
+            let t = tempdir()?;
+            scratch.dir = Some(t.clone());
+            t
         }
     };
     let line_id = format!("demo{}", std::process::id());
@@ -406,7 +408,24 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     } else {
         summary.print();
     }
+    scratch.passed = true;
     Ok(())
+}
+
+/// The demo's temporary work folder (no `--work-dir`): removed after a run that completed, kept
+/// after a failure, whose message names it.
+#[derive(Default)]
+struct Scratch {
+    dir: Option<PathBuf>,
+    passed: bool,
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if let (Some(d), true) = (&self.dir, self.passed) {
+            let _ = std::fs::remove_dir_all(d);
+        }
+    }
 }
 
 /// The controllers' model of the first-principles line: [control.model] and [lanemap] of the
