@@ -132,9 +132,7 @@ impl CdModel {
     /// The modal form, validated (orthonormal bases, SISO and stable modes).
     pub fn to_modal(&self) -> Result<ModalModel, ModalError> {
         ModalModel::new(
-            self.basis.output_modes.clone(),
-            self.basis.input_modes.clone(),
-            self.basis.gains.clone(),
+            self.basis.clone(),
             self.modes.clone(),
             self.input_offset.clone(),
             self.output_offset.clone(),

@@ -92,9 +92,7 @@ pub fn gain_modes(gain: &DMatrix<f64>, select: ModeSelection) -> Result<SpatialB
 /// finite entries, orthonormal bases, SISO and stable modes.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ModalModel {
-    output_modes: DMatrix<f64>,
-    input_modes: DMatrix<f64>,
-    gains: Vec<f64>,
+    basis: SpatialBasis,
     modes: Vec<StateSpaceModel>,
     input_offset: DVector<f64>,
     output_offset: DVector<f64>,
@@ -104,13 +102,16 @@ impl ModalModel {
     /// `modes[k]` maps ũ_k to ỹ_k about zero (its own offsets are folded into the full model's:
     /// ỹ_k's output offset adds u_k · y0_k to the lanes).
     pub fn new(
-        output_modes: DMatrix<f64>,
-        input_modes: DMatrix<f64>,
-        gains: Vec<f64>,
+        basis: SpatialBasis,
         modes: Vec<StateSpaceModel>,
         input_offset: DVector<f64>,
         output_offset: DVector<f64>,
     ) -> Result<Self, ModalError> {
+        let SpatialBasis {
+            output_modes,
+            input_modes,
+            gains,
+        } = &basis;
         let r = modes.len();
         let (lanes, zones) = (output_modes.nrows(), input_modes.nrows());
         let shape = |which, m: (usize, usize), e: (usize, usize)| {
@@ -131,7 +132,7 @@ impl ModalModel {
         shape("gains", (gains.len(), 1), (r, 1))?;
         shape("input_offset", input_offset.shape(), (zones, 1))?;
         shape("output_offset", output_offset.shape(), (lanes, 1))?;
-        let finite = output_modes.iter().chain(input_modes.iter()).chain(&gains);
+        let finite = output_modes.iter().chain(input_modes.iter()).chain(gains);
         if finite
             .chain(input_offset.iter())
             .chain(output_offset.iter())
@@ -139,8 +140,8 @@ impl ModalModel {
         {
             return Err(ModalError::NonFinite);
         }
-        orthonormal("output_modes", &output_modes)?;
-        orthonormal("input_modes", &input_modes)?;
+        orthonormal("output_modes", output_modes)?;
+        orthonormal("input_modes", input_modes)?;
         for (mode, m) in modes.iter().enumerate() {
             if m.inputs() != 1 || m.outputs() != 1 {
                 return Err(ModalError::NotSiso { mode });
@@ -153,9 +154,7 @@ impl ModalModel {
             }
         }
         Ok(Self {
-            output_modes,
-            input_modes,
-            gains,
+            basis,
             modes,
             input_offset,
             output_offset,
@@ -166,35 +165,33 @@ impl ModalModel {
     /// Gr of Eq. 4.4) in this form, about zero: mode k is σ_k kp z^-d g(z^-1) with d + 1 states,
     /// a delay line of d samples followed by the pole of g(z^-1) = (1 − α)/(1 − α z^-1).
     pub fn realise(model: &ControlModel, select: ModeSelection) -> Result<Self, ModalError> {
-        let SpatialBasis {
-            output_modes: out,
-            input_modes: inp,
-            gains,
-        } = gain_modes(&model.gr(), select)?;
+        let basis = gain_modes(&model.gr(), select)?;
         let dynamics = model.dynamics();
-        let modes = gains
+        let modes = basis
+            .gains
             .iter()
             .map(|&s| first_order_delay(model.kp * s, dynamics.alpha, dynamics.delay))
             .collect::<Result<Vec<_>, _>>()?;
         Self::new(
-            out,
-            inp,
-            gains,
+            basis,
             modes,
             DVector::zeros(model.zones),
             DVector::zeros(model.lanes),
         )
     }
 
+    pub fn basis(&self) -> &SpatialBasis {
+        &self.basis
+    }
     pub fn output_modes(&self) -> &DMatrix<f64> {
-        &self.output_modes
+        &self.basis.output_modes
     }
     pub fn input_modes(&self) -> &DMatrix<f64> {
-        &self.input_modes
+        &self.basis.input_modes
     }
     /// σ_k of each mode's spatial gain (its temporal model carries the rest of the gain).
     pub fn gains(&self) -> &[f64] {
-        &self.gains
+        &self.basis.gains
     }
     pub fn modes(&self) -> &[StateSpaceModel] {
         &self.modes
@@ -206,10 +203,10 @@ impl ModalModel {
         &self.output_offset
     }
     pub fn zones(&self) -> usize {
-        self.input_modes.nrows()
+        self.basis.input_modes.nrows()
     }
     pub fn lanes(&self) -> usize {
-        self.output_modes.nrows()
+        self.basis.output_modes.nrows()
     }
     pub fn states(&self) -> usize {
         self.modes.iter().map(StateSpaceModel::states).sum()
@@ -235,8 +232,8 @@ impl ModalModel {
         let mut s = 0;
         for (k, mode) in self.modes.iter().enumerate() {
             let nk = mode.states();
-            let uk = self.output_modes.column(k);
-            let vk = self.input_modes.column(k);
+            let uk = self.basis.output_modes.column(k);
+            let vk = self.basis.input_modes.column(k);
             a.view_mut((s, s), (nk, nk)).copy_from(mode.a());
             b.view_mut((s, 0), (nk, zones))
                 .copy_from(&(mode.b() * vk.transpose()));
@@ -340,9 +337,10 @@ mod tests {
         let ok = ModalModel::realise(&m, ModeSelection::Count(2)).unwrap();
         let rebuild = |out: DMatrix<f64>, modes: Vec<StateSpaceModel>| {
             ModalModel::new(
-                out,
-                ok.input_modes().clone(),
-                ok.gains().to_vec(),
+                SpatialBasis {
+                    output_modes: out,
+                    ..ok.basis().clone()
+                },
                 modes,
                 ok.input_offset().clone(),
                 ok.output_offset().clone(),

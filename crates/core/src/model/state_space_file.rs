@@ -7,7 +7,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use super::modal::{ModalError, ModalModel};
+use super::modal::{ModalError, ModalModel, SpatialBasis};
 use super::state_space::{ModelError, StateSpaceModel};
 
 /// How a model was obtained and how well it fits (all plain data, serialisable).
@@ -224,14 +224,12 @@ fn modal_from(m: ModalSection, full: &StateSpaceModel) -> Result<ModalModel, Sta
         }
         modes.push(mode);
     }
-    let modal = ModalModel::new(
+    let basis = SpatialBasis {
         output_modes,
-        matrix("modal.input_modes", &m.input_modes, full.inputs(), r)?,
-        m.gains,
-        modes,
-        full.input_offset().clone(),
-        rest,
-    )?;
+        input_modes: matrix("modal.input_modes", &m.input_modes, full.inputs(), r)?,
+        gains: m.gains,
+    };
+    let modal = ModalModel::new(basis, modes, full.input_offset().clone(), rest)?;
     let assembled = modal.to_full()?;
     for (name, a, b) in [
         ("a", full.a(), assembled.a()),
