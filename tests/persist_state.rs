@@ -3,7 +3,7 @@
 
 mod socket_common;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use filmcd::persist::{
     self, FORMAT, PersistError, PersistedAlarm, PersistedShelve, PersistedState,
@@ -37,8 +37,32 @@ fn state(manual7: f64) -> PersistedState {
     }
 }
 
-fn file() -> PathBuf {
-    socket_common::temp_dir("persist").join("state.json")
+/// A state file in a folder of its own, removed when the test passes (kept when it fails).
+struct StateFile(PathBuf);
+
+impl std::ops::Deref for StateFile {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for StateFile {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for StateFile {
+    fn drop(&mut self) {
+        if let (Some(dir), false) = (self.0.parent(), std::thread::panicking()) {
+            let _ = std::fs::remove_dir_all(dir);
+        }
+    }
+}
+
+fn file() -> StateFile {
+    StateFile(socket_common::temp_dir("persist").join("state.json"))
 }
 
 #[test]

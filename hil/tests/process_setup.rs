@@ -53,4 +53,5 @@ fn unknown_can_key_is_named_with_its_file() {
         .expect("refused")
         .to_string();
     assert!(e.contains("gauge.send_to: must be an address"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
 }
