@@ -252,6 +252,7 @@ fn hmi_screens_work_in_a_real_browser() {
         let z = ctl(&hil, &["zones"]);
         assert_eq!(z["zones"][6]["mode"], "manual", "{z}");
         assert_eq!(z["zones"][6]["manual_pct"], 48.5, "{z}");
+        wait_js(&c, "return window.filmcd.zoneState(7) === 'manual'", "zone 7 drawn as manual").await;
         wait_js(
             &c,
             "return document.getElementById('legend').textContent.length > 0",
@@ -260,6 +261,8 @@ fn hmi_screens_work_in_a_real_browser() {
         .await;
         screenshot(&c, "actuators").await;
 
+        // Enough traverses for the contour and the trends to show a history.
+        wait_js(&c, "return window.filmcd.traverses() >= 12", "12 traverses").await;
         screen(&c, "contour").await;
         screenshot(&c, "contour").await;
         screen(&c, "trends").await;

@@ -209,14 +209,13 @@ fn promtool() -> Option<std::path::PathBuf> {
 fn metrics_pass_promtool_and_cover_tasks_zones_and_alarms() {
     let (hil, base, _plant, _rt) = bench("hmimetrics");
     let h = Http::new(&base);
-    // Past a few traverses, so every family has values.
-    wait_for(Duration::from_secs(30), || {
-        h.get("/metrics")
-            .1
-            .contains("filmcd_traverses_total")
+    // Past a few traverses and a statistics publication, so every family has values.
+    wait_for(Duration::from_secs(40), || {
+        let t = h.get("/metrics").1;
+        (t.contains("filmcd_traverse_age_seconds") && t.contains("filmcd_cycles_total"))
             .then_some(())
     })
-    .unwrap_or_else(|| panic!("no traverse metrics: {}", hil.read("runtime.err")));
+    .unwrap_or_else(|| panic!("no traverse or cycle metrics: {}", hil.read("runtime.err")));
     let (s, text) = h.get("/metrics");
     assert_eq!(s, 200);
     for needle in [

@@ -84,7 +84,10 @@ impl Http {
         if let Some(c) = &self.cookie {
             r = r.header("Cookie", c);
         }
-        let mut resp = r.call().unwrap();
+        // 0: no answer (not listening yet, or the connection was refused).
+        let Ok(mut resp) = r.call() else {
+            return (0, String::new());
+        };
         let status = resp.status().as_u16();
         (status, resp.body_mut().read_to_string().unwrap_or_default())
     }
@@ -116,7 +119,9 @@ impl Http {
         for (k, v) in extra {
             r = r.header(*k, *v);
         }
-        let mut resp = r.send(body.to_string()).unwrap();
+        let Ok(mut resp) = r.send(body.to_string()) else {
+            return (0, Value::Null, None);
+        };
         let status = resp.status().as_u16();
         let cookie = resp
             .headers()

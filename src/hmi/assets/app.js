@@ -23,6 +23,8 @@ window.filmcd = {
   selected: () => [...hmi.selected].sort((a, b) => a - b),
   lastSeq: () => hmi.lastSeq,
   role: () => hmi.role,
+  zoneState: (z) => (hmi.frame && hmi.frame.zones && hmi.frame.zones.zones[z - 1] ? hmi.frame.zones.zones[z - 1].state : null),
+  traverses: () => hmi.contour.length,
   zones: () => (hmi.frame && hmi.frame.zones && hmi.frame.zones.zones ? hmi.frame.zones.zones.length : 0),
 };
 
@@ -305,7 +307,9 @@ function drawHeader() {
   }
   age.className = 'pill ' + (stale ? 'bad' : 'ok');
   if (p && p.stats) $('two-sigma').textContent = '2σ ' + p.stats.filtered_2sigma_pct.toFixed(3) + ' %';
-  const unack = (s.unacknowledged_alarms || []).length, active = (s.alarms || []).length;
+  const list = f.alarms || [];
+  const active = list.filter((a) => a.active).length;
+  const unack = list.filter((a) => a.state === 'unacknowledged' || a.state === 'returned-unacknowledged').length;
   const ac = $('alarm-count');
   ac.textContent = 'alarms ' + active + ' active · ' + unack + ' unack';
   ac.className = 'pill ' + (unack ? 'bad' : active ? 'warn' : 'ok');
