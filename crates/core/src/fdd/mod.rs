@@ -20,7 +20,9 @@
 pub mod design;
 pub mod modal;
 pub mod moi;
+pub mod monitor;
 pub mod parity;
+pub mod threshold;
 
 pub use design::{
     Coordinates, DesignError, DesignSettings, FddDesign, Generator, Target, Threshold,
@@ -28,4 +30,6 @@ pub use design::{
 };
 pub use modal::{ModalParity, design_modal};
 pub use moi::{BoundRule, Bounds, TradeOff};
+pub use monitor::{FddMonitor, GeneratorResidual, MonitorError, Residuals};
 pub use parity::{FaultDistribution, Indices, ParityError, ParitySpace};
+pub use threshold::{FalseAlarmSpec, ThresholdError, calibrate};

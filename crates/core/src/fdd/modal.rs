@@ -19,7 +19,7 @@ use super::design::{
     Coordinates, DesignError, DesignSettings, FddDesign, Generator, Target, generator_seed,
     modal_hash,
 };
-use super::moi::{BoundRule, Bounds, TradeOff};
+use super::moi::{BoundRule, Bounds, DECOUPLED, TradeOff};
 use super::parity::{Indices, ParitySpace};
 use crate::model::ModalModel;
 use crate::optim::{GaSettings, minimise};
@@ -219,7 +219,12 @@ impl ModalParity {
             BoundRule::RatioOptimum { slack } => slack,
         };
         let delta = 1e-12 * self.mean_lambda();
-        let floor = 1e-9 * self.mean_lambda().sqrt();
+        let largest = self
+            .modes
+            .iter()
+            .flat_map(|m| m.lambda.iter().copied())
+            .fold(0.0, f64::max);
+        let floor = DECOUPLED * largest.sqrt().max(f64::MIN_POSITIVE);
         let ix = match target {
             Target::Gauge => {
                 let min = self

@@ -37,10 +37,15 @@ impl Bounds {
     }
 }
 
+/// J₁ below this fraction of the largest J₁ on the unit sphere counts as decoupled: the floor
+/// of ε₁, so a perfectly decoupled optimum (J₁ = 0, as for the gauge, whose Ĵ₂ ≡ 1) does not
+/// make ε₁ = 0 and every finite search fail Eq. 6.20.
+pub const DECOUPLED: f64 = 1e-2;
+
 /// How the designer's bounds are chosen (Eq. 6.21: no lower than the attainable).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum BoundRule {
-    /// ε₁ = slack · J₁(p★), ε₂ = J₂(p★) / slack, at p★ the unit vector with the best ratio
+    /// ε₁ = slack · max(J₁(p★), floor), ε₂ = J₂(p★) / slack, at p★ the unit vector with the best ratio
     /// ‖pᵀM‖/‖pᵀZ‖ (the generalised eigenvector). With slack 1 the optimum is Δ = 1, reached
     /// at p★ itself: no unit p improves one index without losing the other there.
     RatioOptimum { slack: f64 },
@@ -113,8 +118,12 @@ impl TradeOff {
             BoundRule::RatioOptimum { slack } => {
                 let q = self.ratio_optimum();
                 let ix = self.indices(q.as_slice());
-                // A perfectly decoupled direction (J₁ = 0) would make ε₁ = 0; keep it positive.
-                let floor = 1e-9 * self.qz.trace().max(f64::MIN_POSITIVE).sqrt();
+                let j1_max = SymmetricEigen::new(self.qz.clone())
+                    .eigenvalues
+                    .max()
+                    .max(0.0)
+                    .sqrt();
+                let floor = DECOUPLED * j1_max.max(f64::MIN_POSITIVE);
                 Bounds {
                     eps1: slack * ix.j1.max(floor),
                     eps2: ix.j2.min(-f64::MIN_POSITIVE) / slack,
