@@ -190,3 +190,37 @@ fn without_a_fault_nothing_is_isolated_in_a_day_of_traverses() {
     println!("fault-free day: {alarms} traverses with an exceedance");
     assert!(alarms <= 6, "{alarms}");
 }
+
+#[test]
+fn the_monitor_is_deterministic_and_reset_forgets_the_window() {
+    let d = calibrated();
+    let run = simulate(&thesis_model(), 50, Fault::None, NOISE, DIST, 7);
+    let trace = |mon: &mut FddMonitor| -> Vec<Vec<u64>> {
+        run.y
+            .iter()
+            .zip(&run.u)
+            .map(|(y, u)| {
+                let r = mon.step(y, u).unwrap();
+                r.generators.iter().map(|g| g.value.to_bits()).collect()
+            })
+            .collect()
+    };
+    let mut mon = FddMonitor::new(&d);
+    let first = trace(&mut mon);
+    mon.reset();
+    assert!(!mon.residuals().ready);
+    assert_eq!(
+        trace(&mut mon),
+        first,
+        "after reset the same traverses give the same bits"
+    );
+    assert_eq!(trace(&mut FddMonitor::new(&d)), first);
+    // Not ready until s + 1 traverses; refused input leaves the window as it was.
+    let mut mon = FddMonitor::new(&d);
+    assert!(!mon.step(&run.y[0], &run.u[0]).unwrap().ready);
+    assert!(mon.step(&run.y[1][..4], &run.u[1]).is_err());
+    let mut inf = run.u[1].clone();
+    inf[3] = f64::INFINITY;
+    assert!(mon.step(&run.y[1], &inf).is_err());
+    assert!(mon.step(&run.y[1], &run.u[1]).unwrap().ready);
+}
