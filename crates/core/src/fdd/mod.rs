@@ -18,6 +18,7 @@
 //! so J₁ and J₂ compare designs on one scale. With pᵀW = 0, J₁ = ‖pᵀL‖.
 
 pub mod design;
+pub mod file;
 pub mod modal;
 pub mod moi;
 pub mod monitor;
@@ -28,6 +29,7 @@ pub use design::{
     Coordinates, DesignError, DesignSettings, FddDesign, Generator, Target, Threshold,
     design_lanes, modal_hash, model_hash,
 };
+pub use file::{FDD_FILE_VERSION, FddFile, FddFileError, GeneratorFile};
 pub use modal::{ModalParity, design_modal};
 pub use moi::{BoundRule, Bounds, TradeOff};
 pub use monitor::{FddMonitor, GeneratorResidual, MonitorError, Residuals};
