@@ -106,7 +106,7 @@ pub fn calibrate(
             let n = r.len() as f64;
             let centre = r.iter().sum::<f64>() / n;
             let sd = (r.iter().map(|v| (v - centre).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
-            if !(sd > 0.0) {
+            if sd.is_nan() || sd <= 0.0 {
                 return Err(bad("the residual does not vary".into()));
             }
             let size = if matches!(g.target, Target::Gauge) {
@@ -134,7 +134,7 @@ fn normal_quantile(p: f64) -> f64 {
         -3.969683028665376e1,
         2.209460984245205e2,
         -2.759285104469687e2,
-        1.383577518672690e2,
+        1.38357751867269e2,
         -3.066479806614716e1,
         2.506628277459239,
     ];
