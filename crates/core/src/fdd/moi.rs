@@ -221,7 +221,8 @@ mod tests {
         let a = DMatrix::from_fn(4, 6, |i, j| ((i * 7 + j * 3) as f64).sin());
         let b = DMatrix::from_fn(4, 2, |i, j| ((i + 5 * j) as f64).cos());
         TradeOff {
-            qz: &a * a.transpose(),
+            // The identity keeps J₁ of every direction above the decoupling floor.
+            qz: &a * a.transpose() + DMatrix::identity(4, 4) * 0.5,
             qm: &b * b.transpose(),
         }
     }
