@@ -224,3 +224,25 @@ fn the_monitor_is_deterministic_and_reset_forgets_the_window() {
     assert!(mon.step(&run.y[1], &inf).is_err());
     assert!(mon.step(&run.y[1], &run.u[1]).unwrap().ready);
 }
+
+#[test]
+fn unusable_bounds_and_bolts_are_refused() {
+    use filmcd_core::fdd::{BoundRule, Bounds, DesignError};
+    let model = thesis_model();
+    for eps in [(f64::NAN, -1.0), (1.0, 0.5), (0.0, -1.0)] {
+        let settings = DesignSettings {
+            bounds: BoundRule::Fixed(Bounds {
+                eps1: eps.0,
+                eps2: eps.1,
+            }),
+            ..DesignSettings::default()
+        };
+        let e = design_lanes(&model, &[Target::Bolt(0)], &settings).unwrap_err();
+        assert!(
+            matches!(e, DesignError::Invalid { ref key, .. } if key == "generators[0].bounds"),
+            "{e}"
+        );
+    }
+    let e = design_lanes(&model, &[Target::Bolt(8)], &DesignSettings::default()).unwrap_err();
+    assert_eq!(e, DesignError::NoSuchBolt { zone: 8, zones: 8 });
+}

@@ -296,6 +296,7 @@ pub fn design_lanes(
         let m = space.m(&fault)?;
         let trade = TradeOff::new(&basis, &z, &m);
         let bounds = trade.bounds(settings.bounds);
+        check_bounds(g, bounds)?;
         let ga = GaSettings {
             seed: generator_seed(&settings.ga, g),
             ..settings.ga
@@ -324,6 +325,14 @@ pub fn design_lanes(
         generators,
         model_hash(model),
     )
+}
+
+/// Refuses bounds a search cannot use (a designer's NaN, a zero or wrong-signed ε).
+pub(super) fn check_bounds(g: usize, bounds: Bounds) -> Result<(), DesignError> {
+    bounds.check().map_err(|reason| DesignError::Invalid {
+        key: format!("generators[{g}].bounds"),
+        reason,
+    })
 }
 
 fn shortest_window(model: &StateSpaceModel) -> Result<(ParitySpace, DMatrix<f64>), DesignError> {

@@ -16,8 +16,8 @@
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 
 use super::design::{
-    Coordinates, DesignError, DesignSettings, FddDesign, Generator, Target, generator_seed,
-    modal_hash,
+    Coordinates, DesignError, DesignSettings, FddDesign, Generator, Target, check_bounds,
+    generator_seed, modal_hash,
 };
 use super::moi::{BoundRule, Bounds, DECOUPLED, TradeOff};
 use super::parity::{Indices, ParitySpace};
@@ -325,6 +325,9 @@ pub fn design_modal(
             seed: generator_seed(&settings.ga, g),
             ..settings.ga
         };
+        if let BoundRule::Fixed(b) = settings.bounds {
+            check_bounds(g, b)?;
+        }
         generators.push(parity.design(target, settings.bounds, &ga)?);
     }
     // The lanes' operating point: the model's own plus each mode's output offset along u_k.

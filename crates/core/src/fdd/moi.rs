@@ -30,6 +30,23 @@ impl Bounds {
         (ix.j1 / self.eps1, phi2)
     }
 
+    /// ε₁ must be positive and ε₂ negative, both finite (Eq. 6.20–6.21).
+    pub fn check(&self) -> Result<(), String> {
+        if !(self.eps1.is_finite() && self.eps1 > 0.0) {
+            return Err(format!(
+                "eps1 must be a positive finite number, got {}",
+                self.eps1
+            ));
+        }
+        if !(self.eps2.is_finite() && self.eps2 < 0.0) {
+            return Err(format!(
+                "eps2 must be a negative finite number, got {}",
+                self.eps2
+            ));
+        }
+        Ok(())
+    }
+
     /// Δ = max φᵢ (Eq. 6.26, 6.28), the score the search minimises; Δ ≤ 1 meets both bounds.
     pub fn delta(&self, ix: Indices) -> f64 {
         let (a, b) = self.phi(ix);

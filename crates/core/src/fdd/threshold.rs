@@ -195,6 +195,71 @@ mod tests {
         }
     }
 
+    fn tiny_design(generators: usize) -> FddDesign {
+        use crate::fdd::{Bounds, Coordinates, Generator, Indices};
+        let g = |i: usize| Generator {
+            target: if i == 0 {
+                Target::Gauge
+            } else {
+                Target::Bolt(0)
+            },
+            p: vec![1.0, 0.0],
+            h: vec![0.0, 0.0],
+            indices: Indices { j1: 0.1, j2: -1.0 },
+            bounds: Bounds {
+                eps1: 1.0,
+                eps2: -1.0,
+            },
+            delta: 1.0,
+            threshold: None,
+        };
+        FddDesign::new(
+            1,
+            1,
+            1,
+            Coordinates::Lanes,
+            vec![0.0],
+            vec![0.0],
+            (0..generators).map(g).collect(),
+            "0".repeat(16),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn calibration_gives_the_gaussian_limit_and_refuses_bad_series() {
+        let d = tiny_design(2);
+        let spec = FalseAlarmSpec::daily(20.0);
+        // ±1 alternating: mean 0, sample sd just over 1.
+        let alt: Vec<f64> = (0..400)
+            .map(|k| if k % 2 == 0 { 1.0 } else { -1.0 })
+            .collect();
+        let th = calibrate(&d, &[alt.clone(), alt.clone()], &spec).unwrap();
+        let sd = (400.0f64 / 399.0).sqrt();
+        let z = upper_normal_quantile(spec.per_test_probability(1) / 2.0);
+        assert!((th[0].limit - sd * z).abs() < 1e-12 && th[0].centre.abs() < 1e-15);
+        let short = vec![0.5; 10];
+        assert!(matches!(
+            calibrate(&d, &[alt.clone(), short], &spec),
+            Err(ThresholdError::Series { generator: 1, .. })
+        ));
+        let mut nan = alt.clone();
+        nan[7] = f64::NAN;
+        assert!(matches!(
+            calibrate(&d, &[nan, alt.clone()], &spec),
+            Err(ThresholdError::Series { generator: 0, .. })
+        ));
+        let flat = vec![2.0; 300];
+        assert!(calibrate(&d, &[flat, alt.clone()], &spec).is_err());
+        assert!(matches!(
+            calibrate(&d, &[alt], &spec),
+            Err(ThresholdError::Count {
+                expected: 2,
+                got: 1
+            })
+        ));
+    }
+
     #[test]
     fn the_bonferroni_split_divides_the_rate_over_the_family_and_the_day() {
         let spec = FalseAlarmSpec::daily(20.0);
