@@ -16,6 +16,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 const SAMPLES: usize = 2000;
+/// The design at the shipped 49 zones must take less than this (every generator, one thread).
+const DESIGN_BUDGET_49_S: f64 = 60.0;
 const WARM_UP: usize = 10;
 
 struct Figures {
@@ -92,6 +94,9 @@ fn measure(zones: usize) -> Figures {
 fn main() {
     let json = std::env::args().any(|a| a == "--json");
     let figures: Vec<Figures> = [49, 300].into_iter().map(measure).collect();
+    let within_budget = figures
+        .iter()
+        .all(|f| f.zones != 49 || f.design_s < DESIGN_BUDGET_49_S);
     if json {
         let sizes: Vec<serde_json::Value> = figures
             .iter()
@@ -109,14 +114,30 @@ fn main() {
                 })
             })
             .collect();
-        println!("{}", serde_json::json!({ "bench": "fdd", "sizes": sizes }));
-        return;
+        println!(
+            "{}",
+            serde_json::json!({
+                "bench": "fdd",
+                "design_budget_49_s": DESIGN_BUDGET_49_S,
+                "design_within_budget": within_budget,
+                "sizes": sizes,
+            })
+        );
+    } else {
+        print_table(&figures);
     }
+    if !within_budget {
+        eprintln!("the design at 49 zones took longer than {DESIGN_BUDGET_49_S} s");
+        std::process::exit(1);
+    }
+}
+
+fn print_table(figures: &[Figures]) {
     println!(
         "{:>6} {:>6} {:>6} {:>5} {:>7} {:>10} {:>12} {:>12}",
         "zones", "lanes", "modes", "s", "gens", "design s", "eval p50 µs", "eval p99 µs"
     );
-    for f in &figures {
+    for f in figures {
         println!(
             "{:>6} {:>6} {:>6} {:>5} {:>7} {:>10.3} {:>12.1} {:>12.1}",
             f.zones,
