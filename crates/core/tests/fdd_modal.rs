@@ -35,6 +35,8 @@ fn modal_design_indices_equal_the_thesis_indices_on_the_full_model() {
     let modal = line_modal(12);
     let full = modal.to_full().unwrap();
     let d = design_modal(&modal, &Target::all(12), &DesignSettings::default()).unwrap();
+    let again = design_modal(&modal, &Target::all(12), &DesignSettings::default()).unwrap();
+    assert_eq!(d, again, "the same seed gives bit-identical generators");
     let Coordinates::Modal {
         output_modes,
         input_modes,

@@ -34,4 +34,4 @@ pub use modal::{ModalParity, design_modal};
 pub use moi::{BoundRule, Bounds, TradeOff};
 pub use monitor::{FddMonitor, GeneratorResidual, MonitorError, Residuals};
 pub use parity::{FaultDistribution, Indices, ParityError, ParitySpace};
-pub use threshold::{FalseAlarmSpec, ThresholdError, calibrate};
+pub use threshold::{FalseAlarmSpec, ThresholdError, calibrate, residual_series};

@@ -14,6 +14,7 @@
 use thiserror::Error;
 
 use super::design::{FddDesign, Target, Threshold};
+use super::monitor::{FddMonitor, MonitorError};
 
 /// The false-alarm rate to calibrate for.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -68,6 +69,26 @@ pub enum ThresholdError {
 
 /// Fewest fault-free residuals a fit is made from.
 pub const MIN_SAMPLES: usize = 200;
+
+/// Each generator's residuals over recorded traverses (lane profile and setpoints per traverse,
+/// as [`FddMonitor::step`] takes them), from the first full window on: the input of
+/// [`calibrate`] when the traverses are fault-free.
+pub fn residual_series<'a>(
+    design: &FddDesign,
+    traverses: impl IntoIterator<Item = (&'a [f64], &'a [f64])>,
+) -> Result<Vec<Vec<f64>>, MonitorError> {
+    let mut monitor = FddMonitor::new(design);
+    let mut series = vec![Vec::new(); design.generators().len()];
+    for (y, u) in traverses {
+        let r = monitor.step(y, u)?;
+        if r.ready {
+            for (s, g) in series.iter_mut().zip(&r.generators) {
+                s.push(g.value);
+            }
+        }
+    }
+    Ok(series)
+}
 
 /// One threshold per generator of `design` from its fault-free residual series (in order).
 pub fn calibrate(

@@ -3,7 +3,7 @@
 #![allow(dead_code)]
 
 use filmcd_core::control::ControlModel;
-use filmcd_core::fdd::{FddDesign, FddMonitor};
+use filmcd_core::fdd::FddDesign;
 use filmcd_core::model::{ModalModel, ModeSelection, StateSpaceModel};
 use nalgebra::DVector;
 use rand::{Rng, SeedableRng};
@@ -127,17 +127,12 @@ pub fn simulate(
 
 /// Each generator's residuals over a run (once the window is full).
 pub fn residual_series(design: &FddDesign, run: &Run) -> Vec<Vec<f64>> {
-    let mut mon = FddMonitor::new(design);
-    let mut out = vec![Vec::new(); design.generators().len()];
-    for (y, u) in run.y.iter().zip(&run.u) {
-        let r = mon.step(y, u).expect("finite run");
-        if r.ready {
-            for (o, g) in out.iter_mut().zip(&r.generators) {
-                o.push(g.value);
-            }
-        }
-    }
-    out
+    let traverses = run
+        .y
+        .iter()
+        .zip(&run.u)
+        .map(|(y, u)| (y.as_slice(), u.as_slice()));
+    filmcd_core::fdd::residual_series(design, traverses).expect("finite run")
 }
 
 pub fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
