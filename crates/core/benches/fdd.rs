@@ -27,6 +27,9 @@ struct Figures {
     generators: usize,
     window: usize,
     design_s: f64,
+    /// Δ reached by the gauge generator and the worst bolt generator (Eq. 6.28).
+    gauge_delta: f64,
+    worst_bolt_delta: f64,
     eval_p50_us: f64,
     eval_p99_us: f64,
 }
@@ -49,6 +52,15 @@ fn measure(zones: usize) -> Figures {
         Err(e) => panic!("design: {e}"),
     };
     let gens = design.generators().len();
+    let delta = |gauge: bool| {
+        design
+            .generators()
+            .iter()
+            .filter(|g| matches!(g.target, Target::Gauge) == gauge)
+            .map(|g| g.delta)
+            .fold(0.0, f64::max)
+    };
+    let (gauge_delta, worst_bolt_delta) = (delta(true), delta(false));
     let th = vec![
         Threshold {
             centre: 0.0,
@@ -86,6 +98,8 @@ fn measure(zones: usize) -> Figures {
         generators: gens,
         window: design.window(),
         design_s,
+        gauge_delta,
+        worst_bolt_delta,
         eval_p50_us: quantile(&us, 0.5),
         eval_p99_us: quantile(&us, 0.99),
     }
@@ -108,6 +122,8 @@ fn main() {
                     "generators": f.generators,
                     "window": f.window,
                     "design_s": f.design_s,
+                    "gauge_delta": f.gauge_delta,
+                    "worst_bolt_delta": f.worst_bolt_delta,
                     "eval_p50_us": f.eval_p50_us,
                     "eval_p99_us": f.eval_p99_us,
                     "eval_samples": SAMPLES,
@@ -134,18 +150,29 @@ fn main() {
 
 fn print_table(figures: &[Figures]) {
     println!(
-        "{:>6} {:>6} {:>6} {:>5} {:>7} {:>10} {:>12} {:>12}",
-        "zones", "lanes", "modes", "s", "gens", "design s", "eval p50 µs", "eval p99 µs"
+        "{:>6} {:>6} {:>6} {:>5} {:>7} {:>10} {:>9} {:>9} {:>12} {:>12}",
+        "zones",
+        "lanes",
+        "modes",
+        "s",
+        "gens",
+        "design s",
+        "Δ gauge",
+        "Δ bolts",
+        "eval p50 µs",
+        "eval p99 µs"
     );
     for f in figures {
         println!(
-            "{:>6} {:>6} {:>6} {:>5} {:>7} {:>10.3} {:>12.1} {:>12.1}",
+            "{:>6} {:>6} {:>6} {:>5} {:>7} {:>10.3} {:>9.4} {:>9.4} {:>12.1} {:>12.1}",
             f.zones,
             f.lanes,
             f.modes,
             f.window,
             f.generators,
             f.design_s,
+            f.gauge_delta,
+            f.worst_bolt_delta,
             f.eval_p50_us,
             f.eval_p99_us
         );
