@@ -280,6 +280,10 @@ impl ModalParity {
             });
         }
         let bounds = self.bounds(target, rule);
+        bounds.check().map_err(|reason| DesignError::Invalid {
+            key: "bounds".into(),
+            reason,
+        })?;
         let k = self.dim();
         match target {
             Target::Gauge => {
