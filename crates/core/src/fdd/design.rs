@@ -157,35 +157,7 @@ impl FddDesign {
             return bad("output_modes / input_modes".into(), "not finite".into());
         }
         for (g, gen_) in generators.iter().enumerate() {
-            let key = |k: &str| format!("generators[{g}].{k}");
-            if gen_.p.len() != outs * (window + 1) {
-                return bad(
-                    key("p"),
-                    format!("must have {} entries", outs * (window + 1)),
-                );
-            }
-            if gen_.h.len() != ins * (window + 1) {
-                return bad(
-                    key("h"),
-                    format!("must have {} entries", ins * (window + 1)),
-                );
-            }
-            if !finite(&gen_.p) || !finite(&gen_.h) {
-                return bad(key("p / h"), "not finite".into());
-            }
-            if let Target::Bolt(i) = gen_.target
-                && i >= zones
-            {
-                return bad(key("zone"), format!("{i} is not below {zones} zones"));
-            }
-            if let Some(t) = gen_.threshold
-                && !(t.centre.is_finite() && t.limit.is_finite() && t.limit > 0.0)
-            {
-                return bad(
-                    key("threshold"),
-                    "needs a finite centre and a positive limit".into(),
-                );
-            }
+            check_generator(g, gen_, (outs, ins), window, zones)?;
         }
         Ok(Self {
             window,
@@ -257,6 +229,47 @@ impl FddDesign {
         }
         Ok(())
     }
+}
+
+/// One generator against its design's sizes: p and h lengths, finite entries, its bolt, its
+/// threshold.
+fn check_generator(
+    g: usize,
+    gen_: &Generator,
+    (outs, ins): (usize, usize),
+    window: usize,
+    zones: usize,
+) -> Result<(), DesignError> {
+    let bad = |k: &str, reason: String| {
+        Err(DesignError::Invalid {
+            key: format!("generators[{g}].{k}"),
+            reason,
+        })
+    };
+    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    if gen_.p.len() != outs * (window + 1) {
+        return bad("p", format!("must have {} entries", outs * (window + 1)));
+    }
+    if gen_.h.len() != ins * (window + 1) {
+        return bad("h", format!("must have {} entries", ins * (window + 1)));
+    }
+    if !finite(&gen_.p) || !finite(&gen_.h) {
+        return bad("p / h", "not finite".into());
+    }
+    if let Target::Bolt(i) = gen_.target
+        && i >= zones
+    {
+        return bad("zone", format!("{i} is not below {zones} zones"));
+    }
+    if let Some(t) = gen_.threshold
+        && !(t.centre.is_finite() && t.limit.is_finite() && t.limit > 0.0)
+    {
+        return bad(
+            "threshold",
+            "needs a finite centre and a positive limit".into(),
+        );
+    }
+    Ok(())
 }
 
 /// Seed of generator `g`'s search: each generator its own reproducible stream.
