@@ -185,7 +185,11 @@ mod tests {
 
     #[test]
     fn repetitions_take_the_median_and_pool_beside_it() {
-        let runs = vec![vec![1.0, 2.0, 3.0], vec![10.0, 20.0, 30.0], vec![4.0, 5.0, 6.0]];
+        let runs = vec![
+            vec![1.0, 2.0, 3.0],
+            vec![10.0, 20.0, 30.0],
+            vec![4.0, 5.0, 6.0],
+        ];
         let r = Repeated::of(&runs);
         assert_eq!((r.p50, r.p99), (5.0, 6.0));
         assert_eq!(r.pooled.samples, 9);

@@ -178,7 +178,11 @@ fn offline_qp(args: &BenchArgs, m: &ControlModel, t: &ImcTuning, imc_p50_ms: f64
         "imc_step_p50_s": imc_p50_ms / 1e3,
         "optimal_total_s": opt_ms / 1e3,
     });
-    let path = format!("{}/control_qp_{}.json", env!("CARGO_TARGET_TMPDIR"), m.zones);
+    let path = format!(
+        "{}/control_qp_{}.json",
+        env!("CARGO_TARGET_TMPDIR"),
+        m.zones
+    );
     std::fs::write(&path, json.to_string()).expect("write json");
     args.say(format!("       QP for the comparison: {path}"));
     opt_ms
