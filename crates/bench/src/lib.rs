@@ -20,6 +20,22 @@ pub fn sorted_us(ns: &[u64]) -> Vec<f64> {
     us
 }
 
+/// CPU time the calling thread has run, s (`CLOCK_THREAD_CPUTIME_ID`): unlike the wall clock it
+/// does not count the time another process held the CPU. NaN if the clock is unavailable.
+pub fn thread_cpu_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec for the duration of the call.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc == 0 {
+        ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+    } else {
+        f64::NAN
+    }
+}
+
 /// Nearest-rank p50, p99 and maximum of one set of timings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Percentiles {
@@ -118,6 +134,8 @@ pub struct BenchArgs {
     pub samples: Option<usize>,
     /// `--reps R`: repetitions.
     pub reps: Option<usize>,
+    /// `--pace-ms T`: idle time between timed steps, ms (benches of periodic work).
+    pub pace_ms: Option<f64>,
 }
 
 impl BenchArgs {
@@ -140,6 +158,13 @@ impl BenchArgs {
                 "--sweep" if sweep_ok => out.sweep = true,
                 "--samples" => out.samples = count("--samples")?,
                 "--reps" => out.reps = count("--reps")?,
+                "--pace-ms" => {
+                    let v = it.next().ok_or("--pace-ms needs a value")?;
+                    match v.parse::<f64>() {
+                        Ok(t) if (0.0..=1e3).contains(&t) => out.pace_ms = Some(t),
+                        _ => return Err(format!("--pace-ms takes 0 to 1000 ms, got {v:?}")),
+                    }
+                }
                 other => return Err(format!("unknown argument {other:?}")),
             }
         }
@@ -214,6 +239,8 @@ mod tests {
         assert!(a(&["--reps", "0"], true).is_err());
         assert!(a(&["--samples"], true).is_err());
         assert!(a(&["--fast"], true).is_err());
+        assert_eq!(a(&["--pace-ms", "0.5"], true).unwrap().pace_ms, Some(0.5));
+        assert!(a(&["--pace-ms", "-1"], true).is_err());
     }
 
     #[test]

@@ -4,6 +4,7 @@
 set -euo pipefail
 root="$(cd "$(dirname "$0")/../../.." && pwd)"
 cd "$root"
+rm -f target/tmp/control_qp_*.json
 cargo bench -p filmcd-core --bench control_step -- "$@"
 shopt -s nullglob
 files=(target/tmp/control_qp_*.json)

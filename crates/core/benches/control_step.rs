@@ -5,16 +5,20 @@
 //! clarabel's answer to JSON for the independent-solver comparison `control_qp_compare.py`.
 //!
 //! Run: `cargo bench -p filmcd-core --bench control_step -- [--json] [--sweep] [--samples N]
-//! [--reps R]`; with the comparison: `bash crates/core/benches/control_compare.sh [flags]`.
+//! [--reps R] [--pace-ms T]`; with the comparison: `bash crates/core/benches/control_compare.sh
+//! [flags]`.
 //!
 //! Statistic, fixed before measuring: R repetitions (default 5), each a fresh controller run
 //! for N timed steps (default 1000) after 10 warm-up steps; per repetition the nearest-rank p50
-//! and p99; the figure is the median over the repetitions, the pooled percentiles over all R·N
-//! steps are printed beside it (`filmcd_bench::Repeated`).
+//! and p99 of the wall time; the figure is the median over the repetitions, the pooled
+//! percentiles over all R·N steps are printed beside it (`filmcd_bench::Repeated`), and the
+//! thread's CPU time per step likewise (on a shared machine the wall-clock p99 of back-to-back
+//! steps includes the time slices other processes took; the CPU time does not). `--pace-ms T`
+//! idles T ms between steps (outside the timed part), as the controller does between traverses.
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
-use filmcd_bench::{BenchArgs, Repeated, SWEEP_ZONES, loglog_slope};
+use filmcd_bench::{BenchArgs, Repeated, SWEEP_ZONES, loglog_slope, thread_cpu_s};
 use filmcd_core::control::{
     CdController, ControlInput, ControlModel, Imc, ImcTuning, Industrial, IndustrialTuning,
     ZoneState, controlled_lanes, optimal_setpoints,
@@ -62,8 +66,14 @@ fn roles(n: usize) -> Vec<ZoneState> {
     r
 }
 
-/// Times `steps` closed-loop steps (after 10 warm-up steps); returns each step's time in ms.
-fn time_steps(ctrl: &mut dyn CdController, m: &ControlModel, steps: usize) -> Vec<f64> {
+/// Times `steps` closed-loop steps (after 10 warm-up steps), `pace` apart; returns each step's
+/// wall and CPU time in ms.
+fn time_steps(
+    ctrl: &mut dyn CdController,
+    m: &ControlModel,
+    steps: usize,
+    pace: Duration,
+) -> (Vec<f64>, Vec<f64>) {
     let roles = roles(m.zones);
     let mut applied = vec![50.0; m.zones];
     applied[m.zones / 3] = 47.0;
@@ -73,7 +83,7 @@ fn time_steps(ctrl: &mut dyn CdController, m: &ControlModel, steps: usize) -> Ve
     let mut w = DVector::from_column_slice(&applied);
     let mut ring = vec![applied.clone(); m.delay];
     let mut out = vec![0.0; m.zones];
-    let mut times = Vec::with_capacity(steps);
+    let (mut times, mut cpu) = (Vec::with_capacity(steps), Vec::with_capacity(steps));
     ctrl.reset_to(&applied);
     for i in 0..steps + 10 {
         let y: Vec<f64> = (&kp_gr * &w)
@@ -87,11 +97,16 @@ fn time_steps(ctrl: &mut dyn CdController, m: &ControlModel, steps: usize) -> Ve
             applied_pct: &applied,
             roles: &roles,
         };
-        let t0 = Instant::now();
+        if !pace.is_zero() {
+            std::thread::sleep(pace);
+        }
+        let (t0, c0) = (Instant::now(), thread_cpu_s());
         let _ = ctrl.step(&input, &mut out);
         let dt = t0.elapsed().as_secs_f64() * 1e3;
+        let dc = (thread_cpu_s() - c0) * 1e3;
         if i >= 10 {
             times.push(dt);
+            cpu.push(dc);
         }
         applied.copy_from_slice(&out);
         ring.rotate_right(1);
@@ -100,10 +115,10 @@ fn time_steps(ctrl: &mut dyn CdController, m: &ControlModel, steps: usize) -> Ve
             *wj = m.alpha * *wj + (1.0 - m.alpha) * uj;
         }
     }
-    times
+    (times, cpu)
 }
 
-const USAGE: &str = "control_step [--json] [--sweep] [--samples N] [--reps R]";
+const USAGE: &str = "control_step [--json] [--sweep] [--samples N] [--reps R] [--pace-ms T]";
 
 fn industrial_tuning() -> IndustrialTuning {
     IndustrialTuning {
@@ -114,21 +129,22 @@ fn industrial_tuning() -> IndustrialTuning {
     }
 }
 
-/// `reps` fresh runs of a controller built by `make`, summarised.
+/// `reps` fresh runs of a controller built by `make`, summarised: (wall, CPU).
 fn timed_runs(
     make: &dyn Fn() -> Box<dyn CdController>,
     m: &ControlModel,
     reps: usize,
     steps: usize,
-) -> Repeated {
-    let runs: Vec<Vec<f64>> = (0..reps)
-        .map(|_| time_steps(make().as_mut(), m, steps))
-        .collect();
-    Repeated::of(&runs)
+    pace: Duration,
+) -> (Repeated, Repeated) {
+    let (wall, cpu): (Vec<Vec<f64>>, Vec<Vec<f64>>) = (0..reps)
+        .map(|_| time_steps(make().as_mut(), m, steps, pace))
+        .unzip();
+    (Repeated::of(&wall), Repeated::of(&cpu))
 }
 
-/// The JSON of one timing summary, in ms.
-fn figures(r: &Repeated) -> serde_json::Value {
+/// The JSON of one controller's wall and CPU timings, in ms.
+fn figures((r, cpu): &(Repeated, Repeated)) -> serde_json::Value {
     serde_json::json!({
         "p50": r.p50,
         "p99": r.p99,
@@ -139,6 +155,7 @@ fn figures(r: &Repeated) -> serde_json::Value {
             "max": r.pooled.max,
         },
         "per_rep_p99": r.reps.iter().map(|p| p.p99).collect::<Vec<_>>(),
+        "cpu": { "p50": cpu.p50, "p99": cpu.p99, "max": cpu.pooled.max },
     })
 }
 
@@ -191,13 +208,16 @@ fn offline_qp(args: &BenchArgs, m: &ControlModel, t: &ImcTuning, imc_p50_ms: f64
 fn main() {
     let args = BenchArgs::from_env(USAGE, true);
     let (reps, steps) = (args.reps.unwrap_or(5), args.samples.unwrap_or(1000));
+    let pace_ms = args.pace_ms.unwrap_or(0.0);
+    let pace = Duration::from_secs_f64(pace_ms / 1e3);
     let sizes: &[usize] = if args.sweep { &SWEEP_ZONES } else { &[49, 300] };
     args.say(format!(
-        "{reps} repetitions x {steps} steps; p50/p99: median over repetitions of each one's \
-         nearest-rank percentile; pooled: all steps together; ms"
+        "{reps} repetitions x {steps} steps, {pace_ms} ms apart; p50/p99: median over \
+         repetitions of each one's nearest-rank percentile; pooled: all steps together; cpu: the \
+         thread's CPU time per step; ms"
     ));
     args.say(format!(
-        "{:>6} {:>6} {:>9} {:>9} {:>10} {:>10} {:>9} {:>9} {:>9} {:>9} {:>11}",
+        "{:>6} {:>6} {:>9} {:>9} {:>10} {:>10} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>11}",
         "zones",
         "lanes",
         "imc p50",
@@ -205,6 +225,8 @@ fn main() {
         "imc pool50",
         "imc pool99",
         "imc max",
+        "cpu p50",
+        "cpu p99",
         "ind p50",
         "ind p99",
         "ind max",
@@ -220,30 +242,34 @@ fn main() {
             &m,
             reps,
             steps,
+            pace,
         );
         let ind = timed_runs(
             &|| Box::new(Industrial::new(m.clone(), industrial_tuning()).expect("industrial")),
             &m,
             reps,
             steps,
+            pace,
         );
-        let opt_ms = offline_qp(&args, &m, &t, imc.p50);
+        let opt_ms = offline_qp(&args, &m, &t, imc.0.p50);
         args.say(format!(
-            "{:>6} {:>6} {:>9.3} {:>9.3} {:>10.3} {:>10.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>11.3}",
+            "{:>6} {:>6} {:>9.3} {:>9.3} {:>10.3} {:>10.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>11.3}",
             m.zones,
             m.lanes,
-            imc.p50,
-            imc.p99,
-            imc.pooled.p50,
-            imc.pooled.p99,
-            imc.pooled.max,
-            ind.p50,
-            ind.p99,
-            ind.pooled.max,
+            imc.0.p50,
+            imc.0.p99,
+            imc.0.pooled.p50,
+            imc.0.pooled.p99,
+            imc.0.pooled.max,
+            imc.1.p50,
+            imc.1.p99,
+            ind.0.p50,
+            ind.0.p99,
+            ind.0.pooled.max,
             opt_ms
         ));
-        imc_p50s.push(imc.p50);
-        ind_p50s.push(ind.p50);
+        imc_p50s.push(imc.0.p50);
+        ind_p50s.push(ind.0.p50);
         rows.push(serde_json::json!({
             "zones": m.zones,
             "lanes": m.lanes,
@@ -257,6 +283,7 @@ fn main() {
         "unit": "ms",
         "reps": reps,
         "samples_per_rep": steps,
+        "pace_ms": pace_ms,
         "statistic": "median over repetitions of nearest-rank p50/p99; pooled over all samples beside",
         "sizes": rows,
     });

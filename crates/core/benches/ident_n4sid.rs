@@ -139,6 +139,10 @@ fn write_case(
 
 fn main() {
     let args = BenchArgs::from_env("ident_n4sid [--json] [--samples N]", false);
+    if args.pace_ms.is_some() {
+        eprintln!("--pace-ms is not used by this bench");
+        std::process::exit(2);
+    }
     let repeats = args.samples.unwrap_or(3);
     let mut cases = Vec::new();
     // Workspace target dir (cargo runs benches from the package directory).

@@ -172,6 +172,10 @@ const USAGE: &str = "lanemap [--json] [--sweep] [--samples N] [--reps R]";
 
 fn main() {
     let args = BenchArgs::from_env(USAGE, true);
+    if args.pace_ms.is_some() {
+        eprintln!("--pace-ms is not used by this bench");
+        std::process::exit(2);
+    }
     let (reps, count) = (args.reps.unwrap_or(5), args.samples.unwrap_or(1000));
     let sizes: &[usize] = if args.sweep { &SWEEP_ZONES } else { &[49, 300] };
     args.say(format!(
