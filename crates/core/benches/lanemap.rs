@@ -8,9 +8,10 @@
 //! Statistic, fixed before measuring: one sample is the time to push every sample of one
 //! traverse (the push that opens it also completes the one before); R repetitions (default 5)
 //! of N traverses (default 1000) each, the median over repetitions of each one's nearest-rank
-//! p50 and p99, with the pooled percentiles beside it (`filmcd_bench::Repeated`).
+//! p50 and p99, with the pooled percentiles beside it (`filmcd_bench::Repeated`), and the
+//! thread's CPU time per traverse likewise.
 
-use filmcd_bench::{BenchArgs, Repeated, SWEEP_ZONES, loglog_slope};
+use filmcd_bench::{BenchArgs, Repeated, SWEEP_ZONES, loglog_slope, thread_cpu_s};
 use filmcd_core::lanemap::{LaneMapConfig, LaneMapConfigRaw, LaneMapper, PushOutcome};
 use filmcd_core::wire::gauge::{Direction, GaugeSample, SampleFlags};
 use std::hint::black_box;
@@ -81,13 +82,19 @@ fn config(lanes: usize, zones: usize) -> LaneMapConfig {
     }
 }
 
-/// Per-traverse mapping times, µs, of `reps` runs of `count` traverses each.
-fn time_per_traverse(lanes: usize, zones: usize, reps: usize, count: usize) -> Repeated {
+/// Per-traverse mapping times, µs, of `reps` runs of `count` traverses each: wall and the
+/// thread's CPU time.
+fn time_per_traverse(
+    lanes: usize,
+    zones: usize,
+    reps: usize,
+    count: usize,
+) -> (Repeated, Repeated) {
     let cfg = config(lanes, zones);
     let traverses: Vec<Vec<GaugeSample>> = (0..40)
         .map(|k| traverse(k, 0.01, 5.0 * cycle_s(), 0.0))
         .collect();
-    let runs: Vec<Vec<f64>> = (0..reps)
+    let (wall, cpu): (Vec<Vec<f64>>, Vec<Vec<f64>>) = (0..reps)
         .map(|_| {
             let mut m = LaneMapper::new(&cfg);
             // Warm-up traverse, then one timing per traverse, cycling through the 40 with
@@ -95,11 +102,11 @@ fn time_per_traverse(lanes: usize, zones: usize, reps: usize, count: usize) -> R
             for s in &traverses[0] {
                 m.push(s);
             }
-            let mut times = Vec::with_capacity(count);
+            let (mut times, mut cpu) = (Vec::with_capacity(count), Vec::with_capacity(count));
             let mut completed = 0;
             for k in 1..=count {
                 let t = &traverses[1 + (k - 1) % (traverses.len() - 1)];
-                let start = Instant::now();
+                let (start, c0) = (Instant::now(), thread_cpu_s());
                 for s in t {
                     let s = GaugeSample {
                         traverse: k as u32,
@@ -110,16 +117,17 @@ fn time_per_traverse(lanes: usize, zones: usize, reps: usize, count: usize) -> R
                     }
                 }
                 times.push(start.elapsed().as_secs_f64() * 1e6);
+                cpu.push((thread_cpu_s() - c0) * 1e6);
             }
             black_box(m.profile());
             assert_eq!(
                 completed, count,
                 "every timed traverse completes the one before"
             );
-            times
+            (times, cpu)
         })
-        .collect();
-    Repeated::of(&runs)
+        .unzip();
+    (Repeated::of(&wall), Repeated::of(&cpu))
 }
 
 fn aliasing_table(args: &BenchArgs) -> Vec<serde_json::Value> {
@@ -183,21 +191,32 @@ fn main() {
          nearest-rank percentile; pooled: all traverses together; µs per traverse"
     ));
     args.say(format!(
-        "{:>6} {:>6} {:>8} {:>8} {:>8} {:>10} {:>10} {:>8}",
-        "zones", "lanes", "samples", "p50", "p99", "pooled p50", "pooled p99", "max"
+        "{:>6} {:>6} {:>8} {:>8} {:>8} {:>10} {:>10} {:>8} {:>8} {:>8}",
+        "zones",
+        "lanes",
+        "samples",
+        "p50",
+        "p99",
+        "pooled p50",
+        "pooled p99",
+        "max",
+        "cpu p50",
+        "cpu p99"
     ));
     let (mut rows, mut p50s) = (Vec::new(), Vec::new());
     for &zones in sizes {
         let lanes = 5 * zones;
-        let r = time_per_traverse(lanes, zones, reps, count);
+        let (r, cpu) = time_per_traverse(lanes, zones, reps, count);
         args.say(format!(
-            "{zones:>6} {lanes:>6} {:>8} {:>8.1} {:>8.1} {:>10.1} {:>10.1} {:>8.1}",
+            "{zones:>6} {lanes:>6} {:>8} {:>8.1} {:>8.1} {:>10.1} {:>10.1} {:>8.1} {:>8.1} {:>8.1}",
             traverse(0, 0.0, 1.0, 0.0).len(),
             r.p50,
             r.p99,
             r.pooled.p50,
             r.pooled.p99,
-            r.pooled.max
+            r.pooled.max,
+            cpu.p50,
+            cpu.p99
         ));
         p50s.push(r.p50);
         rows.push(serde_json::json!({
@@ -212,6 +231,7 @@ fn main() {
                 "max": r.pooled.max,
             },
             "per_rep_p99": r.reps.iter().map(|p| p.p99).collect::<Vec<_>>(),
+            "cpu": { "p50": cpu.p50, "p99": cpu.p99, "max": cpu.pooled.max },
         }));
     }
     let mut report = serde_json::json!({
