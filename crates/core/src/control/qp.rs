@@ -210,9 +210,10 @@ impl CdQp {
             .time_limit(time_limit_s)
             .presolve_enable(false)
             .input_sparse_dropzeros(false)
-            // Refinement of each KKT solve took a third of the time and changed u by < 1e-9 %
-            // (the residuals that stop the iterations are computed on the unregularised data
-            // either way); qp/tests.rs checks the answers against dense solves.
+            // Refinement of each KKT solve took a third of the time; without it u stays within
+            // 1e-7 % of a 1e-11-tolerance solve (the residuals that stop the iterations are
+            // computed on the unregularised data either way). qp/tests.rs checks the answers
+            // against dense solves; BENCHMARKS.md has the measurements.
             .iterative_refinement_enable(false)
             .build()
             .map_err(|e| QpBuildError(format!("settings: {e}")))?;
