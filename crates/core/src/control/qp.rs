@@ -265,7 +265,8 @@ impl CdQp {
         // P's upper triangle: the overlapping zone pairs, then the dense column of s.
         let (mut pcol, mut prow, mut pairs) = (vec![0usize], Vec::new(), Vec::new());
         for j in 0..n {
-            for i in (0..=j).filter(|&i| g.overlaps(i, j)) {
+            // The diagonal always, for ρ, even for a zone whose response misses every lane.
+            for i in (0..=j).filter(|&i| i == j || g.overlaps(i, j)) {
                 prow.push(i);
                 pairs.push((i, j));
             }
