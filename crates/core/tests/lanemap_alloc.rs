@@ -42,8 +42,11 @@ fn mapping_traverses_does_not_allocate_after_new() {
     // Prepare all samples first: zigzag over 0..=4200 mm, sheet on 100..=4100 mm, MD drift,
     // a spike and duplicates, plus more samples than the buffer holds on the last traverse.
     let mut samples = Vec::new();
-    for k in 0..8u32 {
-        let n = if k == 7 { 3100 } else { 2800 };
+    // Traverse ids 100..=103, then the gauge restarts at 0: the resynchronisation is on the
+    // measured path too.
+    for k in 0..12u32 {
+        let id = if k < 4 { 100 + k } else { k - 4 };
+        let n = if k == 11 { 3100 } else { 2800 };
         let dir = if k.is_multiple_of(2) {
             Direction::Forward
         } else {
@@ -67,7 +70,7 @@ fn mapping_traverses_does_not_allocate_after_new() {
                 v *= 1.5;
             }
             let s = GaugeSample {
-                traverse: k,
+                traverse: id,
                 direction: dir,
                 seq: i,
                 cd_mm: cd as f32,
@@ -101,7 +104,8 @@ fn mapping_traverses_does_not_allocate_after_new() {
         0,
         "allocations while mapping"
     );
-    assert_eq!(completed, 7);
+    assert_eq!(completed, 6, "100..=102, then 4..=6 after the restart");
+    assert_eq!(m.counters().traverse_resyncs, 1);
     assert!(m.profile().is_valid());
     assert!(m.counters().samples_overflowed > 0 && m.counters().samples_duplicate > 0);
     assert!(m.profile().partition.is_some());

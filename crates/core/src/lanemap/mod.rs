@@ -4,24 +4,28 @@
 //! traverse starts or an end-of-traverse sample arrives, and then: sorts and de-duplicates by
 //! sequence, finds the sheet edges, trims them, removes spikes, bins into M lanes, fills short
 //! holes, separates MD from CD (`separate`), filters, maps lanes to zones and updates statistics.
-//! Everything is allocated in [`LaneMapper::new`]; pushing samples never allocates.
+//! Everything is allocated in [`LaneMapper::new`]; pushing samples never allocates. A traverse
+//! counter that restarts or jumps is followed after a few consistent traverses (`sequence`).
 
 mod bin;
 pub mod config;
 mod md;
 mod separate;
+mod sequence;
 pub mod stats;
 mod zones;
 
 pub use config::{
     EdgeDetection, EdgeTrim, LaneMapConfig, LaneMapConfigError, LaneMapConfigRaw, ZoneMap,
 };
+pub use sequence::TraverseGuard;
 pub use stats::VariancePartition;
 pub use zones::zone_centres;
 
 use crate::wire::gauge::{Direction, GaugeSample, SampleFlags};
 use bin::{BinFailure, Binner};
 use separate::{SeparationTuning, Separator};
+use sequence::Candidate;
 use stats::RollingBlock;
 
 /// Why a completed traverse is not usable for control.
@@ -105,6 +109,12 @@ pub struct MapperCounters {
     pub traverses_invalid: u64,
     /// Traverse ids skipped entirely (no sample ever arrived).
     pub traverses_missed: u64,
+    /// Samples of a traverse more than `jump_max` ahead of the open (or last) one.
+    pub samples_jumped: u64,
+    /// Times the mapper adopted a new traverse sequence (a gauge restart or jump).
+    pub traverse_resyncs: u64,
+    /// Samples of an open traverse of the old sequence, dropped when a new one was adopted.
+    pub samples_discarded: u64,
 }
 
 /// What [`LaneMapper::push`] did with a sample.
@@ -114,7 +124,7 @@ pub enum PushOutcome {
     Buffered,
     /// A traverse completed; read it with [`LaneMapper::profile`].
     Completed,
-    /// Dropped: belongs to a traverse not newer than the last completed one.
+    /// Dropped: belongs to a traverse not newer than the last completed one, or too far ahead.
     Stale,
     /// Dropped: the traverse buffer is full.
     Overflow,
@@ -128,6 +138,11 @@ pub struct LaneMapper {
     open: Option<u32>,
     last_completed: Option<u32>,
     last_stale: Option<u32>,
+    guard: TraverseGuard,
+    candidate: Candidate,
+    /// A restart or jump of the traverse counter is suspected or was just followed: true from
+    /// the suspicion until a traverse completes in the adopted (or the old) sequence.
+    reset_active: bool,
     binner: Binner,
     sep: Separator,
     zones: zones::ZoneWeights,
@@ -137,14 +152,26 @@ pub struct LaneMapper {
 }
 
 impl LaneMapper {
-    /// Allocates every buffer for `cfg`.
+    /// Allocates every buffer for `cfg`; follows the traverse counter with the default guard.
     pub fn new(cfg: &LaneMapConfig) -> Self {
+        Self::with_guard(cfg, TraverseGuard::default())
+    }
+
+    /// As [`LaneMapper::new`], following the traverse counter with `guard` (its fields are
+    /// clamped to at least 1).
+    pub fn with_guard(cfg: &LaneMapConfig, guard: TraverseGuard) -> Self {
         let (m, n) = (cfg.lanes, cfg.zones);
         Self {
             buf: Vec::with_capacity(cfg.max_samples_per_traverse),
             open: None,
             last_completed: None,
             last_stale: None,
+            guard: TraverseGuard {
+                resync_traverses: guard.resync_traverses.max(1),
+                jump_max: guard.jump_max.max(1),
+            },
+            candidate: Candidate::default(),
+            reset_active: false,
             binner: Binner::new(cfg),
             sep: Separator::new(m),
             zones: zones::ZoneWeights::new(&cfg.zone_map, m, n),
@@ -181,6 +208,13 @@ impl LaneMapper {
         &self.cfg
     }
 
+    /// Whether the traverse counter restarted or jumped and the mapper is following it: from
+    /// the suspicion (dropped samples spanning consecutive traverses) until a traverse
+    /// completes after the new sequence was adopted. The `gauge-traverse-reset` condition.
+    pub fn traverse_reset_active(&self) -> bool {
+        self.reset_active
+    }
+
     /// Offers one decoded sample.
     pub fn push(&mut self, s: &GaugeSample) -> PushOutcome {
         if self.last_completed.is_some_and(|last| s.traverse <= last) {
@@ -189,7 +223,12 @@ impl LaneMapper {
                 self.last_stale = Some(s.traverse);
                 self.counters.traverses_stale += 1;
             }
-            return PushOutcome::Stale;
+            return self.out_of_sequence(s.traverse);
+        }
+        let reference = self.open.or(self.last_completed);
+        if reference.is_some_and(|r| s.traverse.saturating_sub(r) > self.guard.jump_max) {
+            self.counters.samples_jumped += 1;
+            return self.out_of_sequence(s.traverse);
         }
         let mut outcome = PushOutcome::Buffered;
         match self.open {
@@ -197,15 +236,19 @@ impl LaneMapper {
                 self.complete();
                 outcome = PushOutcome::Completed;
                 self.open = Some(s.traverse);
+                self.candidate.clear();
             }
             // An older traverse than the open one, but newer than the last completed: it lost
             // the race; dropping it keeps the open traverse intact.
             Some(open) if s.traverse < open => {
                 self.counters.samples_stale += 1;
-                return PushOutcome::Stale;
+                return self.out_of_sequence(s.traverse);
             }
             Some(_) => {}
-            None => self.open = Some(s.traverse),
+            None => {
+                self.open = Some(s.traverse);
+                self.candidate.clear();
+            }
         }
         if self.buf.len() < self.cfg.max_samples_per_traverse {
             self.buf.push(*s);
@@ -221,6 +264,31 @@ impl LaneMapper {
             outcome = PushOutcome::Completed;
         }
         outcome
+    }
+
+    /// A dropped sample: offered to the candidate sequence, which is adopted once consistent.
+    fn out_of_sequence(&mut self, traverse: u32) -> PushOutcome {
+        if self.candidate.offer(traverse, &self.guard) {
+            self.resynchronise();
+        } else if self.candidate.suspected() {
+            self.reset_active = true;
+        }
+        PushOutcome::Stale
+    }
+
+    /// Adopts the candidate sequence. Its newest traverse counts as completed: its first
+    /// samples were dropped, and a partial traverse would map the sheet onto the wrong lanes.
+    /// The open traverse of the old sequence is dropped with its samples.
+    fn resynchronise(&mut self) {
+        self.counters.samples_discarded += self.buf.len() as u64;
+        self.buf.clear();
+        self.open = None;
+        self.last_completed = self.candidate.newest();
+        self.last_stale = None;
+        self.candidate.clear();
+        self.sep.break_sequence();
+        self.counters.traverse_resyncs += 1;
+        self.reset_active = true;
     }
 
     /// Completes the open traverse now (e.g. on a receive timeout). Returns whether one was open.
@@ -242,6 +310,7 @@ impl LaneMapper {
         }
         self.last_completed = Some(traverse);
         self.counters.traverses_completed += 1;
+        self.reset_active = false;
         // Total order on every field: the result does not depend on arrival order.
         self.buf.sort_unstable_by(|a, b| {
             (
