@@ -322,6 +322,10 @@ impl GaugeSource for LockstepGauge {
         );
         n
     }
+
+    fn foreign(&self) -> u64 {
+        self.inner.foreign()
+    }
 }
 
 /// A CAN bus that counts what it sends and, in a cycle, waits for every frame the plant sent.
@@ -451,6 +455,10 @@ mod tests {
             self.left -= 1;
             buf[0] = 7;
             Some(1)
+        }
+
+        fn foreign(&self) -> u64 {
+            0
         }
     }
 

@@ -20,8 +20,10 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-/// 2: a UTC record per cycle.
-pub const RECORDING_VERSION: u32 = 2;
+/// 2: a UTC record per cycle. 3: gauge datagrams from a foreign sender (2 is still read: it
+/// is 3 without them).
+pub const RECORDING_VERSION: u32 = 3;
+const OLDEST_READ: u32 = 2;
 const MAGIC: &[u8; 8] = b"FILMCDRC";
 const HEADER: usize = 8 + 1 + 2;
 /// Largest payload of one record.
@@ -42,6 +44,8 @@ pub enum Kind {
     Lost = 5,
     /// The UTC a cycle ran at; payload: u64 ns since the Unix epoch.
     Utc = 6,
+    /// A gauge datagram from a sender other than the configured gauge, dropped; no payload.
+    GaugeForeign = 7,
 }
 
 impl Kind {
@@ -53,6 +57,7 @@ impl Kind {
             4 => Kind::Command,
             5 => Kind::Lost,
             6 => Kind::Utc,
+            7 => Kind::GaugeForeign,
             _ => return None,
         })
     }
@@ -215,7 +220,7 @@ fn drain(r: &mut rtrb::Consumer<u8>, out: &mut impl Write) -> std::io::Result<()
 #[derive(Debug, Default)]
 pub struct Player {
     cycles: Vec<(u64, bool)>,
-    queues: [VecDeque<(u64, Vec<u8>)>; 7],
+    queues: [VecDeque<(u64, Vec<u8>)>; 8],
     lost: u64,
 }
 
@@ -236,9 +241,9 @@ impl Player {
             return Err(invalid("not a filmcd recording (bad magic)".into()));
         }
         let version = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
-        if version != RECORDING_VERSION {
+        if !(OLDEST_READ..=RECORDING_VERSION).contains(&version) {
             return Err(invalid(format!(
-                "recording version {version}, this build reads {RECORDING_VERSION}"
+                "recording version {version}, this build reads {OLDEST_READ} to {RECORDING_VERSION}"
             )));
         }
         let mut p = Player::default();

@@ -9,7 +9,7 @@ use filmcd_core::zone::ZoneMode;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bump whenever any payload below changes layout or meaning.
-pub const SHM_VERSION: u32 = 2;
+pub const SHM_VERSION: u32 = 3;
 
 /// Largest configured lane count (the 1500-lane real-life case fits).
 pub const MAX_LANES: usize = 1536;
@@ -46,7 +46,7 @@ pub struct ShmGaugeSample {
 /// gauge-ingest → lane-map: the samples decoded in one cycle.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("filmcd.GaugeBatch.v1")]
+#[type_name("filmcd.GaugeBatch.v2")]
 pub struct GaugeBatch {
     pub stamp: Stamp,
     pub count: u32,
@@ -57,6 +57,14 @@ pub struct GaugeBatch {
     pub frames: u64,
     /// Cycle of the last accepted sample (for the stale-gauge alarm downstream).
     pub last_sample_cycle: u64,
+    /// Datagrams lost on the way, from gaps in the gauge's `frame_seq` since start.
+    pub lost_frames: u64,
+    /// Frames that came after a later one (reordered) or twice; still used.
+    pub late_frames: u64,
+    /// Times the gauge's `frame_seq` restarted or jumped (a gauge reboot), not counted as lost.
+    pub frame_seq_restarts: u64,
+    /// Datagrams from a sender other than `gauge.source`, dropped unread.
+    pub foreign_frames: u64,
     pub samples: [ShmGaugeSample; MAX_GAUGE_SAMPLES],
 }
 
@@ -292,7 +300,7 @@ mod tests {
         assert_eq!(size_of::<ShmGaugeSample>(), 32);
         assert_eq!(
             size_of::<GaugeBatch>(),
-            16 + 8 + 24 + MAX_GAUGE_SAMPLES * 32
+            16 + 8 + 56 + MAX_GAUGE_SAMPLES * 32
         );
     }
 

@@ -113,3 +113,38 @@ fn budget_above_period_and_bad_syntax_are_refused() {
     assert_eq!(code, 2);
     assert!(err.contains("line"), "{err}");
 }
+
+#[test]
+fn gauge_source_and_traverse_keys_are_checked_naming_the_key() {
+    let cases = [
+        (
+            "source = \"127.0.0.1\"",
+            "source = \"gauge-1\"",
+            "gauge.source: must be the gauge's IP address",
+        ),
+        (
+            "traverse_resync_count = 3",
+            "traverse_resync_count = 0",
+            "gauge.traverse_resync_count: must be an integer between 1 and 1000, got 0",
+        ),
+        (
+            "traverse_jump_max = 1000",
+            "traverse_jump_max = -1",
+            "gauge.traverse_jump_max: must be an integer between 1 and 1000000, got -1",
+        ),
+        (
+            "no_traverse_timeout_s = 120.0",
+            "no_traverse_timeout_s = 0.0",
+            "gauge.no_traverse_timeout_s: must be between",
+        ),
+    ];
+    for (good, bad, want) in cases {
+        assert!(shipped().contains(good), "{good}");
+        let (code, _, err) = check(&shipped().replace(good, bad));
+        assert_eq!(code, 2, "{bad}");
+        assert!(err.contains(want), "{bad}: {err}");
+    }
+    let (code, _, err) =
+        check(&shipped().replace("source = \"127.0.0.1\"", "source = \"192.0.2.7:5000\""));
+    assert_eq!(code, 0, "address and port: {err}");
+}

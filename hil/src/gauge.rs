@@ -155,6 +155,8 @@ pub struct GaugeEmulator {
     seq: u32,
     bias_pct: f64,
     scan_gap: bool,
+    /// A restart of the traverse counter is due at the next traverse.
+    restart_pending: bool,
 }
 
 impl GaugeEmulator {
@@ -170,7 +172,14 @@ impl GaugeEmulator {
             seq: 0,
             bias_pct: 0.0,
             scan_gap: false,
+            restart_pending: false,
         }
+    }
+
+    /// The gauge reboots (fault injection): from the next traverse its counter starts again
+    /// at 0 or 1, whichever keeps the head's direction (even ids run forward).
+    pub fn restart_traverse_counter(&mut self) {
+        self.restart_pending = true;
     }
 
     /// Gauge calibration bias, % of reading (fault injection).
@@ -214,6 +223,9 @@ impl GaugeEmulator {
             while t >= self.traverse_start_s + self.travel_mm / v + self.cfg.dwell_s {
                 let next = self.traverse_start_s + self.travel_mm / v + self.cfg.dwell_s;
                 self.traverse = self.traverse.wrapping_add(1);
+                if std::mem::take(&mut self.restart_pending) {
+                    self.traverse %= 2;
+                }
                 self.start_traverse(next, sheet);
             }
             self.next_sample += 1;

@@ -182,6 +182,7 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
     let mut samples: Vec<GaugeSample> = Vec::new();
     let mut frame = [0u8; MAX_FRAME_LEN];
     let mut frame_seq = 0u32;
+    let mut gauge_resets = 0u32;
     let mut profile_um = vec![0.0; lanes];
     let mut next_truth = 0.0;
     let truth_every = gauge.traverse_time_s(line.width_mm()) / 2.0;
@@ -201,6 +202,14 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
             }
             gauge.set_bias_pct(st.gauge_bias_pct);
             gauge.set_scan_gap(st.scan_gap);
+            if st.gauge_traverse_resets > gauge_resets {
+                // A reboot: the datagram counter starts again now, the traverse counter at the
+                // gauge's next traverse.
+                gauge_resets = st.gauge_traverse_resets;
+                gauge.restart_traverse_counter();
+                frame_seq = 0;
+                tracing::info!(t_s = t, "gauge reboot (scenario)");
+            }
             if st.silent_nodes != silent {
                 for n in &silent {
                     heaters.set_silent(*n as u8, false);

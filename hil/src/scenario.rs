@@ -8,7 +8,9 @@
 //! - `stuck-bolt`: `bolt` (1-based die bolt number): the zone keeps its last applied output;
 //! - `silent-node`: `node_id` (the CAN node id): that heater node sends nothing;
 //! - `gauge-bias`: `bias_pct`: the gauge reads (1 + bias/100) × the true thickness;
-//! - `scan-gap`: the gauge stops scanning between `start_s` and `end_s` (required).
+//! - `scan-gap`: the gauge stops scanning between `start_s` and `end_s` (required);
+//! - `gauge-traverse-reset`: the gauge reboots at `start_s` (no `end_s`): from its next traverse
+//!   its traverse counter and its datagram counter start again from 0.
 
 use std::path::Path;
 
@@ -64,6 +66,7 @@ pub enum EventKind {
         bias_pct: f64,
     },
     ScanGap,
+    GaugeTraverseReset,
 }
 
 /// One disturbance or fault, active over `start_s <= t < end_s`.
@@ -98,6 +101,9 @@ pub struct ScenarioState {
     pub gauge_bias_pct: f64,
     /// The gauge is not scanning.
     pub scan_gap: bool,
+    /// Gauge reboots due so far (`gauge-traverse-reset` events started): one-shot events are
+    /// counted, so the plant acts on each once however its steps fall.
+    pub gauge_traverse_resets: u32,
 }
 
 impl Default for ScenarioState {
@@ -109,6 +115,7 @@ impl Default for ScenarioState {
             silent_nodes: Vec::new(),
             gauge_bias_pct: 0.0,
             scan_gap: false,
+            gauge_traverse_resets: 0,
         }
     }
 }
@@ -163,6 +170,7 @@ impl Scenario {
         out.silent_nodes.clear();
         out.gauge_bias_pct = 0.0;
         out.scan_gap = false;
+        out.gauge_traverse_resets = 0;
         for (i, e) in self.events.iter().enumerate() {
             if !(t_s >= e.start_s && t_s < e.end_s) {
                 continue;
@@ -187,6 +195,7 @@ impl Scenario {
                 EventKind::SilentNode { node_id } => push_unique(&mut out.silent_nodes, node_id),
                 EventKind::GaugeBias { bias_pct } => out.gauge_bias_pct += bias_pct,
                 EventKind::ScanGap => out.scan_gap = true,
+                EventKind::GaugeTraverseReset => out.gauge_traverse_resets += 1,
             }
         }
     }
@@ -239,12 +248,12 @@ fn validate_event(e: &RawEvent) -> Result<Event, KeyReason> {
         "stuck-bolt" => &["bolt"],
         "silent-node" => &["node_id"],
         "gauge-bias" => &["bias_pct"],
-        "scan-gap" => &[],
+        "scan-gap" | "gauge-traverse-reset" => &[],
         other => {
             return Err((
                 "kind",
                 format!(
-                    "unknown kind {other:?}; expected one of mass-flow-variation, speed-variation, stuck-bolt, silent-node, gauge-bias, scan-gap"
+                    "unknown kind {other:?}; expected one of mass-flow-variation, speed-variation, stuck-bolt, silent-node, gauge-bias, scan-gap, gauge-traverse-reset"
                 ),
             ));
         }
@@ -315,6 +324,16 @@ fn validate_event(e: &RawEvent) -> Result<Event, KeyReason> {
                 ));
             }
             EventKind::GaugeBias { bias_pct }
+        }
+        "gauge-traverse-reset" => {
+            if e.end_s.is_some() {
+                return Err((
+                    "end_s",
+                    "not used by kind \"gauge-traverse-reset\" (a reboot happens at start_s)"
+                        .to_string(),
+                ));
+            }
+            EventKind::GaugeTraverseReset
         }
         _ => {
             if e.end_s.is_none() {

@@ -78,6 +78,7 @@ fn every_shipped_scenario_parses() {
         "silent-node",
         "gauge-bias",
         "scan-gap",
+        "gauge-reboot",
     ];
     for name in names {
         let s = Scenario::load(runtime_config(&format!("scenarios/{name}.toml"))).unwrap();
@@ -121,6 +122,10 @@ fn malformed_scenario_is_refused_with_file_key_and_reason() {
             "event[0].hold_s",
         ),
         ("[[event]]\nkind = \"melt-fracture\"\n", "event[0].kind"),
+        (
+            "[[event]]\nkind = \"gauge-traverse-reset\"\nstart_s = 5.0\nend_s = 6.0\n",
+            "event[0].end_s",
+        ),
     ];
     for (body, want) in bad {
         match Scenario::parse(&format!("name = \"x\"\n{body}"), "x.toml") {
@@ -179,6 +184,16 @@ fn fault_scenarios_apply_only_in_their_windows() {
             bias.active_at(1600.0).gauge_bias_pct
         ),
         (0.0, 15.0)
+    );
+    let reboot = Scenario::load(runtime_config("scenarios/gauge-reboot.toml")).unwrap();
+    assert_eq!(
+        (
+            reboot.active_at(299.9).gauge_traverse_resets,
+            reboot.active_at(300.0).gauge_traverse_resets,
+            reboot.active_at(5000.0).gauge_traverse_resets
+        ),
+        (0, 1, 1),
+        "a one-shot event counts once from its start"
     );
 }
 

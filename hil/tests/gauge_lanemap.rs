@@ -368,3 +368,28 @@ fn replayed_and_out_of_order_traverses_are_dropped_and_counted() {
     assert_eq!(m.counters().samples_stale, replay.len() as u64);
     assert_eq!(m.profile(), &before);
 }
+
+#[test]
+fn emulated_gauge_reboot_is_followed_after_the_resync_traverses() {
+    let sheet = Sheet {
+        cd_amp: 0.01,
+        md_amp: 0.0,
+        md_period_s: 1.0,
+        md_phase: 0.0,
+    };
+    let mut g = emulator(0.2, 3);
+    let mut samples = Vec::new();
+    // Six traverses, then the reboot, then eight more.
+    g.advance(cycle_s() * 6.0 - 0.5, &sheet, &mut samples);
+    g.restart_traverse_counter();
+    g.advance(cycle_s() * 14.0 - 0.5, &sheet, &mut samples);
+    let ids: Vec<u32> = samples.iter().map(|s| s.traverse).collect();
+    assert!(ids.windows(2).any(|w| w[1] < w[0]), "the counter went back");
+    let (m, profiles) = map_all(&filtered_cfg(), &samples);
+    assert_eq!(m.counters().traverse_resyncs, 1);
+    // 0..=5 complete (end-of-traverse flags); the new 0, 1, 2 are dropped while they make the
+    // resync, 3 was partly dropped, 4..=7 are mapped.
+    let ids: Vec<u32> = profiles.iter().map(|p| p.traverse).collect();
+    assert_eq!(ids, [0, 1, 2, 3, 4, 5, 4, 5, 6, 7]);
+    assert!(profiles[5..].iter().all(|p| p.is_valid()));
+}

@@ -123,6 +123,12 @@ pub const ZONE_UNAVAILABLE: Definition = Definition {
     },
     ..line(11, "zone-unavailable", Medium)
 };
+/// The gauge's traverse counter restarted or jumped: the lane map drops its traverses until
+/// the new sequence has run `gauge.traverse_resync_count` traverses (the controller holds).
+pub const GAUGE_TRAVERSE_RESET: Definition = line(12, "gauge-traverse-reset", High);
+/// Samples arrive but no traverse completes within `gauge.no_traverse_timeout_s` (the
+/// controller gets nothing new).
+pub const NO_NEW_TRAVERSE: Definition = line(13, "no-new-traverse", High);
 
 /// Every alarm the runtime can raise, in bit order.
 pub const ALL: &[Definition] = &[
@@ -138,6 +144,8 @@ pub const ALL: &[Definition] = &[
     LANE_MAP_INPUT_LOST,
     GAUGE_MALFORMED_FRAMES,
     ZONE_UNAVAILABLE,
+    GAUGE_TRAVERSE_RESET,
+    NO_NEW_TRAVERSE,
 ];
 
 /// Names of the alarms set in `bits`, in bit order, without allocating.

@@ -19,6 +19,7 @@ use std::time::Duration;
 use crate::ids::TaskId;
 use crate::shm::{MAX_LANES, MAX_ZONES};
 use filmcd_core::control::ControllerKind;
+pub use filmcd_core::lanemap::TraverseGuard;
 
 /// Where a task runs: inside the runtime's cycle thread, or in a process of its own
 /// (`filmcd task <name>`), in which case the runtime skips it.
@@ -58,6 +59,20 @@ pub struct GaugeConfig {
     /// `gauge-malformed-frames`.
     pub malformed_alarm_count: u64,
     pub malformed_alarm_window: Duration,
+    /// Datagrams from any other sender are counted and dropped.
+    pub source: GaugeSourceAddr,
+    /// How the lane map follows a traverse counter that restarts or jumps.
+    pub traverse_guard: TraverseGuard,
+    /// Samples arriving but no traverse completing for this long raise `no-new-traverse`.
+    pub no_traverse_timeout: Duration,
+}
+
+/// The one sender gauge frames are taken from: an IP address, and a port when the gauge sends
+/// from a fixed one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct GaugeSourceAddr {
+    pub ip: std::net::IpAddr,
+    pub port: Option<u16>,
 }
 
 #[derive(Debug, Clone, PartialEq)]

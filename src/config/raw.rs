@@ -102,6 +102,10 @@ pub struct RawGauge {
     pub stale_timeout_s: f64,
     pub malformed_alarm_count: i64,
     pub malformed_alarm_window_s: f64,
+    pub source: String,
+    pub traverse_resync_count: i64,
+    pub traverse_jump_max: i64,
+    pub no_traverse_timeout_s: f64,
 }
 impl Default for RawGauge {
     fn default() -> Self {
@@ -110,6 +114,10 @@ impl Default for RawGauge {
             stale_timeout_s: 5.0,
             malformed_alarm_count: 10,
             malformed_alarm_window_s: 60.0,
+            source: "127.0.0.1".into(),
+            traverse_resync_count: 3,
+            traverse_jump_max: 1000,
+            no_traverse_timeout_s: 120.0,
         }
     }
 }

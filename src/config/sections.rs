@@ -111,7 +111,47 @@ pub(super) fn gauge(g: &raw::RawGauge) -> Result<GaugeConfig, FieldError> {
             0.001,
             86_400.0,
         )?),
+        source: gauge_source(&g.source)?,
+        traverse_guard: TraverseGuard {
+            resync_traverses: check::int_in_range(
+                "gauge.traverse_resync_count",
+                g.traverse_resync_count,
+                1,
+                1000,
+            )? as u32,
+            jump_max: check::int_in_range(
+                "gauge.traverse_jump_max",
+                g.traverse_jump_max,
+                1,
+                1_000_000,
+            )? as u32,
+        },
+        no_traverse_timeout: Duration::from_secs_f64(check::in_range(
+            "gauge.no_traverse_timeout_s",
+            g.no_traverse_timeout_s,
+            0.001,
+            86_400.0,
+        )?),
     })
+}
+
+/// `"192.0.2.7"` (any port) or `"192.0.2.7:5000"`.
+fn gauge_source(s: &str) -> Result<GaugeSourceAddr, FieldError> {
+    if let Ok(ip) = s.parse() {
+        return Ok(GaugeSourceAddr { ip, port: None });
+    }
+    match s.parse::<SocketAddr>() {
+        Ok(a) => Ok(GaugeSourceAddr {
+            ip: a.ip(),
+            port: Some(a.port()),
+        }),
+        Err(_) => Err(FieldError::new(
+            "gauge.source",
+            format!(
+                "must be the gauge's IP address (127.0.0.1) or address and port (127.0.0.1:5000), got {s:?}"
+            ),
+        )),
+    }
 }
 
 pub(super) fn can(c: &raw::RawCan, zones: usize) -> Result<CanConfig, FieldError> {

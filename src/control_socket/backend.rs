@@ -3,7 +3,7 @@
 //! real one over iceoryx2.
 
 use crate::ipc::{Ipc, IpcError, Pub, Sub};
-use crate::shm::{Command, LaneProfile, Setpoints, Stats, WriterStatus, topic};
+use crate::shm::{Command, GaugeBatch, LaneProfile, Setpoints, Stats, WriterStatus, topic};
 
 /// The newest payload of each topic, `None` until the first arrives.
 #[derive(Debug, Default, Clone)]
@@ -12,6 +12,8 @@ pub struct Snapshot {
     pub setpoints: Option<Box<Setpoints>>,
     pub profile: Option<Box<LaneProfile>>,
     pub stats: Option<Box<Stats>>,
+    /// For its counters only (`stats`); its alarms reach the socket through the lane profile.
+    pub gauge: Option<Box<GaugeBatch>>,
 }
 
 impl Snapshot {
@@ -59,12 +61,14 @@ pub struct IpcBackend {
     setpoints: Sub<Setpoints>,
     profile: Sub<LaneProfile>,
     stats: Sub<Stats>,
+    gauge: Sub<GaugeBatch>,
     commands: Pub<Command>,
     snap: Snapshot,
     scratch_writer: Box<WriterStatus>,
     scratch_setpoints: Box<Setpoints>,
     scratch_profile: Box<LaneProfile>,
     scratch_stats: Box<Stats>,
+    scratch_gauge: Box<GaugeBatch>,
 }
 
 impl IpcBackend {
@@ -75,6 +79,7 @@ impl IpcBackend {
             setpoints: ipc.subscriber(topic::SETPOINTS)?,
             profile: ipc.subscriber(topic::LANE_PROFILE)?,
             stats: ipc.subscriber(topic::STATS)?,
+            gauge: ipc.subscriber(topic::GAUGE_BATCH)?,
             commands: ipc.publisher(topic::COMMANDS)?,
             _ipc: ipc,
             snap: Snapshot::default(),
@@ -82,6 +87,7 @@ impl IpcBackend {
             scratch_setpoints: Box::default(),
             scratch_profile: Box::default(),
             scratch_stats: Box::default(),
+            scratch_gauge: Box::default(),
         })
     }
 }
@@ -118,6 +124,7 @@ impl Backend for IpcBackend {
             &mut self.snap.profile,
         )?;
         pull(&self.stats, &mut self.scratch_stats, &mut self.snap.stats)?;
+        pull(&self.gauge, &mut self.scratch_gauge, &mut self.snap.gauge)?;
         Ok(())
     }
 

@@ -89,6 +89,11 @@ pub fn stats(s: &Snapshot) -> Option<Value> {
         "safe_state": st.safe_state == 1,
         "cycle_start_latency": timing(&st.cycle_start_latency), "cycle_execution": timing(&st.cycle_execution),
         "tasks": tasks,
+        "gauge": s.gauge.as_deref().map(|g| json!({
+            "frames": g.frames, "malformed_frames": g.malformed_frames, "lost_frames": g.lost_frames,
+            "late_frames": g.late_frames, "frame_seq_restarts": g.frame_seq_restarts,
+            "foreign_frames": g.foreign_frames, "last_sample_cycle": g.last_sample_cycle,
+        })),
     }))
 }
 

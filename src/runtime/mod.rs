@@ -26,8 +26,10 @@ use crate::scheduler::{CycleInputs, Scheduler};
 use crate::shm::{Stats, topic};
 use crate::tasks::busrec::{RecordingBus, ReplayBus, Unrecorded};
 use crate::tasks::control::{ControlSettings, ControlTask};
-use crate::tasks::ingest::{GaugeSource, IngestTask, MalformedRate, ReplayGauge, UdpGauge};
-use crate::tasks::lanemap::LaneMapTask;
+use crate::tasks::ingest::{
+    AllowedSender, GaugeSource, IngestTask, MalformedRate, ReplayGauge, UdpGauge,
+};
+use crate::tasks::lanemap::{LaneMapSettings, LaneMapTask};
 use crate::tasks::solver::SolverLink;
 use crate::tasks::writer::{WriterTask, ZoneStart};
 use filmcd_core::control::ControllerKind;
@@ -152,12 +154,16 @@ fn build<C: Clock>(
             Inputs::Live { recorder } => {
                 let site = recorder.as_mut().map(|r| r.site(RING));
                 let addr = cfg.gauge.listen;
+                let allowed = AllowedSender {
+                    ip: cfg.gauge.source.ip,
+                    port: cfg.gauge.source.port,
+                };
                 Box::new(
-                    UdpGauge::bind(addr, site)
+                    UdpGauge::bind(addr, allowed, site)
                         .map_err(|source| RuntimeError::GaugeSocket { addr, source })?,
                 )
             }
-            Inputs::Replay(p) => Box::new(ReplayGauge(p.clone())),
+            Inputs::Replay(p) => Box::new(ReplayGauge::new(p.clone())),
         };
         if let Some(l) = lockstep {
             source = Box::new(LockstepGauge::new(source, l.clone()));
@@ -171,8 +177,14 @@ fn build<C: Clock>(
         sched.add(Box::new(t), cfg.task(TaskId::GaugeIngest).clone());
     }
     if wanted(cfg, opts, TaskId::LaneMap) {
+        let settings = LaneMapSettings {
+            guard: cfg.gauge.traverse_guard,
+            no_traverse_after: (cfg.gauge.no_traverse_timeout.as_nanos() as u64)
+                .div_ceil(period_ns),
+        };
         let t = LaneMapTask::new(
             &cfg.lanemap,
+            settings,
             ipc.subscriber(topic::GAUGE_BATCH)?,
             ipc.publisher(topic::LANE_PROFILE)?,
         );

@@ -1,7 +1,9 @@
 //! The lane-map task: feeds each cycle's gauge samples to the zigzag-to-lane mapper and
 //! publishes the latest mapped profile every cycle (`profiles` tells when a new one arrived).
+//! It raises `gauge-traverse-reset` while the mapper follows a restarted or jumped traverse
+//! counter, and `no-new-traverse` when samples keep coming but no traverse completes.
 
-use filmcd_core::lanemap::{LaneMapConfig, LaneMapper, PushOutcome};
+use filmcd_core::lanemap::{LaneMapConfig, LaneMapper, PushOutcome, TraverseGuard};
 use filmcd_core::wire::gauge::{Direction, GaugeSample, SampleFlags};
 
 use crate::alarm;
@@ -20,25 +22,70 @@ pub struct LaneMapTask {
     upstream_alarms: u64,
     /// Cycles in a row without a batch from the ingest task.
     starved: u32,
+    progress: TraverseProgress,
+}
+
+/// What the lane-map task is told besides the mapper's own configuration.
+#[derive(Debug, Clone, Copy)]
+pub struct LaneMapSettings {
+    pub guard: TraverseGuard,
+    /// Cycles with samples but no completed traverse before `no-new-traverse`.
+    pub no_traverse_after: u64,
 }
 
 /// Cycles without input before `lane-map-input-lost`: an ingest task in another process may
 /// miss a cycle now and then without it meaning anything.
 const STARVED_CYCLES: u32 = 10;
 
+/// `no-new-traverse`: no traverse completed within `after` cycles of the first sample taken
+/// since the last completion. Counted in cycles, so a replay raises it alike; it waits for
+/// samples, so a gauge that sends nothing is `gauge-stale` alone.
+#[derive(Debug, Clone, Copy)]
+pub struct TraverseProgress {
+    after: u64,
+    /// Cycle of the first sample since the last completed traverse.
+    first_sample: Option<u64>,
+}
+
+impl TraverseProgress {
+    pub fn new(after: u64) -> Self {
+        Self {
+            after,
+            first_sample: None,
+        }
+    }
+
+    /// This cycle's samples and completions; true while the alarm stands.
+    pub fn on_cycle(&mut self, cycle: u64, samples: u32, completed: bool) -> bool {
+        if completed {
+            self.first_sample = None;
+        } else if samples > 0 {
+            self.first_sample.get_or_insert(cycle);
+        }
+        self.first_sample
+            .is_some_and(|c| cycle.saturating_sub(c) > self.after)
+    }
+}
+
 impl LaneMapTask {
-    pub fn new(cfg: &LaneMapConfig, input: Sub<GaugeBatch>, out: Pub<LaneProfile>) -> Self {
+    pub fn new(
+        cfg: &LaneMapConfig,
+        settings: LaneMapSettings,
+        input: Sub<GaugeBatch>,
+        out: Pub<LaneProfile>,
+    ) -> Self {
         let mut msg = Box::<LaneProfile>::default();
         msg.lanes = cfg.lanes as u32;
         msg.zones = cfg.zones as u32;
         Self {
-            mapper: LaneMapper::new(cfg),
+            mapper: LaneMapper::with_guard(cfg, settings.guard),
             input,
             out,
             batch: Box::default(),
             msg,
             upstream_alarms: 0,
             starved: 0,
+            progress: TraverseProgress::new(settings.no_traverse_after),
         }
     }
 
@@ -96,18 +143,28 @@ impl Task for LaneMapTask {
     }
 
     fn run(&mut self, cx: &CycleContext) {
-        let mut got = 0;
+        let (mut got, mut samples, mut completed) = (0, 0, false);
         while self.input.latest_one(&mut self.batch).unwrap_or(false) {
             got += 1;
             self.upstream_alarms = self.batch.stamp.alarms;
+            samples += self.batch.count;
             for i in 0..self.batch.count as usize {
                 let s = from_shm(&self.batch.samples[i]);
                 if self.mapper.push(&s) == PushOutcome::Completed {
                     self.copy_profile(cx.utc);
+                    completed = true;
                 }
             }
         }
         let mut alarms = self.upstream_alarms;
+        if self.mapper.traverse_reset_active() {
+            alarms |= alarm::GAUGE_TRAVERSE_RESET.bit;
+        }
+        // A gauge gone silent is gauge-stale's alone.
+        let stale = self.upstream_alarms & alarm::GAUGE_STALE.bit != 0;
+        if self.progress.on_cycle(cx.cycle, samples, completed) && !stale {
+            alarms |= alarm::NO_NEW_TRAVERSE.bit;
+        }
         self.starved = if got == 0 {
             self.starved.saturating_add(1)
         } else {
@@ -124,5 +181,33 @@ impl Task for LaneMapTask {
             alarms,
         };
         let _ = self.out.publish(&self.msg);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::TraverseProgress;
+
+    #[test]
+    fn no_new_traverse_needs_samples_without_a_completion_past_the_timeout() {
+        let mut p = TraverseProgress::new(10);
+        assert!(!p.on_cycle(0, 0, false), "nothing yet");
+        assert!(!p.on_cycle(5, 30, false));
+        assert!(
+            !p.on_cycle(15, 30, false),
+            "10 cycles since the first sample"
+        );
+        assert!(p.on_cycle(16, 30, false));
+        assert!(p.on_cycle(17, 0, false), "stands between batches");
+        assert!(!p.on_cycle(18, 30, true), "a completed traverse clears it");
+        assert!(
+            !p.on_cycle(40, 0, false),
+            "no samples since: gauge-stale's case"
+        );
+        assert!(
+            !p.on_cycle(41, 5, false),
+            "the timer starts at the first sample"
+        );
+        assert!(p.on_cycle(52, 5, false));
     }
 }

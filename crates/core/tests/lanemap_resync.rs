@@ -83,7 +83,10 @@ fn gauge_reboot_resynchronises_the_lane_map_and_raises_gauge_traverse_reset() {
     assert!(!m.traverse_reset_active());
     // The gauge reboots: its counter starts again at 0. Traverse 0 alone is a stray.
     assert!(feed(&mut m, &[0], 40).is_empty());
-    assert!(!m.traverse_reset_active(), "one traverse of late ids is not a reset");
+    assert!(
+        !m.traverse_reset_active(),
+        "one traverse of late ids is not a reset"
+    );
     // 1 after 0: a sequence of its own while the old one stands still.
     assert!(feed(&mut m, &[1], 50).is_empty());
     assert!(m.traverse_reset_active());
@@ -97,7 +100,10 @@ fn gauge_reboot_resynchronises_the_lane_map_and_raises_gauge_traverse_reset() {
         u64::from(N),
         "the old open traverse 43"
     );
-    assert!(m.traverse_reset_active(), "active until a traverse completes");
+    assert!(
+        m.traverse_reset_active(),
+        "active until a traverse completes"
+    );
     assert_eq!(feed(&mut m, &[4, 5, 6], 80), [4, 5]);
     assert!(!m.traverse_reset_active());
     assert_eq!(m.counters().traverses_missed, 0);
@@ -110,7 +116,11 @@ fn resync_count_sets_how_many_consistent_traverses_are_needed() {
     feed(&mut m, &[0], 20);
     assert_eq!(m.counters().traverse_resyncs, 0);
     feed(&mut m, &[1], 30);
-    assert_eq!(m.counters().traverse_resyncs, 1, "one completed traverse is enough");
+    assert_eq!(
+        m.counters().traverse_resyncs,
+        1,
+        "one completed traverse is enough"
+    );
     assert!(m.traverse_reset_active());
     assert_eq!(feed(&mut m, &[2, 3], 40), [2]);
 }

@@ -49,10 +49,12 @@ impl Candidate {
                 self.newest = Some(traverse);
             }
             // Not consistent with the candidate: start a new one here.
-            _ => *self = Self {
-                newest: Some(traverse),
-                completed: 0,
-            },
+            _ => {
+                *self = Self {
+                    newest: Some(traverse),
+                    completed: 0,
+                }
+            }
         }
         self.completed >= guard.resync_traverses
     }

@@ -1,10 +1,17 @@
 //! The gauge-ingest task: drains the gauge's datagrams without blocking, decodes them, and
-//! hands the samples on. Malformed datagrams are counted and dropped; a gauge silent past its
-//! timeout raises `gauge-stale` until samples return.
+//! hands the samples on. Datagrams from another sender than the gauge and malformed ones are
+//! counted and dropped; gaps in the gauge's datagram counter are counted as lost; a gauge
+//! silent past its timeout raises `gauge-stale` until samples return.
 
-use std::net::UdpSocket;
+mod counters;
 
-use filmcd_core::wire::gauge::{GaugeSample, MAX_FRAME_LEN, MAX_SAMPLES_PER_FRAME, decode_frame};
+use std::net::{IpAddr, SocketAddr, UdpSocket};
+
+use filmcd_core::wire::gauge::{
+    GaugeSample, MAX_FRAME_LEN, MAX_SAMPLES_PER_FRAME, decode_frame_info,
+};
+
+pub use counters::{FrameSeq, MalformedRate};
 
 use crate::alarm;
 use crate::ids::TaskId;
@@ -13,45 +20,108 @@ use crate::record::{Kind, SharedPlayer, Site};
 use crate::scheduler::{CycleContext, Task};
 use crate::shm::{GaugeBatch, MAX_GAUGE_SAMPLES, ShmGaugeSample, Stamp};
 
-/// Where datagrams come from. `recv` never blocks.
+/// Where datagrams come from. `recv` never blocks and hands on only the gauge's datagrams;
+/// `foreign` counts those it dropped for coming from another sender.
 pub trait GaugeSource {
     fn recv(&mut self, cycle: u64, buf: &mut [u8]) -> Option<usize>;
+    fn foreign(&self) -> u64;
 }
+
+/// The one sender taken: an address, and a port unless any port will do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AllowedSender {
+    pub ip: IpAddr,
+    pub port: Option<u16>,
+}
+
+impl AllowedSender {
+    fn accepts(&self, from: SocketAddr) -> bool {
+        from.ip() == self.ip && self.port.is_none_or(|p| p == from.port())
+    }
+}
+
+/// Foreign datagrams skipped in one `recv` at most, so a flood of them cannot hold the cycle;
+/// the rest wait in the socket.
+const FOREIGN_PER_RECV: usize = 64;
 
 /// The live gauge: a non-blocking UDP socket, optionally recorded.
 pub struct UdpGauge {
     socket: UdpSocket,
+    allowed: AllowedSender,
+    foreign: u64,
     site: Option<Site>,
 }
 
 impl UdpGauge {
-    pub fn bind(addr: std::net::SocketAddr, site: Option<Site>) -> std::io::Result<Self> {
+    pub fn bind(
+        addr: SocketAddr,
+        allowed: AllowedSender,
+        site: Option<Site>,
+    ) -> std::io::Result<Self> {
         let socket = UdpSocket::bind(addr)?;
         socket.set_nonblocking(true)?;
-        Ok(Self { socket, site })
+        Ok(Self {
+            socket,
+            allowed,
+            foreign: 0,
+            site,
+        })
     }
 }
 
 impl GaugeSource for UdpGauge {
     fn recv(&mut self, cycle: u64, buf: &mut [u8]) -> Option<usize> {
-        // WouldBlock and transient errors alike mean "nothing this cycle".
-        let n = self.socket.recv(buf).ok()?;
-        if let Some(site) = &mut self.site {
-            site.record(cycle, Kind::GaugeDatagram, &buf[..n]);
+        for _ in 0..FOREIGN_PER_RECV {
+            // WouldBlock and transient errors alike mean "nothing this cycle".
+            let (n, from) = self.socket.recv_from(buf).ok()?;
+            let accepted = self.allowed.accepts(from);
+            if let Some(site) = &mut self.site {
+                // A foreign datagram is recorded without its bytes: replay counts it alike.
+                match accepted {
+                    true => site.record(cycle, Kind::GaugeDatagram, &buf[..n]),
+                    false => site.record(cycle, Kind::GaugeForeign, &[]),
+                }
+            }
+            if accepted {
+                return Some(n);
+            }
+            self.foreign += 1;
         }
-        Some(n)
+        None
+    }
+
+    fn foreign(&self) -> u64 {
+        self.foreign
     }
 }
 
 /// Datagrams from a recording.
-pub struct ReplayGauge(pub SharedPlayer);
+pub struct ReplayGauge {
+    player: SharedPlayer,
+    foreign: u64,
+}
+
+impl ReplayGauge {
+    pub fn new(player: SharedPlayer) -> Self {
+        Self { player, foreign: 0 }
+    }
+}
 
 impl GaugeSource for ReplayGauge {
     fn recv(&mut self, cycle: u64, buf: &mut [u8]) -> Option<usize> {
-        let rec = self.0.lock().ok()?.next(Kind::GaugeDatagram, cycle)?;
+        let mut p = self.player.lock().ok()?;
+        // Only their count matters, so the foreign datagrams of a cycle are taken first.
+        while p.next(Kind::GaugeForeign, cycle).is_some() {
+            self.foreign += 1;
+        }
+        let rec = p.next(Kind::GaugeDatagram, cycle)?;
         let n = rec.len().min(buf.len());
         buf[..n].copy_from_slice(&rec[..n]);
         Some(n)
+    }
+
+    fn foreign(&self) -> u64 {
+        self.foreign
     }
 }
 
@@ -63,6 +133,7 @@ pub struct IngestTask {
     decoded: [GaugeSample; MAX_SAMPLES_PER_FRAME],
     stale_after: u64,
     malformed: MalformedRate,
+    frame_seq: FrameSeq,
     last_sample_cycle: Option<u64>,
     first_cycle: Option<u64>,
 }
@@ -83,51 +154,10 @@ impl IngestTask {
             decoded: [GaugeSample::default(); MAX_SAMPLES_PER_FRAME],
             stale_after,
             malformed,
+            frame_seq: FrameSeq::default(),
             last_sample_cycle: None,
             first_cycle: None,
         }
-    }
-}
-
-/// `gauge-malformed-frames`: more than `limit` malformed frames within a window of cycles
-/// (the current window or the last complete one), so one corrupt datagram is counted but a
-/// link that keeps corrupting frames is alarmed. Counted in cycles: replay gives the same alarm.
-#[derive(Debug, Clone)]
-pub struct MalformedRate {
-    limit: u64,
-    window: u64,
-    start: Option<u64>,
-    in_window: u64,
-    last_window: u64,
-}
-
-impl MalformedRate {
-    pub fn new(limit: u64, window_cycles: u64) -> Self {
-        Self {
-            limit,
-            window: window_cycles.max(1),
-            start: None,
-            in_window: 0,
-            last_window: 0,
-        }
-    }
-
-    /// Adds this cycle's malformed frames; true while the alarm stands.
-    pub fn on_cycle(&mut self, cycle: u64, malformed: u64) -> bool {
-        let start = *self.start.get_or_insert(cycle);
-        let elapsed = cycle.saturating_sub(start);
-        if elapsed >= self.window {
-            // A gap of more than one window leaves nothing in the window before this one.
-            self.last_window = if elapsed < 2 * self.window {
-                self.in_window
-            } else {
-                0
-            };
-            self.in_window = 0;
-            self.start = Some(start + elapsed / self.window * self.window);
-        }
-        self.in_window += malformed;
-        self.in_window > self.limit || self.last_window > self.limit
     }
 }
 
@@ -159,9 +189,11 @@ impl Task for IngestTask {
             let Some(n) = self.source.recv(cx.cycle, &mut self.datagram) else {
                 break;
             };
-            match decode_frame(&self.datagram[..n], &mut self.decoded) {
-                Ok(k) => {
+            match decode_frame_info(&self.datagram[..n], &mut self.decoded) {
+                Ok(info) => {
+                    let k = info.count;
                     b.frames += 1;
+                    self.frame_seq.on_frame(info.frame_seq);
                     for s in &self.decoded[..k] {
                         b.samples[b.count as usize] = to_shm(s);
                         b.count += 1;
@@ -185,39 +217,14 @@ impl Task for IngestTask {
             alarms |= alarm::GAUGE_MALFORMED_FRAMES.bit;
         }
         b.last_sample_cycle = self.last_sample_cycle.unwrap_or(0);
+        b.lost_frames = self.frame_seq.lost;
+        b.late_frames = self.frame_seq.late;
+        b.frame_seq_restarts = self.frame_seq.restarts;
+        b.foreign_frames = self.source.foreign();
         b.stamp = Stamp {
             cycle: cx.cycle,
             alarms,
         };
         let _ = self.out.publish(b);
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::MalformedRate;
-
-    #[test]
-    fn malformed_frames_alarm_past_the_rate_and_clear_after_a_quiet_window() {
-        let mut r = MalformedRate::new(3, 10);
-        // Three in a window is the limit, not past it.
-        assert!(!r.on_cycle(0, 2));
-        assert!(!r.on_cycle(5, 1));
-        assert!(r.on_cycle(9, 1), "a fourth within the window raises");
-        // The next window is quiet: the alarm stands while the last full window was bad.
-        assert!(r.on_cycle(10, 0));
-        assert!(r.on_cycle(19, 0));
-        assert!(!r.on_cycle(20, 0), "cleared after a whole quiet window");
-        // A burst after a long gap counts only in its own window.
-        assert!(!r.on_cycle(100, 3));
-        assert!(r.on_cycle(101, 1));
-        assert!(!r.on_cycle(200, 0));
-    }
-
-    #[test]
-    fn a_zero_limit_alarms_on_every_malformed_frame() {
-        let mut r = MalformedRate::new(0, 5);
-        assert!(!r.on_cycle(0, 0));
-        assert!(r.on_cycle(1, 1));
     }
 }
