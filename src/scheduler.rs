@@ -201,10 +201,14 @@ impl<C: Clock> Scheduler<C> {
         end
     }
 
-    /// Runs exactly the given cycle numbers back to back, unpaced (replay).
+    /// Runs exactly the given cycle numbers back to back, unpaced (replay), until stopped.
     pub fn run_cycles(&mut self, cycles: impl Iterator<Item = u64>, mut after: impl FnMut(u64)) {
         self.paced = false;
         for k in cycles {
+            // A task may end the run (a replay whose controller worker failed).
+            if self.stop.load(Ordering::Relaxed) {
+                break;
+            }
             let now = self.clock.now();
             self.run_cycle(k, now);
             after(k);

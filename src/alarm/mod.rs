@@ -129,6 +129,9 @@ pub const GAUGE_TRAVERSE_RESET: Definition = line(12, "gauge-traverse-reset", Hi
 /// Samples arrive but no traverse completes within `gauge.no_traverse_timeout_s` (the
 /// controller gets nothing new).
 pub const NO_NEW_TRAVERSE: Definition = line(13, "no-new-traverse", High);
+/// The controller worker panicked or its thread ended: the writer holds the last good
+/// setpoints until the restarted worker has made a good step.
+pub const CONTROLLER_FAILED: Definition = line(14, "controller-failed", Critical);
 
 /// Every alarm the runtime can raise, in bit order.
 pub const ALL: &[Definition] = &[
@@ -146,6 +149,7 @@ pub const ALL: &[Definition] = &[
     ZONE_UNAVAILABLE,
     GAUGE_TRAVERSE_RESET,
     NO_NEW_TRAVERSE,
+    CONTROLLER_FAILED,
 ];
 
 /// Names of the alarms set in `bits`, in bit order, without allocating.

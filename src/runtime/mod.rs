@@ -30,7 +30,7 @@ use crate::tasks::ingest::{
     AllowedSender, GaugeSource, IngestTask, MalformedRate, ReplayGauge, UdpGauge,
 };
 use crate::tasks::lanemap::{LaneMapSettings, LaneMapTask};
-use crate::tasks::solver::SolverLink;
+use crate::tasks::solver::{Health, SolverLink};
 use crate::tasks::writer::{WriterTask, ZoneStart};
 use filmcd_core::control::ControllerKind;
 use filmcd_core::wire::lockstep::WAIT_LIMIT;
@@ -58,6 +58,10 @@ pub enum RuntimeError {
     Lockstep(#[from] LockstepError),
     #[error("lockstep: {0}")]
     LockstepFailed(String),
+    #[error(
+        "the controller worker failed ({0} panic(s), see the log): a replay or lockstep run needs every controller result, so it ends here"
+    )]
+    ControllerFailed(u64),
 }
 
 /// What a process runs and records.
@@ -138,7 +142,7 @@ fn build<C: Clock>(
     inputs: &mut Inputs,
     clock: C,
     lockstep: Option<&Arc<Lockstep>>,
-) -> Result<Scheduler<C>, RuntimeError> {
+) -> Result<(Scheduler<C>, Option<Arc<Health>>), RuntimeError> {
     let period_ns = cfg.scheduler.period.as_nanos() as u64;
     let replay = matches!(inputs, Inputs::Replay(_));
     let cycle_inputs: Box<dyn CycleInputs> = match inputs {
@@ -149,6 +153,7 @@ fn build<C: Clock>(
         Inputs::Replay(p) => Box::new(ReplayInputs(p.clone())),
     };
     let mut sched = Scheduler::new(clock, cfg.scheduler.clone(), cycle_inputs);
+    let mut health = None;
     if wanted(cfg, opts, TaskId::GaugeIngest) {
         let mut source: Box<dyn GaugeSource> = match inputs {
             Inputs::Live { recorder } => {
@@ -199,6 +204,7 @@ fn build<C: Clock>(
         }
         let link = SolverLink::start(c.model.clone(), c.industrial, imc)
             .map_err(|e| RuntimeError::Build(e.to_string()))?;
+        health = Some(link.health());
         let settings = ControlSettings {
             zones: cfg.zones,
             lanes: cfg.lanes,
@@ -206,6 +212,8 @@ fn build<C: Clock>(
             due_cycles: c.due_cycles,
             // Replay and lockstep wait for a step at its due cycle, so its speed changes nothing.
             wait_for_worker: (replay || lockstep.is_some()).then_some(WAIT_LIMIT),
+            // Where every result must arrive, a failed worker ends the run.
+            stop_on_failure: (replay || lockstep.is_some()).then(|| sched.stop_handle()),
         };
         let t = ControlTask::new(
             settings,
@@ -256,7 +264,16 @@ fn build<C: Clock>(
         );
         sched.add(Box::new(t), cfg.task(TaskId::BoltWriter).clone());
     }
-    Ok(sched)
+    Ok((sched, health))
+}
+
+/// After a run that needed every controller result (replay, lockstep): an error if the worker
+/// failed.
+fn worker_failed(health: &Option<Arc<Health>>) -> Result<(), RuntimeError> {
+    match health.as_ref().map_or(0, |h| h.failures()) {
+        0 => Ok(()),
+        n => Err(RuntimeError::ControllerFailed(n)),
+    }
 }
 
 fn role(opts: &RunOptions) -> String {
@@ -336,7 +353,7 @@ fn cycle_thread<C: Clock>(
     let mut inputs = Inputs::Live {
         recorder: recorder.take(),
     };
-    let mut sched = build(cfg, opts, &ipc, &mut inputs, clock, lockstep)?;
+    let (mut sched, health) = build(cfg, opts, &ipc, &mut inputs, clock, lockstep)?;
     sched.publish_stats(ipc.publisher(topic::STATS)?);
     sched.set_cycle_hook(opts.cycle_hook);
     if let Some(l) = lockstep {
@@ -365,6 +382,9 @@ fn cycle_thread<C: Clock>(
         if lost > 0 {
             tracing::warn!(lost, "recording incomplete: rings overflowed");
         }
+    }
+    if lockstep.is_some() {
+        worker_failed(&health)?;
     }
     Ok(*sched.stats())
 }
@@ -433,7 +453,7 @@ pub fn replay(
     let mut dumper = Dumper::new(&ipc, dump)?;
     let mut inputs = Inputs::Replay(shared);
     let opts = RunOptions::default();
-    let mut sched = build(&cfg, &opts, &ipc, &mut inputs, VirtualClock::new(0), None)?;
+    let (mut sched, health) = build(&cfg, &opts, &ipc, &mut inputs, VirtualClock::new(0), None)?;
     let mut io_err = None;
     sched.run_cycles(cycles.iter().copied(), |_| {
         if io_err.is_none()
@@ -445,6 +465,7 @@ pub fn replay(
     if let Some(e) = io_err {
         return Err(DumpError::Io(dump.display().to_string(), e).into());
     }
+    worker_failed(&health)?;
     let samples = dumper
         .finish()
         .map_err(|e| DumpError::Io(dump.display().to_string(), e))?;

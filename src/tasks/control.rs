@@ -1,6 +1,13 @@
 //! The control task: once per new valid traverse it hands the lane profile, the writer's
 //! current setpoints and the zone roles to the controller worker, and publishes the targets.
 //! It publishes every cycle it runs, so the writer can tell a lost control task from a quiet one.
+//! A failed controller worker (a panic, caught and restarted by the worker's supervision)
+//! raises `controller-failed` until the restarted worker has made a good step; meanwhile the
+//! targets stay the last good ones and the writer holds. In replay and lockstep, where every
+//! result must arrive, a failure ends the run instead (the caller reports it as an error).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use filmcd_core::control::{StepStatus, ZoneState};
 
@@ -21,6 +28,8 @@ pub struct ControlSettings {
     /// Replay and lockstep: wait for the worker at the due cycle, at most this much wall time,
     /// instead of declaring the result late. `None`: live, a late result is held.
     pub wait_for_worker: Option<std::time::Duration>,
+    /// Set to end the run when the worker fails (replay, lockstep: the scheduler's stop).
+    pub stop_on_failure: Option<Arc<AtomicBool>>,
 }
 
 pub struct ControlTask {
@@ -39,6 +48,9 @@ pub struct ControlTask {
     seq: u64,
     reset_next: bool,
     alarms: u64,
+    /// Latched from a worker failure until a good step of the restarted worker.
+    controller_failed: bool,
+    failures_seen: u64,
 }
 
 impl ControlTask {
@@ -67,6 +79,30 @@ impl ControlTask {
             seq: 0,
             reset_next: true,
             alarms: 0,
+            controller_failed: false,
+            failures_seen: 0,
+        }
+    }
+
+    /// Notices a worker failure: latches the alarm, and makes the next job reset the
+    /// controller (the restarted worker's controllers start afresh), so the restart is
+    /// bumpless.
+    fn supervise(&mut self) {
+        let failures = self.link.failures();
+        if failures == self.failures_seen && !self.link.down() {
+            return;
+        }
+        if !self.controller_failed {
+            tracing::error!(
+                failures,
+                "controller worker failed: holding the last good setpoints"
+            );
+        }
+        self.failures_seen = failures;
+        self.controller_failed = true;
+        self.reset_next = true;
+        if let Some(stop) = &self.s.stop_on_failure {
+            stop.store(true, Ordering::Relaxed);
         }
     }
 
@@ -140,12 +176,13 @@ impl ControlTask {
                 }
                 // A result that came too late for its due cycle: drop it.
                 Some(job) => self.link.give_back(job),
-                None if self.s.wait_for_worker.is_some_and(|limit| {
-                    // Wall time bounds the wait only; which cycle takes the result does not
-                    // depend on it.
-                    let since = *waiting_since.get_or_insert_with(std::time::Instant::now);
-                    since.elapsed() < limit
-                }) =>
+                None if !self.link.down()
+                    && self.s.wait_for_worker.is_some_and(|limit| {
+                        // Wall time bounds the wait only; which cycle takes the result does not
+                        // depend on it.
+                        let since = *waiting_since.get_or_insert_with(std::time::Instant::now);
+                        since.elapsed() < limit
+                    }) =>
                 {
                     std::thread::yield_now()
                 }
@@ -178,7 +215,11 @@ impl ControlTask {
                 self.msg.held = 0;
                 self.msg.steps += 1;
                 self.alarms &= !alarm::SOLVER_FAILURE.bit;
+                // A good step proves the worker back, unless it failed again meanwhile.
+                self.controller_failed &= self.link.failures() != self.failures_seen;
             }
+            // Given back unfinished by a worker that panicked: `controller-failed` says so.
+            None => self.msg.held = 1,
             _ => {
                 self.msg.held = 1;
                 self.alarms |= alarm::SOLVER_FAILURE.bit;
@@ -198,7 +239,9 @@ impl Task for ControlTask {
         }
         let _ = self.profile_in.latest(&mut self.profile);
         self.apply_commands(cx);
+        self.supervise();
         self.collect(cx.cycle);
+        self.supervise();
 
         if self.have_writer && self.msg.initialised == 0 {
             // Bumpless start: the first targets are what the writer already sends.
@@ -207,7 +250,8 @@ impl Task for ControlTask {
             self.msg.initialised = 1;
             self.last_profiles = self.profile.profiles;
         }
-        if self.msg.initialised != 0 && self.pending.is_none() {
+        // Nothing is posted to a worker that is down; the restarted one gets the next traverse.
+        if self.msg.initialised != 0 && self.pending.is_none() && !self.link.down() {
             let new_traverse = self.profile.profiles > self.last_profiles;
             if new_traverse {
                 self.last_profiles = self.profile.profiles;
@@ -218,9 +262,14 @@ impl Task for ControlTask {
                 self.post(cx.cycle, true);
             }
         }
+        let mut alarms = self.alarms;
+        if self.controller_failed {
+            alarms |= alarm::CONTROLLER_FAILED.bit;
+            self.msg.held = 1;
+        }
         self.msg.stamp = Stamp {
             cycle: cx.cycle,
-            alarms: self.alarms,
+            alarms,
         };
         // A lost sample is seen by the writer as a missed heartbeat; nothing else to do here.
         let _ = self.out.publish(&self.msg);

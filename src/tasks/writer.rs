@@ -1,7 +1,8 @@
 //! The bolt-writer task: the last stage before the heaters and the authority on zone modes.
 //! It takes the control task's targets, applies the operator's manual zones and holds, and
 //! drives the [`BoltWriter`] on the bus. A control task silent past its timeout raises
-//! `control-task-lost`: the writer holds its last setpoints and keeps its period meanwhile.
+//! `control-task-lost`: the writer holds its last setpoints and keeps its period meanwhile. It
+//! holds the same way while the control task reports `controller-failed`.
 
 use crate::alarm;
 use crate::can::CanBus;
@@ -190,10 +191,14 @@ impl Task for WriterTask {
         }
         let since = self.last_control.unwrap_or(first);
         let control_lost = cx.cycle.saturating_sub(since) > self.control_timeout;
-        let holding = self.operator_hold || cx.safe_state || control_lost;
-        let target =
-            (!control_lost && self.setpoints.initialised != 0 && self.last_control.is_some())
-                .then(|| &self.setpoints.target_pct[..self.zones]);
+        // The control task is alive but its controller is not trusted: hold as if lost.
+        let controller_failed = self.setpoints.stamp.alarms & alarm::CONTROLLER_FAILED.bit != 0;
+        let holding = self.operator_hold || cx.safe_state || control_lost || controller_failed;
+        let target = (!control_lost
+            && !controller_failed
+            && self.setpoints.initialised != 0
+            && self.last_control.is_some())
+        .then(|| &self.setpoints.target_pct[..self.zones]);
         self.bus.set_cycle(cx.cycle);
         self.writer
             .on_cycle(cx.cycle, target, &self.manual, holding, self.bus.as_mut());

@@ -189,8 +189,14 @@ impl Hil {
     }
 
     pub fn start_runtime(&self, args: &[&str], log: &str) -> Child2 {
+        self.start_runtime_env(args, log, &[])
+    }
+
+    /// As [`Hil::start_runtime`] with extra environment variables (fault injection).
+    pub fn start_runtime_env(&self, args: &[&str], log: &str, env: &[(&str, &str)]) -> Child2 {
         let child = Command::new(filmcd_bin())
             .args(args)
+            .envs(env.iter().copied())
             .arg("--config")
             .arg(&self.runtime_cfg)
             .stdout(self.log(&format!("{log}.log")))

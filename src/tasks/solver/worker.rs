@@ -1,0 +1,231 @@
+//! The controller worker thread and its supervision. The thread serves jobs inside
+//! `catch_unwind`: a panic in a controller step (a solver bug, a failed assertion) does not end
+//! the thread. The job in hand goes back unfinished, the controllers — whose state after a
+//! panic is not trusted — are rebuilt from the model after a backoff (doubling per failure in a
+//! row, reset by a good step), and [`Health`] tells the cycle side, which raises
+//! `controller-failed` and holds. Rebuilding allocates; it happens here, never on the cycle
+//! thread.
+
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+
+use filmcd_core::control::{
+    CdController, ControlInput, ControlModel, ControllerKind, Imc, ImcTuning, Industrial,
+    IndustrialTuning, StepStatus,
+};
+
+use super::{Job, WorkerError};
+
+/// What the worker tells the cycle side; read with plain atomic loads (no lock, no allocation).
+#[derive(Debug, Default)]
+pub struct Health {
+    failures: AtomicU64,
+    /// Set from a panic until the controllers are rebuilt and the worker serves again.
+    down: AtomicBool,
+}
+
+impl Health {
+    /// Panics caught since start.
+    pub fn failures(&self) -> u64 {
+        self.failures.load(Ordering::Acquire)
+    }
+
+    /// The worker is between a panic and its restart.
+    pub fn down(&self) -> bool {
+        self.down.load(Ordering::Acquire)
+    }
+}
+
+/// First wait before a restart; doubled per failure in a row up to [`BACKOFF_MAX`].
+pub const BACKOFF_MIN: Duration = Duration::from_millis(100);
+pub const BACKOFF_MAX: Duration = Duration::from_secs(10);
+
+/// Fault injection for tests: panic in the worker's `n`-th controller step (1-based, counted
+/// over the worker's life), once. It must not be reachable on a deployed line by accident, so
+/// it is compiled only into debug builds (the deployed binary is a release build,
+/// docs/deployment.md: `cargo build --release`), and even there it is off unless the
+/// environment variable below is set to a number. An env variable rather than a cargo
+/// feature: the HIL tests start the ordinary `filmcd` binary, which `cargo test` builds without
+/// extra features.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Fault {
+    pub panic_at_step: Option<u64>,
+}
+
+impl Fault {
+    pub const ENV: &'static str = "FILMCD_TEST_CONTROLLER_PANIC_AT_STEP";
+
+    #[cfg(debug_assertions)]
+    pub fn from_env() -> Self {
+        let panic_at_step = std::env::var(Self::ENV).ok().and_then(|v| v.parse().ok());
+        if let Some(n) = panic_at_step {
+            tracing::warn!(
+                step = n,
+                "fault injection: the controller worker will panic"
+            );
+        }
+        Self { panic_at_step }
+    }
+
+    #[cfg(not(debug_assertions))]
+    pub fn from_env() -> Self {
+        Self::default()
+    }
+}
+
+/// The controllers and what rebuilds them.
+pub(super) struct Controllers {
+    ind: Industrial,
+    imc: Imc,
+}
+
+#[derive(Clone)]
+pub(super) struct Recipe {
+    pub model: ControlModel,
+    pub industrial: IndustrialTuning,
+    pub imc: ImcTuning,
+}
+
+impl Recipe {
+    pub(super) fn build(&self) -> Result<Controllers, WorkerError> {
+        Ok(Controllers {
+            ind: Industrial::new(self.model.clone(), self.industrial)
+                .map_err(|e| WorkerError::Industrial(e.to_string()))?,
+            imc: Imc::new(self.model.clone(), self.imc)
+                .map_err(|e| WorkerError::Imc(e.to_string()))?,
+        })
+    }
+}
+
+/// The worker's ends of the rings, and the job in hand (kept here so a panic does not lose it).
+pub(super) struct Ends {
+    pub free_tx: rtrb::Producer<Box<Job>>,
+    pub recycle_rx: rtrb::Consumer<Box<Job>>,
+    pub jobs_rx: rtrb::Consumer<Box<Job>>,
+    pub results_tx: rtrb::Producer<Box<Job>>,
+    pub current: Option<Box<Job>>,
+}
+
+/// How serving ended.
+enum Served {
+    /// The cycle side has gone: the thread ends.
+    Abandoned,
+}
+
+/// The thread body: serve, and after a panic, back off, rebuild and serve again.
+pub(super) fn run(
+    mut ends: Ends,
+    first: Controllers,
+    recipe: Recipe,
+    health: &Health,
+    mut fault: Fault,
+) {
+    let mut controllers = Some(first);
+    let mut backoff = BACKOFF_MIN;
+    let mut steps = 0u64;
+    loop {
+        let mut c = match controllers.take() {
+            Some(c) => c,
+            None => match recipe.build() {
+                Ok(c) => c,
+                Err(e) => {
+                    tracing::error!(error = %e, "controller worker: rebuild failed; retrying");
+                    if wait(&ends, &mut backoff) {
+                        return;
+                    }
+                    continue;
+                }
+            },
+        };
+        health.down.store(false, Ordering::Release);
+        let served = catch_unwind(AssertUnwindSafe(|| {
+            serve(&mut ends, &mut c, &mut steps, &mut fault, &mut backoff)
+        }));
+        match served {
+            Ok(Served::Abandoned) => return,
+            Err(payload) => {
+                let why = payload
+                    .downcast_ref::<&str>()
+                    .map(|s| s.to_string())
+                    .or_else(|| payload.downcast_ref::<String>().cloned())
+                    .unwrap_or_else(|| "non-text panic".into());
+                health.down.store(true, Ordering::Release);
+                health.failures.fetch_add(1, Ordering::AcqRel);
+                tracing::error!(panic = %why, retry_in_ms = backoff.as_millis() as u64, "controller worker panicked; restarting");
+                // The job in hand goes back without a status: the cycle side holds.
+                if let Some(mut job) = ends.current.take() {
+                    job.status = None;
+                    let _ = ends.results_tx.push(job);
+                }
+                drop(c);
+                if wait(&ends, &mut backoff) {
+                    return;
+                }
+            }
+        }
+    }
+}
+
+/// Sleeps the backoff (doubling it for next time); true if the cycle side has gone meanwhile.
+fn wait(ends: &Ends, backoff: &mut Duration) -> bool {
+    std::thread::sleep(*backoff);
+    *backoff = (*backoff * 2).min(BACKOFF_MAX);
+    ends.jobs_rx.is_abandoned()
+}
+
+fn serve(
+    ends: &mut Ends,
+    c: &mut Controllers,
+    steps: &mut u64,
+    fault: &mut Fault,
+    backoff: &mut Duration,
+) -> Served {
+    loop {
+        while let Ok(job) = ends.recycle_rx.pop() {
+            let _ = ends.free_tx.push(job);
+        }
+        let Ok(job) = ends.jobs_rx.pop() else {
+            if ends.jobs_rx.is_abandoned() {
+                return Served::Abandoned;
+            }
+            std::thread::park_timeout(Duration::from_millis(5));
+            continue;
+        };
+        let job = ends.current.insert(job);
+        let ctl: &mut dyn CdController = match job.controller {
+            ControllerKind::Industrial => &mut c.ind,
+            ControllerKind::Imc => &mut c.imc,
+        };
+        if job.reset {
+            ctl.reset_to(&job.applied_pct);
+        }
+        job.status = if job.reset_only {
+            job.out_pct.copy_from_slice(&job.applied_pct);
+            Some(StepStatus::Updated)
+        } else {
+            *steps += 1;
+            if fault.panic_at_step == Some(*steps) {
+                fault.panic_at_step = None;
+                panic!("injected fault: controller step {steps}");
+            }
+            let input = ControlInput {
+                lane_profile_pct: &job.lane_pct,
+                lane_valid: &job.lane_valid,
+                applied_pct: &job.applied_pct,
+                roles: &job.roles,
+            };
+            let mut out = std::mem::take(&mut job.out_pct);
+            let s = ctl.step(&input, &mut out);
+            job.out_pct = out;
+            *backoff = BACKOFF_MIN;
+            Some(s)
+        };
+        if let Some(job) = ends.current.take()
+            && ends.results_tx.push(job).is_err()
+        {
+            // Cannot happen: the pool holds POOL jobs and each ring holds POOL.
+            tracing::error!("controller result ring full");
+        }
+    }
+}
