@@ -171,3 +171,105 @@ fn state_for_another_line_or_zone_count_does_not_fit() {
         Err(PersistError::Mismatch { .. })
     ));
 }
+
+/// 2023-11-14T22:13:20Z.
+const NOW: u64 = 1_700_000_000;
+
+fn aside(f: &Path) -> PathBuf {
+    f.with_file_name("state.json.corrupt-20231114T221320Z")
+}
+
+#[test]
+fn save_keeps_the_replaced_good_file_as_prev() {
+    let f = file();
+    persist::save(&f, &state(48.5)).unwrap();
+    assert!(
+        !persist::prev_path(&f).exists(),
+        "nothing to keep on the first save"
+    );
+    persist::save(&f, &state(12.0)).unwrap();
+    assert_eq!(
+        persist::load(&persist::prev_path(&f)).unwrap(),
+        Some(state(48.5))
+    );
+    assert_eq!(persist::load(&f).unwrap(), Some(state(12.0)));
+}
+
+#[test]
+fn corrupt_state_file_is_set_aside_and_the_previous_copy_restored() {
+    let f = file();
+    persist::save(&f, &state(48.5)).unwrap();
+    persist::save(&f, &state(12.0)).unwrap();
+    std::fs::write(&f, b"{\"format\": 1, \"line_").unwrap();
+    match persist::recover(&f, "line-1", 49, NOW) {
+        persist::Recovered::Previous {
+            state: s,
+            set_aside,
+            reason,
+        } => {
+            assert_eq!(s, state(48.5));
+            assert_eq!(set_aside.as_deref(), Some(aside(&f).as_path()));
+            assert!(reason.contains("corrupt"), "{reason}");
+        }
+        other => panic!("expected the previous copy, got {other:?}"),
+    }
+    assert_eq!(
+        std::fs::read(aside(&f)).unwrap(),
+        b"{\"format\": 1, \"line_",
+        "the bad file is kept, byte for byte"
+    );
+    // The previous copy is the current file again: a second start finds it as it is.
+    assert_eq!(
+        persist::recover(&f, "line-1", 49, NOW + 1),
+        persist::Recovered::Current(state(48.5))
+    );
+}
+
+#[test]
+fn unusable_state_and_previous_copy_are_set_aside_and_the_state_is_lost() {
+    let f = file();
+    std::fs::write(&f, b"not json").unwrap();
+    std::fs::write(persist::prev_path(&f), b"{}").unwrap();
+    match persist::recover(&f, "line-1", 49, NOW) {
+        persist::Recovered::Lost { set_aside, reason } => {
+            assert_eq!(set_aside.len(), 2, "{set_aside:?}");
+            assert!(reason.contains("previous copy"), "{reason}");
+        }
+        other => panic!("expected lost, got {other:?}"),
+    }
+    assert!(!f.exists() && !persist::prev_path(&f).exists());
+    assert!(aside(&f).exists());
+    // Nothing left to trip over: the next start is a first start.
+    assert_eq!(
+        persist::recover(&f, "line-1", 49, NOW + 1),
+        persist::Recovered::Nothing
+    );
+}
+
+#[test]
+fn state_of_another_line_is_set_aside_not_applied() {
+    let f = file();
+    persist::save(&f, &state(48.5)).unwrap();
+    assert!(matches!(
+        persist::recover(&f, "line-2", 49, NOW),
+        persist::Recovered::Lost { .. }
+    ));
+    assert!(aside(&f).exists() && !f.exists());
+}
+
+#[test]
+fn a_write_cut_between_its_renames_is_recovered_from_prev() {
+    let f = file();
+    persist::save(&f, &state(48.5)).unwrap();
+    persist::save(&f, &state(12.0)).unwrap();
+    // The crash left the previous copy and no current file.
+    std::fs::remove_file(&f).unwrap();
+    assert!(matches!(
+        persist::recover(&f, "line-1", 49, NOW),
+        persist::Recovered::Previous {
+            set_aside: None,
+            ..
+        }
+    ));
+    assert_eq!(persist::load(&f).unwrap(), Some(state(48.5)));
+}

@@ -132,6 +132,17 @@ pub const NO_NEW_TRAVERSE: Definition = line(13, "no-new-traverse", High);
 /// The controller worker panicked or its thread ended: the writer holds the last good
 /// setpoints until the restarted worker has made a good step.
 pub const CONTROLLER_FAILED: Definition = line(14, "controller-failed", Critical);
+/// The operator-state file was unusable at start (set aside); the runtime took the previous
+/// copy. An event: it stands until acknowledged.
+pub const STATE_RESTORED: Definition = line(15, "state-restored", Medium);
+/// The operator-state file and its previous copy were unusable (set aside): every zone is held
+/// at the heaters' applied setpoints and the controller is off until an operator resumes. An
+/// event: it stands until acknowledged.
+pub const STATE_LOST: Definition = line(16, "state-lost", High);
+
+/// Alarms the control socket raises itself, once, at start (events of the start-up, not
+/// conditions of a payload); each stands until acknowledged.
+pub const START_EVENTS: u64 = STATE_RESTORED.bit | STATE_LOST.bit;
 
 /// Every alarm the runtime can raise, in bit order.
 pub const ALL: &[Definition] = &[
@@ -150,6 +161,8 @@ pub const ALL: &[Definition] = &[
     GAUGE_TRAVERSE_RESET,
     NO_NEW_TRAVERSE,
     CONTROLLER_FAILED,
+    STATE_RESTORED,
+    STATE_LOST,
 ];
 
 /// Names of the alarms set in `bits`, in bit order, without allocating.

@@ -124,15 +124,36 @@ fn stop_on_signals() -> anyhow::Result<Arc<AtomicBool>> {
 }
 
 /// Restores the operator state (zone modes, manual setpoints, controller) saved by the socket.
-fn restore(cfg: &RuntimeConfig, opts: &mut RunOptions) -> anyhow::Result<()> {
+/// Never fails on a bad file (`persist::recover`): it starts from the previous copy
+/// (`state-restored`) or from safe defaults (`state-lost`: every zone held at the heaters'
+/// applied setpoints, the controller off until an operator resumes). Returns the start-up
+/// alarms to raise.
+fn restore(cfg: &RuntimeConfig, opts: &mut RunOptions) -> u64 {
+    use filmcd::persist::Recovered;
     use filmcd_core::zone::ZoneMode;
     let Some(path) = cfg.socket.as_ref().and_then(|s| s.persist_path.clone()) else {
-        return Ok(());
+        return 0;
     };
-    let Some(state) = filmcd::persist::load(&path)? else {
-        return Ok(());
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let (state, events) = match filmcd::persist::recover(&path, &cfg.line_id, cfg.zones, now) {
+        Recovered::Nothing => return 0,
+        Recovered::Current(s) => (s, 0),
+        Recovered::Previous {
+            state,
+            set_aside,
+            reason,
+        } => {
+            tracing::error!(file = %path.display(), %reason, set_aside = ?set_aside, "operator state unusable; restored the previous copy");
+            (state, filmcd::alarm::STATE_RESTORED.bit)
+        }
+        Recovered::Lost { set_aside, reason } => {
+            tracing::error!(file = %path.display(), %reason, set_aside = ?set_aside, "operator state lost; every zone held, controller off until an operator resumes");
+            opts.start.zones.hold = true;
+            return filmcd::alarm::STATE_LOST.bit;
+        }
     };
-    state.fits(&path, &cfg.line_id, cfg.zones)?;
     opts.start.zones.manual = state
         .zone_modes
         .iter()
@@ -148,7 +169,7 @@ fn restore(cfg: &RuntimeConfig, opts: &mut RunOptions) -> anyhow::Result<()> {
         .filter(|m| m.is_some())
         .count();
     tracing::info!(file = %path.display(), manual_zones = manual, "operator state restored");
-    Ok(())
+    events
 }
 
 fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> anyhow::Result<()> {
@@ -156,7 +177,7 @@ fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> a
     let mut socket = None;
     let mut watchdog = None;
     if opts.only.is_none() {
-        restore(cfg, &mut opts)?;
+        let start_events = restore(cfg, &mut opts);
         if let Some(sc) = &cfg.socket {
             let limits = sc.manual_limits;
             socket = Some(filmcd::control_socket::spawn(
@@ -164,6 +185,7 @@ fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> a
                 cfg.line_id.clone(),
                 cfg.zones,
                 limits,
+                start_events,
             )?);
         }
         let (line, stop) = (cfg.line_id.clone(), stop.clone());

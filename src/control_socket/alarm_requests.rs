@@ -67,6 +67,9 @@ pub fn ack<B: Backend>(l: &mut Line<B>, a: AckAlarm) -> Result<Done, ProtoError>
             .ack(&a.alarm, z, at, |t| done.push(*t))
             .map_err(refusal)?;
     }
+    for t in &done {
+        l.alarms.acknowledged(t.def.bit);
+    }
     let mut names: Vec<&str> = done.iter().map(|t| t.def.name).collect();
     names.dedup();
     let instances: Vec<Value> = done.iter().map(instance).collect();

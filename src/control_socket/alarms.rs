@@ -12,6 +12,8 @@ pub struct AlarmLog {
     pub model: AlarmModel,
     zone_bits: Vec<u64>,
     zone_states: Vec<ZoneState>,
+    /// Start-up events (`alarm::START_EVENTS`) standing until acknowledged.
+    events: u64,
 }
 
 impl AlarmLog {
@@ -20,12 +22,23 @@ impl AlarmLog {
             model: AlarmModel::new(alarm::ALL, zones as u32),
             zone_bits: vec![0; zones],
             zone_states: vec![ZoneState::Auto; zones],
+            events: 0,
         }
+    }
+
+    /// Raises start-up events (bits of `alarm::START_EVENTS`; others are ignored).
+    pub fn raise_events(&mut self, bits: u64) {
+        self.events |= bits & alarm::START_EVENTS;
+    }
+
+    /// An operator acknowledged `bit`: a start-up event ends there.
+    pub fn acknowledged(&mut self, bit: u64) {
+        self.events &= !bit;
     }
 
     /// One step of the model on the snapshot seen at UTC `utc_ms`.
     pub fn observe(&mut self, s: &Snapshot, utc_ms: u64, on: impl FnMut(&Transition)) {
-        let bits = s.alarm_bits();
+        let bits = s.alarm_bits() | self.events;
         self.zone_bits.fill(0);
         self.zone_states.fill(ZoneState::Auto);
         if let Some(w) = s.writer.as_deref() {

@@ -68,16 +68,24 @@ impl Drop for SocketHandle {
 }
 
 /// Serves the control socket for `line_id` over iceoryx2 (its own node, role `control-socket`).
+/// `start_events`: start-up alarms to raise (`alarm::START_EVENTS` bits, e.g. `state-lost`).
 pub fn spawn(
     cfg: SocketConfig,
     line_id: String,
     zones: usize,
     limits: SetpointLimits,
+    start_events: u64,
 ) -> io::Result<SocketHandle> {
     let id = line_id.clone();
-    spawn_with_backend(cfg, line_id, zones, limits, move || {
-        IpcBackend::open(&id).map_err(|e| e.to_string())
-    })
+    spawn_with_clock(
+        cfg,
+        line_id,
+        zones,
+        limits,
+        Box::new(MonotonicClock),
+        start_events,
+        move || IpcBackend::open(&id).map_err(|e| e.to_string()),
+    )
 }
 
 /// Serves the control socket over the backend `make` creates on the socket thread (iceoryx2
@@ -93,7 +101,15 @@ where
     B: Backend + 'static,
     F: FnOnce() -> Result<B, String> + Send + 'static,
 {
-    spawn_with_clock(cfg, line_id, zones, limits, Box::new(MonotonicClock), make)
+    spawn_with_clock(
+        cfg,
+        line_id,
+        zones,
+        limits,
+        Box::new(MonotonicClock),
+        0,
+        make,
+    )
 }
 
 /// [`spawn_with_backend`] with the wall clock given (the live one reads CLOCK_REALTIME).
@@ -103,6 +119,7 @@ pub fn spawn_with_clock<B, F>(
     zones: usize,
     limits: SetpointLimits,
     clock: Box<dyn Clock>,
+    start_events: u64,
     make: F,
 ) -> io::Result<SocketHandle>
 where
@@ -154,7 +171,7 @@ where
                         return;
                     }
                 };
-                let line = line::Line::new(
+                let mut line = line::Line::new(
                     backend,
                     line_id,
                     zones,
@@ -163,6 +180,7 @@ where
                     cfg.persist_path.clone(),
                     clock,
                 );
+                line.alarms.raise_events(start_events);
                 let ctx = Rc::new(handler::Ctx {
                     line: Rc::new(RefCell::new(line)),
                     command_lock: Default::default(),

@@ -24,6 +24,9 @@ impl<T: CanBus + CycleAware> WriterBus for T {}
 pub struct ZoneStart {
     pub manual: Vec<Option<f64>>,
     pub layout: ZoneLayout,
+    /// Start in an operator hold (the operator state was lost): every zone keeps the heaters'
+    /// applied setpoint and the controller's targets are not taken until a `resume`.
+    pub hold: bool,
 }
 
 pub struct WriterTask {
@@ -76,7 +79,7 @@ impl WriterTask {
             control_timeout,
             last_control: None,
             first_cycle: None,
-            operator_hold: false,
+            operator_hold: start.hold,
         }
     }
 

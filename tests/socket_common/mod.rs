@@ -256,6 +256,7 @@ fn launch(
         ZONES,
         limits,
         clock,
+        0,
         move || {
             Ok(FakeBackend {
                 line: l2,
