@@ -8,6 +8,8 @@ mod summary;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command as Proc, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
@@ -100,15 +102,69 @@ fn read_table(p: &Path) -> anyhow::Result<toml::Table> {
         .with_context(|| format!("parsing {}", p.display()))
 }
 
-/// Kills the child when dropped, so no process outlives a failed demo.
+/// Ends the child when dropped, so no process outlives the demo however it ends: SIGTERM
+/// first (both children shut down cleanly on it), SIGKILL if it is still there after a grace.
 struct Guard(Child);
 impl Drop for Guard {
     fn drop(&mut self) {
         if let Ok(None) = self.0.try_wait() {
+            // SAFETY: plain kill(2) on our own child's pid, not yet reaped (try_wait said so).
+            unsafe { libc::kill(self.0.id() as i32, libc::SIGTERM) };
+            let t = Instant::now();
+            while t.elapsed() < CHILD_GRACE {
+                if let Ok(Some(_)) = self.0.try_wait() {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(10));
+            }
             let _ = self.0.kill();
             let _ = self.0.wait();
         }
     }
+}
+
+/// How long a child may take to end on SIGTERM before it is killed.
+const CHILD_GRACE: Duration = Duration::from_secs(3);
+
+/// Makes the child get SIGTERM when the demo dies, however it dies (even SIGKILL, which runs
+/// no destructor): the kernel's parent-death signal.
+fn die_with_parent(cmd: &mut Proc) {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: the hook runs in the child between fork and exec, where only async-signal-safe
+    // calls are allowed: prctl(2), getppid(2) and _exit(2) are. It captures a plain integer.
+    // The signal follows the *thread* that forked: the demo spawns from its main thread, which
+    // lives as long as the demo.
+    let parent = std::process::id() as libc::pid_t;
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::prctl(
+                libc::PR_SET_PDEATHSIG,
+                libc::SIGTERM as libc::c_ulong,
+                0,
+                0,
+                0,
+            ) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            // The demo died before the prctl took effect: no signal will come, so go now.
+            if libc::getppid() != parent {
+                libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
+}
+
+/// SIGTERM or SIGINT received: the demo ends its children and removes its temporary folder.
+fn interrupted(flag: &AtomicBool, work: &Path) -> anyhow::Result<()> {
+    if flag.load(Ordering::Relaxed) {
+        bail!(
+            "stopped by a signal; the plant and the runtime were ended ({} removed unless --work-dir)",
+            work.display()
+        );
+    }
+    Ok(())
 }
 
 fn sibling(name: &str) -> anyhow::Result<PathBuf> {
@@ -152,6 +208,12 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         );
     }
     let lanes = a.zones * 5;
+    // From here on SIGTERM/SIGINT set the flag instead of killing the demo outright, so it can
+    // end its children and clean up (the loops below check it).
+    let signalled = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, signalled.clone())?;
+    }
     // Declared before the processes' guards, so it is dropped after them.
     let mut scratch = Scratch::default();
     let work = match &a.work_dir {
@@ -285,9 +347,11 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         plant_cmd.arg("--scenario").arg(s);
     }
     let tick_path = a.lockstep.then(|| lockstep_path(&work, &line_id));
+    scratch.tick.clone_from(&tick_path);
     if let Some(p) = &tick_path {
         plant_cmd.arg("--lockstep").arg(p);
     }
+    die_with_parent(&mut plant_cmd);
     let mut plant = Guard(
         plant_cmd
             .stdout(log("plant.log")?)
@@ -304,6 +368,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     if let Some(p) = &tick_path {
         runtime_cmd.arg("--lockstep").arg(p);
     }
+    die_with_parent(&mut runtime_cmd);
     let runtime = Guard(
         runtime_cmd
             .stdout(log("runtime.log")?)
@@ -335,6 +400,10 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let started = Instant::now();
     let mut pace = lockstep_pace.unwrap_or_else(|| Pace::wall(a.time_scale));
     while ws.started == 0 {
+        if let Err(e) = interrupted(&signalled, &work) {
+            scratch.passed = true;
+            return Err(e);
+        }
         check_plant_exit(&mut plant.0, &work)?;
         writer.latest(&mut ws)?;
         if started.elapsed() > Duration::from_secs(30) {
@@ -357,6 +426,11 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let mut last_steps = 0;
     let n = a.zones;
     while pace.advance(&mut plant.0)? {
+        if let Err(e) = interrupted(&signalled, &work) {
+            // Not a failure to keep the folder for: an operator's stop.
+            scratch.passed = true;
+            return Err(e);
+        }
         profiles.latest(&mut lp)?;
         stats_sub.latest(&mut stats)?;
         // What the runtime sent once the loop is closed: every control step's targets (a step
@@ -399,9 +473,6 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     // SAFETY: plain kill(2) on our own child's pid.
     unsafe { libc::kill(runtime.0.id() as i32, libc::SIGTERM) };
     drop(runtime);
-    if let Some(p) = &tick_path {
-        let _ = std::fs::remove_file(p);
-    }
     let summary = s.finish(&truth, closed_at, &stats)?;
     if a.json {
         println!("{}", serde_json::to_string(&summary)?);
@@ -412,16 +483,21 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The demo's temporary work folder (no `--work-dir`): removed after a run that completed, kept
-/// after a failure, whose message names it.
+/// The demo's temporary work folder (no `--work-dir`): removed after a run that completed or
+/// was stopped by a signal, kept after a failure, whose message names it. The lockstep tick
+/// block is removed in every case (it tells nothing after the run).
 #[derive(Default)]
 struct Scratch {
     dir: Option<PathBuf>,
+    tick: Option<PathBuf>,
     passed: bool,
 }
 
 impl Drop for Scratch {
     fn drop(&mut self) {
+        if let Some(t) = &self.tick {
+            let _ = std::fs::remove_file(t);
+        }
         if let (Some(d), true) = (&self.dir, self.passed) {
             let _ = std::fs::remove_dir_all(d);
         }
