@@ -1,6 +1,7 @@
-//! The shipped `runtime-config/diebolt.dbc`, parsed with `can-dbc`, agrees with the Rust
-//! encoder/decoder in `filmcd_core::wire::diebolt`: ids, start bits, lengths, factors and
-//! ranges, so a standard DBC tool decodes exactly what the runtime sends.
+//! The shipped `runtime-config/diebolt.dbc` is `filmcd dbc --config runtime-config/line.toml`,
+//! and, parsed with `can-dbc`, agrees with the Rust encoder/decoder in
+//! `filmcd_core::wire::diebolt`: ids, start bits, lengths, factors and ranges, so a standard DBC
+//! tool decodes exactly what the runtime sends.
 
 use can_dbc::{
     ByteOrder, Dbc, Message, MessageId, MultiplexIndicator, NumericValue, Signal, ValueType,
@@ -11,14 +12,49 @@ use filmcd_core::wire::diebolt::{
     SETPOINT_RAW_MAX, TPDO1_COB_BASE, ZoneMap, ZoneStatus,
 };
 
-/// The line the DBC describes: 4 nodes × 16 zones from node id 1.
+/// The shipped line the DBC describes: 49 zones, 8 per node from node id 1 (7 nodes, the last
+/// with one zone).
 fn map() -> ZoneMap {
-    ZoneMap::new(64, 16, 1).unwrap()
+    ZoneMap::new(49, 8, 1).unwrap()
+}
+
+fn shipped_dbc_path() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("runtime-config/diebolt.dbc")
+}
+
+#[test]
+fn shipped_dbc_is_the_output_of_filmcd_dbc_for_the_shipped_line() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_filmcd"))
+        .args(["dbc", "--config"])
+        .arg(root.join("runtime-config/line.toml"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let shipped = std::fs::read_to_string(shipped_dbc_path()).unwrap();
+    assert!(
+        String::from_utf8_lossy(&out.stdout) == shipped,
+        "runtime-config/diebolt.dbc is stale: regenerate it with \
+         `filmcd dbc --config runtime-config/line.toml --out runtime-config/diebolt.dbc`"
+    );
+    // Every node of the line, not a sample of them.
+    let dbc = dbc();
+    for n in map().node_ids() {
+        assert!(
+            dbc.nodes
+                .iter()
+                .any(|x| format!("{x:?}").contains(&format!("HeaterNode{n}"))),
+            "node {n} missing"
+        );
+    }
 }
 
 fn dbc() -> Dbc {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/runtime-config/diebolt.dbc");
-    let text = std::fs::read_to_string(path).unwrap();
+    let text = std::fs::read_to_string(shipped_dbc_path()).unwrap();
     Dbc::try_from(text.as_str()).unwrap()
 }
 
@@ -74,7 +110,8 @@ fn dbc_lists_exactly_the_messages_of_the_zone_map() {
     let mut want: Vec<u32> = Vec::new();
     for node in map.node_ids() {
         let n = u32::from(node);
-        want.extend(RPDO_COB_BASE.iter().map(|b| b + n));
+        let rpdos = map.zones_of_node(node).len().div_ceil(4);
+        want.extend(RPDO_COB_BASE[..rpdos].iter().map(|b| b + n));
         want.push(TPDO1_COB_BASE + n);
         want.push(HEARTBEAT_COB_BASE + n);
     }
@@ -88,10 +125,14 @@ fn dbc_lists_exactly_the_messages_of_the_zone_map() {
 fn setpoint_rpdos_decode_the_same_in_dbc_and_rust() {
     let dbc = dbc();
     let map = map();
-    let pct: Vec<f64> = (0..64).map(|z| (z as f64 * 7.31 + 0.004) % 100.0).collect();
+    let pct: Vec<f64> = (0..49).map(|z| (z as f64 * 7.31 + 0.004) % 100.0).collect();
     let mut frames = vec![CanFrame::new_standard(0, &[]).unwrap(); map.setpoint_frame_count()];
     let n = map.encode_setpoints(&pct, &mut frames).unwrap();
-    assert_eq!(n, 16);
+    assert_eq!(
+        n,
+        6 * 2 + 1,
+        "two RPDOs per full node, one for the last node's zone"
+    );
     for f in &frames[..n] {
         let m = message(&dbc, f.id());
         assert_eq!(u64::from(f.len()), m.size, "{}", m.name);
@@ -104,7 +145,7 @@ fn setpoint_rpdos_decode_the_same_in_dbc_and_rust() {
         let node = map.node_of_zone(first_zone).unwrap();
         for k in 0..count {
             let zone = first_zone + k;
-            let within = zone % 16;
+            let within = zone % 8;
             let sig = signal(m, &format!("Node{node}_Zone{within:02}_Setpoint"));
             assert_pct_signal(sig);
             assert_eq!(sig.start_bit, 16 * k as u64, "{}", sig.name);
@@ -123,7 +164,7 @@ fn setpoint_rpdos_decode_the_same_in_dbc_and_rust() {
 fn multiplexed_status_tpdo_decodes_the_same_in_dbc_and_rust() {
     let dbc = dbc();
     let map = map();
-    for zone in [0usize, 5, 15, 16, 47, 63] {
+    for zone in [0usize, 5, 7, 8, 47, 48] {
         let s = ZoneStatus {
             zone,
             applied_pct: 12.34 + zone as f64,
@@ -137,7 +178,7 @@ fn multiplexed_status_tpdo_decodes_the_same_in_dbc_and_rust() {
         let mux = signal(m, &format!("Node{node}_StatusZone"));
         assert_eq!(mux.multiplexer_indicator, MultiplexIndicator::Multiplexor);
         let index = dbc_value(mux, f.data()) as u64;
-        assert_eq!(index, (zone % 16) as u64);
+        assert_eq!(index, (zone % 8) as u64);
         let active: Vec<&Signal> = m
             .signals
             .iter()

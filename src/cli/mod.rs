@@ -76,6 +76,14 @@ enum Cmd {
         #[arg(long)]
         dump: PathBuf,
     },
+    /// Write the DBC of the configured line's die-bolt CAN messages (every heater node).
+    Dbc {
+        #[arg(long, default_value = "runtime-config/line.toml")]
+        config: PathBuf,
+        /// Write here instead of standard output.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Close the loop on the simulated plant and report the CD 2σ achieved.
     Demo(demo::DemoArgs),
     /// System identification: bump tests and PRBS experiments on the running line, N4SID.
@@ -172,6 +180,25 @@ fn restore(cfg: &RuntimeConfig, opts: &mut RunOptions) -> u64 {
     events
 }
 
+/// `filmcd dbc`: the line's zone map as the writer uses it, as DBC text.
+fn write_dbc(cfg: &RuntimeConfig, out: Option<&std::path::Path>) -> anyhow::Result<()> {
+    let map = filmcd_core::wire::diebolt::ZoneMap::new(
+        cfg.zones,
+        usize::from(cfg.can.zones_per_node),
+        cfg.can.first_node_id,
+    )
+    .map_err(|e| anyhow::anyhow!("{}: {}", e.key(), e.reason()))?;
+    let text = filmcd_core::wire::dbc::dbc(&map);
+    match out {
+        Some(p) => std::fs::write(p, text)
+            .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", p.display())),
+        None => {
+            print!("{text}");
+            Ok(())
+        }
+    }
+}
+
 fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> anyhow::Result<()> {
     let stop = stop_on_signals()?;
     let mut socket = None;
@@ -256,6 +283,19 @@ pub fn main() -> ExitCode {
                 },
                 stats_every,
             )
+        }
+        Cmd::Dbc { config, out } => {
+            let cfg = match load(&config) {
+                Ok(c) => c,
+                Err(code) => return code,
+            };
+            return match write_dbc(&cfg, out.as_deref()) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("{e:#}");
+                    ExitCode::FAILURE
+                }
+            };
         }
         Cmd::Task { name, config } => {
             let Some(id) = TaskId::from_name(&name) else {

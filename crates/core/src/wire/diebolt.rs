@@ -1,6 +1,8 @@
 //! Die-bolt heater messages on CAN, following CANopen CiA 301 predefined connection set
-//! conventions. The byte layout is specified in `runtime-config/diebolt.dbc` (a test checks
-//! this module against it); this module is the runtime's encoder/decoder of that layout.
+//! conventions. The byte layout of a line is written as DBC by `super::dbc` (`filmcd dbc`; the
+//! shipped `runtime-config/diebolt.dbc` is its output for the shipped line, and
+//! `tests/can_dbc.rs` decodes it with a DBC parser against this module); this module is the
+//! runtime's encoder/decoder of that layout.
 //!
 //! Zones are the die bolts (the actuators u of thesis Ch. 4, Eq. 4.2). They are split over
 //! heater nodes, `zones_per_node` each (1..=16), starting at `first_node_id`:

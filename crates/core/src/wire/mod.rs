@@ -3,6 +3,7 @@
 
 pub mod can;
 pub mod cannelloni;
+pub mod dbc;
 pub mod diebolt;
 pub mod gauge;
 pub mod lockstep;
