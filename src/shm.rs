@@ -9,7 +9,7 @@ use filmcd_core::zone::ZoneMode;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bump whenever any payload below changes layout or meaning.
-pub const SHM_VERSION: u32 = 3;
+pub const SHM_VERSION: u32 = 4;
 
 /// Largest configured lane count (the 1500-lane real-life case fits).
 pub const MAX_LANES: usize = 1536;
@@ -201,6 +201,28 @@ impl Command {
     pub const REFUSED_ZONE_STATE: u32 = 5;
 }
 
+/// Upper bounds of the timing histograms' buckets, ns; [`TimingSummary::bucket_counts`] has
+/// one more bucket for everything above the last bound. Fixed, so a metrics scrape can turn
+/// them into a Prometheus histogram without the cycle walking its HDR histograms.
+pub const TIMING_BUCKET_BOUNDS_NS: [u64; 15] = [
+    5_000,
+    10_000,
+    20_000,
+    50_000,
+    100_000,
+    200_000,
+    500_000,
+    1_000_000,
+    2_000_000,
+    5_000_000,
+    10_000_000,
+    20_000_000,
+    50_000_000,
+    100_000_000,
+    500_000_000,
+];
+pub const TIMING_BUCKETS: usize = TIMING_BUCKET_BOUNDS_NS.len() + 1;
+
 /// Timing of one task or of the whole cycle, in microseconds.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
@@ -210,6 +232,8 @@ pub struct TimingSummary {
     pub mean_us: f64,
     pub p99_us: f64,
     pub max_us: f64,
+    /// Samples per bucket of [`TIMING_BUCKET_BOUNDS_NS`] (not cumulative), since start.
+    pub bucket_counts: [u64; TIMING_BUCKETS],
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
@@ -226,7 +250,7 @@ pub struct TaskTiming {
 /// scheduler → observers: timing statistics, republished every `stats_publish_every` cycles.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("filmcd.Stats.v1")]
+#[type_name("filmcd.Stats.v2")]
 pub struct Stats {
     pub stamp: Stamp,
     pub period_us: f64,

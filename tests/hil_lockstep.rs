@@ -11,7 +11,9 @@ use std::time::Duration;
 use common::{Child2, Hil, wait_for};
 
 /// Summary keys measured in wall time, which lockstep does not make reproducible.
-const WALL_TIME_KEYS: [&str; 1] = ["start_latency_p99_us"];
+/// Figures of the run rather than of the process: wall-clock latency, and the HMI's address
+/// (a free port each run).
+const WALL_TIME_KEYS: [&str; 2] = ["start_latency_p99_us", "hmi_url"];
 
 fn demo(seed: u64) -> serde_json::Map<String, serde_json::Value> {
     common::plant_bin();

@@ -428,6 +428,12 @@ const RULES: &[(&str, &str, Rule)] = &[
         Rule::Not(&["control", "model", "ident"]),
     ),
     ("filmcd-core", "truth", Rule::Not(&["control", "ident"])),
+    ("filmcd-core", "optim", Rule::Only(&[])),
+    (
+        "filmcd-core",
+        "fdd",
+        Rule::Not(&["control", "lanemap", "wire", "truth", "zone"]),
+    ),
 ];
 
 #[test]

@@ -88,6 +88,62 @@ enum Cmd {
     Demo(demo::DemoArgs),
     /// System identification: bump tests and PRBS experiments on the running line, N4SID.
     Ident(ident::IdentArgs),
+    /// Add or replace a web HMI user; the password is read from standard input (one line).
+    HmiUser {
+        /// The users file (`hmi.users_file`); created if absent.
+        #[arg(long)]
+        users_file: PathBuf,
+        #[arg(long)]
+        name: String,
+        /// viewer, operator or engineer.
+        #[arg(long)]
+        role: String,
+    },
+}
+
+/// `filmcd hmi-user`: one line of stdin is the password, never an argument (argv is public).
+fn hmi_user(file: &std::path::Path, name: &str, role: &str) -> ExitCode {
+    let Some(role) = filmcd::hmi::users::parse_role(role) else {
+        eprintln!("--role: must be viewer, operator or engineer, got {role:?}");
+        return ExitCode::from(2);
+    };
+    let mut line = String::new();
+    if let Err(e) = std::io::stdin().read_line(&mut line) {
+        eprintln!("reading the password from stdin: {e}");
+        return ExitCode::from(2);
+    }
+    let password = line.trim_end_matches(['\n', '\r']);
+    if password.len() < 8 {
+        eprintln!("the password must have at least 8 characters");
+        return ExitCode::from(2);
+    }
+    match filmcd::hmi::users::set_user(file, name, role, password) {
+        Ok(()) => {
+            println!("{name} ({}) written to {}", role.name(), file.display());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("{e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// What the HMI shows of the configured line.
+fn line_facts(cfg: &RuntimeConfig) -> filmcd::hmi::LineFacts {
+    filmcd::hmi::LineFacts {
+        line_id: cfg.line_id.clone(),
+        zones: cfg.zones,
+        lanes: cfg.lanes,
+        edge_zones: cfg.control.edge_zones,
+        bending_limit_pct: cfg.control.imc.bending_limit_pct,
+        setpoint_min_pct: cfg.writer.bolt.limits.min_pct,
+        setpoint_max_pct: cfg.writer.bolt.limits.max_pct,
+        controllers: filmcd_core::control::ControllerKind::ALL
+            .iter()
+            .map(|k| k.name())
+            .collect(),
+    }
 }
 
 /// Installs the log subscriber (filter from `RUST_LOG`, default `info`). Fails only for
@@ -202,6 +258,7 @@ fn write_dbc(cfg: &RuntimeConfig, out: Option<&std::path::Path>) -> anyhow::Resu
 fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> anyhow::Result<()> {
     let stop = stop_on_signals()?;
     let mut socket = None;
+    let mut hmi = None;
     let mut watchdog = None;
     if opts.only.is_none() {
         let start_events = restore(cfg, &mut opts);
@@ -214,6 +271,11 @@ fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> a
                 limits,
                 start_events,
             )?);
+        }
+        if let (Some(hc), Some(gw)) = (&cfg.hmi, socket.as_ref().and_then(|s| s.gateway())) {
+            let h = filmcd::hmi::spawn(hc, line_facts(cfg), gw)?;
+            tracing::info!(url = %h.url(), "hmi serving");
+            hmi = Some(h);
         }
         let (line, stop) = (cfg.line_id.clone(), stop.clone());
         watchdog = Some(std::thread::spawn(move || {
@@ -233,6 +295,7 @@ fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> a
     if let Some(w) = watchdog {
         let _ = w.join();
     }
+    drop(hmi);
     drop(socket);
     let stats = stats?;
     tracing::info!(
@@ -349,6 +412,11 @@ pub fn main() -> ExitCode {
         }
         Cmd::Demo(args) => demo::run(args),
         Cmd::Ident(args) => return ident::run(args),
+        Cmd::HmiUser {
+            users_file,
+            name,
+            role,
+        } => return hmi_user(&users_file, &name, &role),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -5,7 +5,8 @@ mod error;
 mod model_file;
 mod sections;
 pub use model_file::load_state_space;
-use sections::{can, control, gauge, lanemap, line, rt, scheduler, socket, tasks, writer};
+use sections::{can, control, gauge, hmi, lanemap, line, rt, scheduler, socket, tasks, writer};
+pub mod hmi;
 pub mod raw;
 pub mod socket;
 pub mod writer;
@@ -130,6 +131,7 @@ pub struct RuntimeConfig {
     pub lanemap: filmcd_core::lanemap::LaneMapConfig,
     pub control: ControlConfig,
     pub socket: Option<socket::SocketConfig>,
+    pub hmi: Option<hmi::HmiConfig>,
 }
 
 impl RuntimeConfig {
@@ -208,6 +210,7 @@ fn validate(path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldErr
     };
     let control = control(&raw.control, zones, lanes, zone_centres, scheduler.period)?;
     let socket = socket(raw.socket, &writer)?;
+    let hmi = hmi(raw.hmi, socket.is_some())?;
     Ok(RuntimeConfig {
         file: path.to_path_buf(),
         line_id,
@@ -222,5 +225,6 @@ fn validate(path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldErr
         lanemap,
         control,
         socket,
+        hmi,
     })
 }

@@ -26,6 +26,8 @@ pub struct RawRuntime {
     pub control: RawControl,
     /// The operator control socket; absent = no socket (tests, task processes).
     pub socket: Option<super::socket::RawSocket>,
+    /// The web HMI; absent or `enabled = false` = no HMI.
+    pub hmi: Option<super::hmi::RawHmi>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -226,6 +226,25 @@ pub(super) fn socket(
     Ok(socket)
 }
 
+pub(super) fn hmi(
+    raw: Option<super::hmi::RawHmi>,
+    has_socket: bool,
+) -> Result<Option<super::hmi::HmiConfig>, FieldError> {
+    let hmi = match raw {
+        Some(r) => super::hmi::validate(r)?,
+        None => None,
+    };
+    // The HMI carries out operator actions through the control socket's checks and audit.
+    if hmi.is_some() && !has_socket {
+        return Err(FieldError::new(
+            "hmi.enabled",
+            "the HMI needs the [socket] section: its operator actions go through the control \
+             socket's checks, alarm model and audit",
+        ));
+    }
+    Ok(hmi)
+}
+
 /// Milliseconds → whole cycles (at least one).
 fn cycles(key: &str, ms: f64, period: Duration) -> Result<u64, FieldError> {
     let ms = check::in_range(key, ms, 0.0, 86_400_000.0)?;

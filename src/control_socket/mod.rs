@@ -12,6 +12,7 @@ mod alarm_requests;
 pub mod alarms;
 pub mod backend;
 pub mod client;
+pub mod gateway;
 mod handler;
 mod line;
 pub mod notify;
@@ -27,6 +28,7 @@ use std::rc::Rc;
 use std::thread::JoinHandle;
 
 pub use backend::{Backend, BackendError, IpcBackend, Snapshot};
+pub use gateway::Gateway;
 
 use crate::clock::{Clock, MonotonicClock};
 use crate::config::socket::SocketConfig;
@@ -36,6 +38,7 @@ use crate::shm::MAX_ZONES;
 /// The running socket thread. Dropping it stops the thread and removes the socket file.
 pub struct SocketHandle {
     stop: Option<tokio::sync::oneshot::Sender<()>>,
+    gateway: Option<Gateway>,
     thread: Option<JoinHandle<()>>,
     path: PathBuf,
 }
@@ -43,6 +46,11 @@ pub struct SocketHandle {
 impl SocketHandle {
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// The door for other front ends (the HMI) into this socket's checks, alarms and audit.
+    pub fn gateway(&self) -> Option<Gateway> {
+        self.gateway.clone()
     }
 
     /// Stops the thread and waits for it.
@@ -140,7 +148,7 @@ where
     })?;
     let std_listener = bind(&cfg)?;
     let path = cfg.path.clone();
-    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), String>>();
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<Gateway, String>>();
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let thread = std::thread::Builder::new()
         .name("control-socket".into())
@@ -181,6 +189,8 @@ where
                     clock,
                 );
                 line.alarms.raise_events(start_events);
+                let (gateway, gateway_server) =
+                    gateway::channel(line.events.clone(), cfg.command_timeout);
                 let ctx = Rc::new(handler::Ctx {
                     line: Rc::new(RefCell::new(line)),
                     command_lock: Default::default(),
@@ -197,23 +207,29 @@ where
                         }
                     }
                 };
-                let _ = ready_tx.send(Ok(()));
+                let _ = ready_tx.send(Ok(gateway));
                 tracing::info!(path = %cfg.path.display(), "control socket listening");
+                let doors = gateway::serve(gateway_server, ctx.clone());
                 let server = server::accept_loop(listener, Rc::new(cfg), ctx);
                 tokio::select! {
                     _ = server => {}
                     _ = poller => {}
+                    _ = doors => {}
                     _ = stop_rx => {}
                 }
             });
         })?;
     let mut handle = SocketHandle {
         stop: Some(stop_tx),
+        gateway: None,
         thread: Some(thread),
         path,
     };
     match ready_rx.recv() {
-        Ok(Ok(())) => Ok(handle),
+        Ok(Ok(gateway)) => {
+            handle.gateway = Some(gateway);
+            Ok(handle)
+        }
         Ok(Err(e)) => {
             handle.shutdown();
             Err(io::Error::other(e))

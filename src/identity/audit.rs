@@ -29,6 +29,18 @@ impl AuditRecord<'_> {
                 what = r.what, old = r.old, new = r.new, outcome = r.outcome,
                 "operator change"
             ),
+            Identity::User(u) => tracing::info!(
+                target: "filmcd::audit",
+                user = %u.name, front_end = u.front_end, remote = ?u.remote, role = r.role.name(),
+                change = r.change, what = r.what, old = r.old, new = r.new, outcome = r.outcome,
+                "operator change"
+            ),
+            Identity::Service(s) => tracing::info!(
+                target: "filmcd::audit",
+                service = *s, role = r.role.name(), change = r.change, what = r.what,
+                old = r.old, new = r.new, outcome = r.outcome,
+                "operator change"
+            ),
         }
     }
 }
@@ -40,6 +52,14 @@ pub fn refused_connection(who: &Identity, reason: &str) {
             target: "filmcd::audit",
             peer_uid = p.uid, peer_gid = p.gid, peer_pid = p.pid, reason,
             "connection refused"
+        ),
+        Identity::User(u) => tracing::warn!(
+            target: "filmcd::audit",
+            user = %u.name, front_end = u.front_end, remote = ?u.remote, reason,
+            "connection refused"
+        ),
+        Identity::Service(s) => tracing::warn!(
+            target: "filmcd::audit", service = *s, reason, "connection refused"
         ),
     }
 }

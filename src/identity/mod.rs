@@ -19,13 +19,25 @@ pub use roles::{Members, Permission, Role, RoleMap};
 
 use std::fmt;
 
-/// The principal behind one connection. Non-exhaustive: the HMI and OPC UA front ends will add
-/// their authenticated users as variants of their own.
+/// The principal behind one connection or request.
 #[derive(Debug, Clone, PartialEq, Eq)]
 #[non_exhaustive]
 pub enum Identity {
     /// A local process, as the kernel reported it at connect (Unix socket credentials).
     Local(LocalPeer),
+    /// A user who logged in to a front end with a password (the web HMI).
+    User(UserPeer),
+    /// A front end reading on its own behalf (the HMI's live feed); never makes changes.
+    Service(&'static str),
+}
+
+/// A logged-in user of a front end, with where they connected from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct UserPeer {
+    pub name: String,
+    /// Which front end authenticated them ("hmi").
+    pub front_end: &'static str,
+    pub remote: Option<std::net::SocketAddr>,
 }
 
 /// Kernel-reported credentials of a local peer (SO_PEERCRED, SO_PEERGROUPS).
@@ -52,6 +64,7 @@ impl Identity {
     pub fn uid(&self) -> Option<u32> {
         match self {
             Identity::Local(p) => Some(p.uid),
+            Identity::User(_) | Identity::Service(_) => None,
         }
     }
 }
@@ -60,6 +73,8 @@ impl fmt::Display for Identity {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Identity::Local(p) => write!(f, "uid {}", p.uid),
+            Identity::User(u) => write!(f, "{} user {}", u.front_end, u.name),
+            Identity::Service(s) => write!(f, "service {s}"),
         }
     }
 }

@@ -92,6 +92,9 @@ impl RoleMap {
                     None
                 }
             }
+            // Users get their role from the front end that authenticated them (the HMI's users
+            // file); a service never connects through a role map.
+            Identity::User(_) | Identity::Service(_) => None,
         }
     }
 }

@@ -10,7 +10,7 @@
 
 use hdrhistogram::Histogram;
 
-use crate::shm::{TaskTiming, TimingSummary};
+use crate::shm::{TIMING_BUCKET_BOUNDS_NS, TIMING_BUCKETS, TaskTiming, TimingSummary};
 
 /// Histograms the scheduler keeps: start latency and execution of the cycle and of 4 tasks.
 pub const HISTOGRAMS: usize = 10;
@@ -24,6 +24,8 @@ pub struct Timing {
     max_ns: u64,
     /// p99 as of the last [`Timing::refresh_p99`].
     p99_ns: u64,
+    /// Fixed-bound bucket counts for the metrics' histograms.
+    buckets: [u64; TIMING_BUCKETS],
 }
 
 impl Default for Timing {
@@ -44,6 +46,7 @@ impl Timing {
             min_ns: u64::MAX,
             max_ns: 0,
             p99_ns: 0,
+            buckets: [0; TIMING_BUCKETS],
         }
     }
 
@@ -55,6 +58,12 @@ impl Timing {
         self.sum_ns = self.sum_ns.saturating_add(ns);
         self.min_ns = self.min_ns.min(ns);
         self.max_ns = self.max_ns.max(ns);
+        // At most 15 comparisons: cheaper than the HDR histogram's own record.
+        let b = TIMING_BUCKET_BOUNDS_NS
+            .iter()
+            .position(|&bound| ns <= bound)
+            .unwrap_or(TIMING_BUCKETS - 1);
+        self.buckets[b] += 1;
     }
 
     pub fn len(&self) -> u64 {
@@ -92,6 +101,7 @@ impl Timing {
             mean_us: self.sum_ns as f64 / self.count as f64 / 1e3,
             p99_us: p99 as f64 / 1e3,
             max_us: self.max_ns as f64 / 1e3,
+            bucket_counts: self.buckets,
         }
     }
 
@@ -102,6 +112,7 @@ impl Timing {
         self.min_ns = u64::MAX;
         self.max_ns = 0;
         self.p99_ns = 0;
+        self.buckets = [0; TIMING_BUCKETS];
     }
 }
 

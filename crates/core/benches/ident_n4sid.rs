@@ -5,11 +5,14 @@
 //! 2000 samples, through the spatial modes. Writes the data of (a) and (b) and this
 //! implementation's results as CSV under `target/ident-bench/` for `ident_compare.py`.
 //!
-//! Run: `cargo bench -p filmcd-core --bench ident_n4sid`
+//! Run: `cargo bench -p filmcd-core --bench ident_n4sid -- [--json] [--samples N]` (N runs per
+//! case, default 3; the text reports the best, `--json` also the nearest-rank p50/p99/max).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Instant;
+
+use filmcd_bench::{BenchArgs, Percentiles};
 
 use filmcd_core::ident::prbs::PrbsSpec;
 use filmcd_core::ident::synthetic::{
@@ -23,18 +26,42 @@ use filmcd_core::model::IdentifiedModel;
 use filmcd_core::response::{FirstOrderDelay, SpatialResponse};
 use nalgebra::Complex;
 
-const REPEATS: usize = 3;
+/// Wall times of the runs of one case, s.
+struct Timing(Vec<f64>);
 
-fn timed<T>(mut f: impl FnMut() -> T) -> (T, Duration) {
-    let mut best = Duration::MAX;
+impl Timing {
+    fn best(&self) -> f64 {
+        self.0.iter().copied().fold(f64::INFINITY, f64::min)
+    }
+
+    /// The case's JSON: its size and the percentiles of its runs.
+    fn json(&self, case: &str, size: serde_json::Value) -> serde_json::Value {
+        let p = Percentiles::of(&self.0);
+        serde_json::json!({
+            "case": case,
+            "size": size,
+            "samples": p.samples,
+            "best": self.best(),
+            "p50": p.p50,
+            "p99": p.p99,
+            "max": p.max,
+        })
+    }
+}
+
+fn timed<T>(repeats: usize, mut f: impl FnMut() -> T) -> (T, Timing) {
+    let mut secs = Vec::with_capacity(repeats);
     let mut out = None;
-    for _ in 0..REPEATS {
+    for _ in 0..repeats.max(1) {
         let t = Instant::now();
         let v = f();
-        best = best.min(t.elapsed());
+        secs.push(t.elapsed().as_secs_f64());
         out = Some(v);
     }
-    (out.unwrap_or_else(|| unreachable!("REPEATS > 0")), best)
+    (
+        out.unwrap_or_else(|| unreachable!("at least one run")),
+        Timing(secs),
+    )
 }
 
 fn max_pole_error(truth: &[Complex<f64>], est: &[Complex<f64>]) -> f64 {
@@ -111,13 +138,20 @@ fn write_case(
 }
 
 fn main() {
+    let args = BenchArgs::from_env("ident_n4sid [--json] [--samples N]", false);
+    if args.pace_ms.is_some() {
+        eprintln!("--pace-ms is not used by this bench");
+        std::process::exit(2);
+    }
+    let repeats = args.samples.unwrap_or(3);
+    let mut cases = Vec::new();
     // Workspace target dir (cargo runs benches from the package directory).
     let default_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/ident-bench");
     let dir = std::env::var("IDENT_BENCH_DIR")
         .map(PathBuf::from)
         .unwrap_or(default_dir);
     let _ = std::fs::create_dir_all(&dir);
-    println!("best of {REPEATS} runs; CSV in {}", dir.display());
+    args.say(format!("best of {repeats} runs; CSV in {}", dir.display()));
 
     // (a) random 14-state 8×8 system, 5 % noise per output.
     let (truth, poles) = random_stable_system(2010, 14, 8, 8);
@@ -138,15 +172,21 @@ fn main() {
                 order,
                 ..N4sidSettings::default()
             };
-            let (id, t) = timed(|| identify(&est, &val, &s).expect("identification of case a"));
+            let (id, t) = timed(repeats, || {
+                identify(&est, &val, &s).expect("identification of case a")
+            });
             let err = max_pole_error(&poles, &id.model.eigenvalues().unwrap_or_default());
-            println!(
+            args.say(format!(
                 "(a) 8×8 n=14 N=2000 {weighting:?} {order:?}: {:8.3} s  {}  max pole error {err:.2e}",
-                t.as_secs_f64(),
+                t.best(),
                 summary(&id)
-            );
+            ));
+            cases.push(t.json(
+                &format!("(a) random 8x8 14 states, {weighting:?}, {order:?}"),
+                serde_json::json!({"inputs": 8, "outputs": 8, "samples": 2000, "order": id.model.states()}),
+            ));
             if weighting == Weighting::N4sid && matches!(order, OrderSelection::Fixed(_)) {
-                write_case(&dir, "case_a", &data_a, 1500, &s, &id, t.as_secs_f64());
+                write_case(&dir, "case_a", &data_a, 1500, &s, &id, t.best());
             }
         }
     }
@@ -184,15 +224,21 @@ fn main() {
             order,
             ..N4sidSettings::default()
         };
-        let (id, t) = timed(|| identify(&est, &val, &s).expect("identification of case b"));
-        println!(
+        let (id, t) = timed(repeats, || {
+            identify(&est, &val, &s).expect("identification of case b")
+        });
+        args.say(format!(
             "(b) die 8×8 N=2000 N4sid {order:?}: {:8.3} s  {}",
-            t.as_secs_f64(),
+            t.best(),
             summary(&id)
-        );
+        ));
+        cases.push(t.json(
+            &format!("(b) die 8x8, N4sid, {order:?}"),
+            serde_json::json!({"inputs": 8, "outputs": 8, "samples": 2000, "order": id.model.states()}),
+        ));
         // The die model's true order is 8 (first order per lane, one traverse delay): compare there.
         if matches!(order, OrderSelection::Auto { .. }) {
-            write_case(&dir, "case_b", &data_b, 1500, &s, &id, t.as_secs_f64());
+            write_case(&dir, "case_b", &data_b, 1500, &s, &id, t.best());
         }
     }
 
@@ -221,39 +267,62 @@ fn main() {
         block_rows: 10,
         ..N4sidSettings::default()
     };
-    let ((basis, model), t) = timed(|| {
+    let ((basis, model), t) = timed(repeats, || {
         let basis =
             SpatialBasis::estimate(&est, 8, ModeSelection::RelativeGain(1e-3)).expect("FIR basis");
         let model = identify_cd(&est, &val, &basis, &s).expect("identification of case c");
         (basis, model)
     });
     let f = &model.meta.fit_percent;
-    println!(
+    args.say(format!(
         "(c) 49×245 N=2000 data basis (FIR 8 lags) + per-mode MOESP: {:8.3} s  modes {}  order {}  ψ min {:.2} % mean {:.2} %",
-        t.as_secs_f64(),
+        t.best(),
         basis.modes(),
         model.meta.order,
         model.meta.min_fit(),
         f.iter().sum::<f64>() / f.len() as f64
-    );
+    ));
+    cases.push(t.json(
+        "(c) 49x245 data basis (FIR 8 lags) + per-mode MOESP",
+        serde_json::json!({"zones": 49, "lanes": 245, "samples": 2000, "modes": basis.modes(), "order": model.meta.order}),
+    ));
     let nominal = SpatialBasis::from_gain(
         &SpatialResponse::thesis_49().gr(),
         ModeSelection::RelativeGain(1e-3),
     )
     .expect("nominal basis");
-    let (model, t) =
-        timed(|| identify_cd(&est, &val, &nominal, &s).expect("identification of case c"));
-    println!(
+    let (model, t) = timed(repeats, || {
+        identify_cd(&est, &val, &nominal, &s).expect("identification of case c")
+    });
+    args.say(format!(
         "(c) 49×245 N=2000 nominal Gr basis + per-mode MOESP:        {:8.3} s  modes {}  order {}  ψ min {:.2} %",
-        t.as_secs_f64(),
+        t.best(),
         nominal.modes(),
         model.meta.order,
         model.meta.min_fit()
-    );
-    let (full, t) = timed(|| model.to_full().expect("assembled model"));
-    println!(
+    ));
+    cases.push(t.json(
+        "(c) 49x245 nominal Gr basis + per-mode MOESP",
+        serde_json::json!({"zones": 49, "lanes": 245, "samples": 2000, "modes": nominal.modes(), "order": model.meta.order}),
+    ));
+    let (full, t) = timed(repeats, || model.to_full().expect("assembled model"));
+    args.say(format!(
         "(c) assembling the full {}-state 49→245 model: {:.3} s",
         full.states(),
-        t.as_secs_f64()
-    );
+        t.best()
+    ));
+    cases.push(t.json(
+        "(c) assembling the full 49->245 model",
+        serde_json::json!({"zones": 49, "lanes": 245, "states": full.states()}),
+    ));
+    if args.json {
+        let report = serde_json::json!({
+            "bench": "ident_n4sid",
+            "unit": "s",
+            "runs_per_case": repeats,
+            "statistic": "nearest-rank over the runs of each case; the text reports the best",
+            "cases": cases,
+        });
+        println!("{report}");
+    }
 }

@@ -4,9 +4,11 @@
 //! runtime crate (`filmcd`) and the HIL plant (`filmcd-plant`) put these pieces at their edges.
 
 pub mod control;
+pub mod fdd;
 pub mod ident;
 pub mod lanemap;
 pub mod model;
+pub mod optim;
 pub mod response;
 pub mod truth;
 pub mod wire;

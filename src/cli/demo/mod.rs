@@ -69,6 +69,13 @@ pub struct DemoArgs {
     /// plant's seconds per runtime second.
     #[arg(long)]
     pub lockstep: bool,
+    /// Where the web HMI listens (default: a free loopback port).
+    #[arg(long)]
+    pub hmi_listen: Option<std::net::SocketAddr>,
+    /// The HMI's users file (default: one made for this run with an operator `operator` and a
+    /// fresh password, printed at start).
+    #[arg(long)]
+    pub hmi_users: Option<PathBuf>,
 }
 
 fn free_port(udp: bool) -> anyhow::Result<u16> {
@@ -256,6 +263,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         work.join("control.sock").display().to_string().into(),
     )?;
     set(&mut rt, &["socket", "persist_path"], "".into())?;
+    let hmi = hmi_setup(&a, &work, &mut rt)?;
     if first_principles_plant(&a) {
         overlay_fp_model(
             &mut rt,
@@ -397,6 +405,11 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         value: 0.0,
     };
 
+    if a.json {
+        eprintln!("{}", hmi.banner());
+    } else {
+        println!("{}", hmi.banner());
+    }
     let started = Instant::now();
     let mut pace = lockstep_pace.unwrap_or_else(|| Pace::wall(a.time_scale));
     while ws.started == 0 {
@@ -473,7 +486,8 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     // SAFETY: plain kill(2) on our own child's pid.
     unsafe { libc::kill(runtime.0.id() as i32, libc::SIGTERM) };
     drop(runtime);
-    let summary = s.finish(&truth, closed_at, &stats)?;
+    let mut summary = s.finish(&truth, closed_at, &stats)?;
+    summary.hmi_url = Some(hmi.url.clone());
     if a.json {
         println!("{}", serde_json::to_string(&summary)?);
     } else {
@@ -481,6 +495,54 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     }
     scratch.passed = true;
     Ok(())
+}
+
+/// The demo's HMI: its URL and, when the demo made the users file, the operator's password.
+struct DemoHmi {
+    url: String,
+    password: Option<String>,
+}
+
+impl DemoHmi {
+    fn banner(&self) -> String {
+        match &self.password {
+            Some(p) => format!("HMI: {} (user operator, password {p})", self.url),
+            None => format!("HMI: {}", self.url),
+        }
+    }
+}
+
+/// Enables `[hmi]` in the demo's config on a loopback port, with a users file.
+fn hmi_setup(a: &DemoArgs, work: &Path, rt: &mut toml::Table) -> anyhow::Result<DemoHmi> {
+    let listen = match a.hmi_listen {
+        Some(l) => l,
+        None => std::net::SocketAddr::from(([127, 0, 0, 1], free_port(false)?)),
+    };
+    let (users, password) = match &a.hmi_users {
+        Some(f) => (
+            std::fs::canonicalize(f).with_context(|| format!("--hmi-users {}", f.display()))?,
+            None,
+        ),
+        None => {
+            let f = work.join("hmi-users.toml");
+            let mut b = [0u8; 9];
+            rand::Rng::fill(&mut rand::rng(), &mut b);
+            let p: String = b.iter().map(|x| format!("{x:02x}")).collect();
+            filmcd::hmi::users::set_user(&f, "operator", filmcd::identity::Role::Operator, &p)?;
+            (std::fs::canonicalize(&f)?, Some(p))
+        }
+    };
+    set(rt, &["hmi", "enabled"], true.into())?;
+    set(rt, &["hmi", "listen"], listen.to_string().into())?;
+    set(
+        rt,
+        &["hmi", "users_file"],
+        users.display().to_string().into(),
+    )?;
+    Ok(DemoHmi {
+        url: format!("http://{listen}/"),
+        password,
+    })
 }
 
 /// The demo's temporary work folder (no `--work-dir`): removed after a run that completed or

@@ -39,6 +39,8 @@ pub struct Summary {
     /// Whose response the optimum is computed with: `plant` (the plant's own, from its truth
     /// log) or `controller` (the controllers' model, where the plant has no closed form).
     pub optimum_model: &'static str,
+    /// Where the run's web HMI was served.
+    pub hmi_url: Option<String>,
     #[serde(flatten)]
     pub setpoint_figures: Option<SetpointFigures>,
     #[serde(skip)]
@@ -127,6 +129,7 @@ impl Summary {
             settled_from_s: f64::NAN,
             operating_mean_pct: cfg.control.imc.operating_mean_pct,
             optimum_model: "",
+            hmi_url: None,
             setpoint_figures: None,
             open_traverses: 0,
             setpoints: SetpointLog::default(),
