@@ -123,6 +123,26 @@ pub const ZONE_UNAVAILABLE: Definition = Definition {
     },
     ..line(11, "zone-unavailable", Medium)
 };
+/// The gauge's traverse counter restarted or jumped: the lane map drops its traverses until
+/// the new sequence has run `gauge.traverse_resync_count` traverses (the controller holds).
+pub const GAUGE_TRAVERSE_RESET: Definition = line(12, "gauge-traverse-reset", High);
+/// Samples arrive but no traverse completes within `gauge.no_traverse_timeout_s` (the
+/// controller gets nothing new).
+pub const NO_NEW_TRAVERSE: Definition = line(13, "no-new-traverse", High);
+/// The controller worker panicked or its thread ended: the writer holds the last good
+/// setpoints until the restarted worker has made a good step.
+pub const CONTROLLER_FAILED: Definition = line(14, "controller-failed", Critical);
+/// The operator-state file was unusable at start (set aside); the runtime took the previous
+/// copy. An event: it stands until acknowledged.
+pub const STATE_RESTORED: Definition = line(15, "state-restored", Medium);
+/// The operator-state file and its previous copy were unusable (set aside): every zone is held
+/// at the heaters' applied setpoints and the controller is off until an operator resumes. An
+/// event: it stands until acknowledged.
+pub const STATE_LOST: Definition = line(16, "state-lost", High);
+
+/// Alarms the control socket raises itself, once, at start (events of the start-up, not
+/// conditions of a payload); each stands until acknowledged.
+pub const START_EVENTS: u64 = STATE_RESTORED.bit | STATE_LOST.bit;
 
 /// Every alarm the runtime can raise, in bit order.
 pub const ALL: &[Definition] = &[
@@ -138,6 +158,11 @@ pub const ALL: &[Definition] = &[
     LANE_MAP_INPUT_LOST,
     GAUGE_MALFORMED_FRAMES,
     ZONE_UNAVAILABLE,
+    GAUGE_TRAVERSE_RESET,
+    NO_NEW_TRAVERSE,
+    CONTROLLER_FAILED,
+    STATE_RESTORED,
+    STATE_LOST,
 ];
 
 /// Names of the alarms set in `bits`, in bit order, without allocating.

@@ -76,6 +76,14 @@ enum Cmd {
         #[arg(long)]
         dump: PathBuf,
     },
+    /// Write the DBC of the configured line's die-bolt CAN messages (every heater node).
+    Dbc {
+        #[arg(long, default_value = "runtime-config/line.toml")]
+        config: PathBuf,
+        /// Write here instead of standard output.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Close the loop on the simulated plant and report the CD 2σ achieved.
     Demo(demo::DemoArgs),
     /// System identification: bump tests and PRBS experiments on the running line, N4SID.
@@ -180,15 +188,36 @@ fn stop_on_signals() -> anyhow::Result<Arc<AtomicBool>> {
 }
 
 /// Restores the operator state (zone modes, manual setpoints, controller) saved by the socket.
-fn restore(cfg: &RuntimeConfig, opts: &mut RunOptions) -> anyhow::Result<()> {
+/// Never fails on a bad file (`persist::recover`): it starts from the previous copy
+/// (`state-restored`) or from safe defaults (`state-lost`: every zone held at the heaters'
+/// applied setpoints, the controller off until an operator resumes). Returns the start-up
+/// alarms to raise.
+fn restore(cfg: &RuntimeConfig, opts: &mut RunOptions) -> u64 {
+    use filmcd::persist::Recovered;
     use filmcd_core::zone::ZoneMode;
     let Some(path) = cfg.socket.as_ref().and_then(|s| s.persist_path.clone()) else {
-        return Ok(());
+        return 0;
     };
-    let Some(state) = filmcd::persist::load(&path)? else {
-        return Ok(());
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let (state, events) = match filmcd::persist::recover(&path, &cfg.line_id, cfg.zones, now) {
+        Recovered::Nothing => return 0,
+        Recovered::Current(s) => (s, 0),
+        Recovered::Previous {
+            state,
+            set_aside,
+            reason,
+        } => {
+            tracing::error!(file = %path.display(), %reason, set_aside = ?set_aside, "operator state unusable; restored the previous copy");
+            (state, filmcd::alarm::STATE_RESTORED.bit)
+        }
+        Recovered::Lost { set_aside, reason } => {
+            tracing::error!(file = %path.display(), %reason, set_aside = ?set_aside, "operator state lost; every zone held, controller off until an operator resumes");
+            opts.start.zones.hold = true;
+            return filmcd::alarm::STATE_LOST.bit;
+        }
     };
-    state.fits(&path, &cfg.line_id, cfg.zones)?;
     opts.start.zones.manual = state
         .zone_modes
         .iter()
@@ -204,7 +233,26 @@ fn restore(cfg: &RuntimeConfig, opts: &mut RunOptions) -> anyhow::Result<()> {
         .filter(|m| m.is_some())
         .count();
     tracing::info!(file = %path.display(), manual_zones = manual, "operator state restored");
-    Ok(())
+    events
+}
+
+/// `filmcd dbc`: the line's zone map as the writer uses it, as DBC text.
+fn write_dbc(cfg: &RuntimeConfig, out: Option<&std::path::Path>) -> anyhow::Result<()> {
+    let map = filmcd_core::wire::diebolt::ZoneMap::new(
+        cfg.zones,
+        usize::from(cfg.can.zones_per_node),
+        cfg.can.first_node_id,
+    )
+    .map_err(|e| anyhow::anyhow!("{}: {}", e.key(), e.reason()))?;
+    let text = filmcd_core::wire::dbc::dbc(&map);
+    match out {
+        Some(p) => std::fs::write(p, text)
+            .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", p.display())),
+        None => {
+            print!("{text}");
+            Ok(())
+        }
+    }
 }
 
 fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> anyhow::Result<()> {
@@ -213,7 +261,7 @@ fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> a
     let mut hmi = None;
     let mut watchdog = None;
     if opts.only.is_none() {
-        restore(cfg, &mut opts)?;
+        let start_events = restore(cfg, &mut opts);
         if let Some(sc) = &cfg.socket {
             let limits = sc.manual_limits;
             socket = Some(filmcd::control_socket::spawn(
@@ -221,6 +269,7 @@ fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> a
                 cfg.line_id.clone(),
                 cfg.zones,
                 limits,
+                start_events,
             )?);
         }
         if let (Some(hc), Some(gw)) = (&cfg.hmi, socket.as_ref().and_then(|s| s.gateway())) {
@@ -297,6 +346,19 @@ pub fn main() -> ExitCode {
                 },
                 stats_every,
             )
+        }
+        Cmd::Dbc { config, out } => {
+            let cfg = match load(&config) {
+                Ok(c) => c,
+                Err(code) => return code,
+            };
+            return match write_dbc(&cfg, out.as_deref()) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("{e:#}");
+                    ExitCode::FAILURE
+                }
+            };
         }
         Cmd::Task { name, config } => {
             let Some(id) = TaskId::from_name(&name) else {

@@ -12,15 +12,8 @@ pub struct Snapshot {
     pub setpoints: Option<Box<Setpoints>>,
     pub profile: Option<Box<LaneProfile>>,
     pub stats: Option<Box<Stats>>,
-    /// The gauge-ingest counters (the samples themselves are the lane map's business).
-    pub gauge: Option<GaugeCounters>,
-}
-
-/// What the gauge-ingest task has counted since start.
-#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
-pub struct GaugeCounters {
-    pub frames: u64,
-    pub malformed_frames: u64,
+    /// For its counters only (`stats`); its alarms reach the socket through the lane profile.
+    pub gauge: Option<Box<GaugeBatch>>,
 }
 
 impl Snapshot {
@@ -131,13 +124,7 @@ impl Backend for IpcBackend {
             &mut self.snap.profile,
         )?;
         pull(&self.stats, &mut self.scratch_stats, &mut self.snap.stats)?;
-        if self.gauge.latest(&mut self.scratch_gauge)? > 0 {
-            let g = &self.scratch_gauge;
-            self.snap.gauge = Some(GaugeCounters {
-                frames: g.frames,
-                malformed_frames: g.malformed_frames,
-            });
-        }
+        pull(&self.gauge, &mut self.scratch_gauge, &mut self.snap.gauge)?;
         Ok(())
     }
 

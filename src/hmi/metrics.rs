@@ -325,7 +325,7 @@ pub fn registry(s: &Snapshot, alarm_list: &Value, hmi: &HmiCounters, now_utc_ms:
     timing(&mut reg, s);
     profile(&mut reg, s, now_utc_ms);
     zones(&mut reg, s);
-    if let Some(g) = s.gauge {
+    if let Some(g) = s.gauge.as_deref() {
         counter(
             &mut reg,
             "scanner_frames_received",
@@ -337,6 +337,30 @@ pub fn registry(s: &Snapshot, alarm_list: &Value, hmi: &HmiCounters, now_utc_ms:
             "scanner_frames_malformed",
             "Datagrams from the scanning gauge refused by the decoder",
             g.malformed_frames,
+        );
+        counter(
+            &mut reg,
+            "scanner_frames_lost",
+            "Datagrams the gauge sent that never arrived (gaps in its sequence numbers)",
+            g.lost_frames,
+        );
+        counter(
+            &mut reg,
+            "scanner_frames_late",
+            "Datagrams that arrived after a later one or twice (still used)",
+            g.late_frames,
+        );
+        counter(
+            &mut reg,
+            "scanner_frame_seq_restarts",
+            "Times the gauge's sequence numbering restarted or jumped (a gauge reboot); not counted as lost",
+            g.frame_seq_restarts,
+        );
+        counter(
+            &mut reg,
+            "scanner_frames_foreign",
+            "Datagrams from a sender other than gauge.source, dropped unread",
+            g.foreign_frames,
         );
     }
     alarms(&mut reg, alarm_list);
