@@ -293,22 +293,28 @@ fn cannelloni_garbage_from_peer_is_a_typed_error_then_reconnect_works() {
 
 #[test]
 fn cannelloni_slow_peer_fills_the_bounded_buffer_instead_of_blocking() {
-    // A peer that accepts but never reads: the kernel buffers fill, then ours.
+    // A peer that accepts but never reads: the kernel buffers fill, then ours. It holds the
+    // connection until the test is done (a blocking send would hang until the backstop ends
+    // it and then fail with a reset), so a loaded machine filling slowly does not fail it.
     let listener = TcpListener::bind("127.0.0.1:0").unwrap();
     let addr = listener.local_addr().unwrap();
+    let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
     let peer = thread::spawn(move || {
         let (s, _) = listener.accept().unwrap();
-        thread::sleep(Duration::from_secs(3));
+        let _ = done_rx.recv_timeout(Duration::from_secs(60));
         drop(s);
     });
     let mut cfg = CannelloniConfig::new(addr);
     cfg.tx_buffer_bytes = 4096;
     let mut bus = CannelloniBus::connect(cfg).unwrap();
     let fr = CanFrame::new_standard(0x201, &[0; 8]).unwrap();
-    let t0 = Instant::now();
     let mut sent = 0u64;
+    let mut slowest = Duration::ZERO;
     let err = loop {
-        match bus.send(&fr) {
+        let t0 = Instant::now();
+        let r = bus.send(&fr);
+        slowest = slowest.max(t0.elapsed());
+        match r {
             Ok(()) => sent += 1,
             Err(e) => break e,
         }
@@ -317,6 +323,11 @@ fn cannelloni_slow_peer_fills_the_bounded_buffer_instead_of_blocking() {
     assert!(matches!(err, CanBusError::TxBufferFull { .. }), "{err}");
     assert!(bus.is_connected(), "a full buffer keeps the link");
     assert!(bus.tx_queued() <= 4096);
-    assert!(t0.elapsed() < Duration::from_secs(2), "send must not block");
+    // Generous for a loaded 2-core machine; a send that waits for the peer would wait a minute.
+    assert!(
+        slowest < Duration::from_secs(5),
+        "send must not block: {slowest:?}"
+    );
+    let _ = done_tx.send(());
     peer.join().unwrap();
 }

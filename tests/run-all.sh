@@ -18,9 +18,22 @@ if [ -n "$need" ] && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
     apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $need \
         || echo "could not install$need: the tests that use them will say SKIPPED"
 fi
-# Build every binary first: the HIL tests start filmcd-plant and filmcd as processes.
-cargo build --workspace --locked
-cargo test --workspace --locked
+# The test build builds every binary the HIL tests start (filmcd, filmcd-plant, filmcdctl) with
+# the test build's features; a separate `cargo build` would compile the dependencies twice.
+# cargo-nextest runs tests of different binaries side by side (.config/nextest.toml); without
+# it, cargo's own runner takes one test binary at a time.
+if cargo nextest --version >/dev/null 2>&1; then
+    cargo nextest run --workspace --locked
+    cargo test --workspace --locked --doc
+    # nextest keeps a passing test's output to itself: show every SKIPPED line from its report.
+    report=target/nextest/default/junit.xml
+    if [ -f "$report" ]; then
+        skipped=$(grep -o '[^>;]*SKIPPED[^&<]*' "$report" | sort -u || true)
+        if [ -n "$skipped" ]; then printf 'Tests that skipped a part:\n%s\n' "$skipped"; fi
+    fi
+else
+    cargo test --workspace --locked
+fi
 # The systemd units (systemd-analyze verify; exit 77 = the tool is not installed here).
 rc=0; sh systemd/verify.sh || rc=$?
 if [ "$rc" = 77 ]; then echo "systemd unit check SKIPPED: systemd-analyze not installed"; elif [ "$rc" != 0 ]; then exit "$rc"; fi
