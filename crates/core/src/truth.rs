@@ -4,15 +4,16 @@
 //!
 //! The header carries what the plant knows and the runtime must not: the CD disturbance the
 //! actuators have to cancel, and the plant's own steady-state response where it has a closed
-//! form, so that the best reachable profile is computed from the plant's truth and not from a
-//! model of it.
+//! form or, for the first-principles line, found by finite differences of its own steady state,
+//! so that the best reachable profile is computed from the plant's truth and not from a model
+//! of it.
 
 use std::borrow::Cow;
 
 use serde::{Deserialize, Serialize};
 
 /// Version of the log's format; a reader refuses any other.
-pub const TRUTH_VERSION: u32 = 1;
+pub const TRUTH_VERSION: u32 = 2;
 
 /// The log's first line.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -47,7 +48,19 @@ pub enum TrueResponse {
         /// Lane (0-based, fractional) at which each zone peaks, neck-in included.
         zone_centres: Vec<f64>,
     },
-    /// No closed form (the first-principles line): a judge has to use a model of its own.
+    /// y = Σ_j gain_j · (u_j − u_ref), % of mean per lane: the line's steady-state response
+    /// measured on the line model itself by central finite differences (±`step_pct` on one zone
+    /// at a time, every other zone at u_ref, the line settled each time) around the reference
+    /// outputs, under the inputs the plant started with (the first-principles line).
+    SteadyState {
+        /// The step of the differences, % of heater output.
+        step_pct: f64,
+        /// One column per zone (N), each one value per lane (M): % of mean per % of output.
+        gain: Vec<Vec<f64>>,
+        /// Lane (0-based, fractional) at which each zone's column peaks.
+        zone_centres: Vec<f64>,
+    },
+    /// No response known: a judge has to use a model of its own.
     NoClosedForm,
 }
 
@@ -132,6 +145,25 @@ impl TruthHeader {
                 value("response.zone_centres", "finite", c, true)?;
             }
         }
+        if let TrueResponse::SteadyState {
+            step_pct,
+            gain,
+            zone_centres,
+        } = &self.response
+        {
+            value("response.step_pct", "positive", *step_pct, *step_pct > 0.0)?;
+            length("response.gain", self.zones, gain.len())?;
+            for column in gain {
+                length("response.gain[]", self.lanes, column.len())?;
+                for &g in column {
+                    value("response.gain", "finite", g, true)?;
+                }
+            }
+            length("response.zone_centres", self.zones, zone_centres.len())?;
+            for &c in zone_centres {
+                value("response.zone_centres", "finite", c, true)?;
+            }
+        }
         Ok(())
     }
 }
@@ -161,7 +193,7 @@ mod tests {
     fn a_whole_header_passes_and_each_fault_names_its_key() {
         assert_eq!(header().validate(), Ok(()));
         let mut h = header();
-        h.version = 2;
+        h.version = TRUTH_VERSION + 1;
         assert!(
             h.validate()
                 .unwrap_err()
@@ -183,6 +215,33 @@ mod tests {
         h.reference_pct = 101.0;
         let e = h.validate().unwrap_err().to_string();
         assert_eq!(e, "reference_pct: must be in 0..=100, got 101");
+        let measured = || TruthHeader {
+            response: TrueResponse::SteadyState {
+                step_pct: 2.0,
+                gain: vec![vec![0.1, -0.05, -0.03, -0.02], vec![-0.02, -0.03, -0.05, 0.1]],
+                zone_centres: vec![0.0, 3.0],
+            },
+            ..header()
+        };
+        assert_eq!(measured().validate(), Ok(()));
+        let mut h = measured();
+        if let TrueResponse::SteadyState { gain, .. } = &mut h.response {
+            gain[1].pop();
+        }
+        let e = h.validate().unwrap_err().to_string();
+        assert_eq!(e, "response.gain[]: expected 4 values, got 3");
+        let mut h = measured();
+        if let TrueResponse::SteadyState { gain, .. } = &mut h.response {
+            gain[0][2] = f64::INFINITY;
+        }
+        let e = h.validate().unwrap_err().to_string();
+        assert_eq!(e, "response.gain: must be finite, got inf");
+        let mut h = measured();
+        if let TrueResponse::SteadyState { step_pct, .. } = &mut h.response {
+            *step_pct = 0.0;
+        }
+        let e = h.validate().unwrap_err().to_string();
+        assert_eq!(e, "response.step_pct: must be positive, got 0");
     }
 
     #[test]

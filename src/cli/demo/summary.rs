@@ -7,7 +7,8 @@ use anyhow::{Context, bail};
 use filmcd::config::RuntimeConfig;
 use filmcd::shm::Stats;
 use filmcd_core::control::{
-    ControlModel, ImcTuning, ZoneState, controlled_lanes, optimal_setpoints, two_sigma,
+    ControlModel, ImcTuning, ZoneState, controlled_lanes, optimal_setpoints,
+    optimal_setpoints_for_response, two_sigma,
 };
 use filmcd_core::response::SpatialResponse;
 use filmcd_core::truth::{TrueResponse, TruthHeader, TruthRecord};
@@ -36,9 +37,14 @@ pub struct Summary {
     pub steady_from_s: f64,
     pub settled_from_s: f64,
     pub operating_mean_pct: f64,
-    /// Whose response the optimum is computed with: `plant` (the plant's own, from its truth
-    /// log) or `controller` (the controllers' model, where the plant has no closed form).
+    /// Whose response the optimum is computed with: `plant` (the plant's own from its truth
+    /// log: the closed form of the die-response line, or the first-principles line's response
+    /// measured on itself) or `controller` (the controllers' model, where the log has none).
     pub optimum_model: &'static str,
+    /// Where the plant measured its response: the optimum with the controllers' model instead,
+    /// over the same lanes, for comparison (what the model error alone moves the yardstick by).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub optimal_2sigma_controller_model_pct: Option<f64>,
     /// Where the run's web HMI was served.
     pub hmi_url: Option<String>,
     #[serde(flatten)]
@@ -57,6 +63,28 @@ pub struct Summary {
     roles: Vec<ZoneState>,
     #[serde(skip)]
     imc: ImcTuning,
+}
+
+/// The steady-state response the optimum is computed with.
+enum OptimumResponse {
+    /// kp·Gr of a model (the die-response line's closed form, or the controllers' model).
+    Model(ControlModel),
+    /// The plant's measured response (lanes × zones, % of mean per %), and the model whose
+    /// zone centres (the response's peaks) assign lanes to zones.
+    Measured {
+        matrix: nalgebra::DMatrix<f64>,
+        owner: ControlModel,
+    },
+}
+
+impl OptimumResponse {
+    /// The model that says which lanes each zone owns (for the controlled-lane mask).
+    fn lanes_model(&self) -> &ControlModel {
+        match self {
+            Self::Model(m) => m,
+            Self::Measured { owner, .. } => owner,
+        }
+    }
 }
 
 /// Process time, s, and the true lane profile, % off the mean, of one truth record.
@@ -129,6 +157,7 @@ impl Summary {
             settled_from_s: f64::NAN,
             operating_mean_pct: cfg.control.imc.operating_mean_pct,
             optimum_model: "",
+            optimal_2sigma_controller_model_pct: None,
             hmi_url: None,
             setpoint_figures: None,
             open_traverses: 0,
@@ -163,8 +192,9 @@ impl Summary {
         self.overruns = stats.overruns;
         self.start_latency_p99_us = stats.cycle_start_latency.p99_us;
         let (head, records) = read_truth(truth, self.zones, self.lanes)?;
-        let (model, from) = self.optimum_model(&head.response);
+        let (optimum, from) = self.optimum_model(&head.response);
         self.optimum_model = from;
+        let model = optimum.lanes_model().clone();
         let mut mask = vec![false; self.lanes];
         controlled_lanes(&model, &self.roles, &mut mask);
         let series: Vec<(f64, f64)> = records
@@ -186,7 +216,16 @@ impl Summary {
         self.open_loop_2sigma_pct = mean(series.iter().filter(|x| x.0 < close).map(|x| x.1));
         self.closed_loop_2sigma_pct = mean(series.iter().filter(|x| x.0 >= t_start).map(|x| x.1));
         self.optimal_2sigma_pct =
-            self.optimum(&model, head.reference_pct, &head.disturbance_pct, &mask)?;
+            self.optimum(&optimum, head.reference_pct, &head.disturbance_pct, &mask)?;
+        if let OptimumResponse::Measured { .. } = optimum {
+            let controllers = OptimumResponse::Model(self.controller_model.clone());
+            self.optimal_2sigma_controller_model_pct = Some(self.optimum(
+                &controllers,
+                head.reference_pct,
+                &head.disturbance_pct,
+                &mask,
+            )?);
+        }
         let open_measured = mean(self.measured.iter().filter(|m| !m.0).map(|m| m.1));
         self.measured_open_loop_2sigma_pct = open_measured;
         let closed: Vec<f64> = self.measured.iter().filter(|m| m.0).map(|m| m.1).collect();
@@ -204,67 +243,105 @@ impl Summary {
     }
 
     /// The response the optimum is taken with, and whose it is: the plant's own where its truth
-    /// log gives one in closed form; else (the first-principles line) the controllers' model,
-    /// against the plant's settled disturbance.
-    fn optimum_model(&self, response: &TrueResponse) -> (ControlModel, &'static str) {
-        let TrueResponse::DieResponse {
-            kp,
-            sigma2,
-            lanes_per_zone,
-            centre_offset,
-            zone_centres,
-        } = response
-        else {
-            return (self.controller_model.clone(), "controller");
-        };
-        let line = SpatialResponse {
-            zones: self.zones,
-            lanes: self.lanes,
-            lanes_per_zone: *lanes_per_zone,
-            sigma2: *sigma2,
-            centre_offset: *centre_offset,
-        };
-        // Centres on the straight line (no neck-in) are given as the line, as the controllers'
-        // model gives them, so both assign the lanes to zones alike.
-        let bent = zone_centres
-            .iter()
-            .enumerate()
-            .any(|(n, &c)| c != line.centre_lane(n));
-        let model = ControlModel {
-            zones: self.zones,
-            lanes: self.lanes,
-            kp: *kp,
-            sigma2: *sigma2,
-            lanes_per_zone: *lanes_per_zone,
-            centre_offset: *centre_offset,
-            // The optimum is a steady state: the dynamics do not enter it.
-            alpha: 0.5,
-            delay: 1,
-            zone_centres: bent.then(|| zone_centres.clone()),
-        };
-        (model, "plant")
+    /// log gives one (in closed form, or measured on the first-principles line); else the
+    /// controllers' model, against the plant's settled disturbance.
+    fn optimum_model(&self, response: &TrueResponse) -> (OptimumResponse, &'static str) {
+        match response {
+            TrueResponse::DieResponse {
+                kp,
+                sigma2,
+                lanes_per_zone,
+                centre_offset,
+                zone_centres,
+            } => {
+                let line = SpatialResponse {
+                    zones: self.zones,
+                    lanes: self.lanes,
+                    lanes_per_zone: *lanes_per_zone,
+                    sigma2: *sigma2,
+                    centre_offset: *centre_offset,
+                };
+                // Centres on the straight line (no neck-in) are given as the line, as the
+                // controllers' model gives them, so both assign the lanes to zones alike.
+                let bent = zone_centres
+                    .iter()
+                    .enumerate()
+                    .any(|(n, &c)| c != line.centre_lane(n));
+                let model = ControlModel {
+                    zones: self.zones,
+                    lanes: self.lanes,
+                    kp: *kp,
+                    sigma2: *sigma2,
+                    lanes_per_zone: *lanes_per_zone,
+                    centre_offset: *centre_offset,
+                    // The optimum is a steady state: the dynamics do not enter it.
+                    alpha: 0.5,
+                    delay: 1,
+                    zone_centres: bent.then(|| zone_centres.clone()),
+                };
+                (OptimumResponse::Model(model), "plant")
+            }
+            TrueResponse::SteadyState {
+                gain, zone_centres, ..
+            } => {
+                let matrix =
+                    nalgebra::DMatrix::from_fn(self.lanes, self.zones, |l, j| gain[j][l]);
+                // Lanes belong to the zone whose measured response peaks nearest.
+                let owner = ControlModel {
+                    zone_centres: Some(zone_centres.clone()),
+                    ..self.controller_model.clone()
+                };
+                (OptimumResponse::Measured { matrix, owner }, "plant")
+            }
+            TrueResponse::NoClosedForm => (
+                OptimumResponse::Model(self.controller_model.clone()),
+                "controller",
+            ),
+        }
     }
 
-    /// Best reachable 2σ: min over u of ‖d + kp·Gr·(u − u_ref)‖ under the IMC's constraints.
+    /// Best reachable 2σ: min over u of ‖d + R·(u − u_ref)‖ under the IMC's constraints, with R
+    /// kp·Gr of a model or the plant's measured response.
     fn optimum(
         &self,
-        model: &ControlModel,
+        response: &OptimumResponse,
         reference_pct: f64,
         d: &[f64],
         mask: &[bool],
     ) -> anyhow::Result<f64> {
-        let gr = model.gr();
-        let n = model.zones;
-        let reference = nalgebra::DVector::from_element(n, reference_pct);
-        let shift = &gr * reference * model.kp;
-        let dd: Vec<f64> = d.iter().zip(shift.iter()).map(|(a, b)| a - b).collect();
+        let n = self.zones;
         let held = vec![reference_pct; n];
+        let valid = vec![true; self.lanes];
         let mut u = vec![0.0; n];
-        let valid = vec![true; model.lanes];
-        optimal_setpoints(model, &self.imc, &self.roles, &held, &dd, &valid, &mut u)
-            .map_err(|e| anyhow::anyhow!("optimum: {e}"))?;
-        let y = &gr * nalgebra::DVector::from_vec(u) * model.kp;
-        let p: Vec<f64> = y.iter().zip(&dd).map(|(a, b)| a + b).collect();
+        let p: Vec<f64> = match response {
+            OptimumResponse::Model(model) => {
+                let gr = model.gr();
+                let reference = nalgebra::DVector::from_element(n, reference_pct);
+                let shift = &gr * reference * model.kp;
+                let dd: Vec<f64> = d.iter().zip(shift.iter()).map(|(a, b)| a - b).collect();
+                optimal_setpoints(model, &self.imc, &self.roles, &held, &dd, &valid, &mut u)
+                    .map_err(|e| anyhow::anyhow!("optimum: {e}"))?;
+                let y = &gr * nalgebra::DVector::from_vec(u) * model.kp;
+                y.iter().zip(&dd).map(|(a, b)| a + b).collect()
+            }
+            OptimumResponse::Measured { matrix, owner } => {
+                optimal_setpoints_for_response(
+                    matrix,
+                    reference_pct,
+                    owner,
+                    &self.imc,
+                    &self.roles,
+                    &held,
+                    d,
+                    &valid,
+                    &mut u,
+                )
+                .map_err(|e| anyhow::anyhow!("optimum: {e}"))?;
+                let du = nalgebra::DVector::from_iterator(n, u.iter().map(|x| x - reference_pct));
+                let y = matrix * du;
+                y.iter().zip(d).map(|(a, b)| a + b).collect()
+            }
+        };
         two_sigma(&p, mask).context("no controlled lanes")
     }
 
@@ -288,6 +365,9 @@ impl Summary {
             "optimal CD 2σ         {:.3} %   (with {with})",
             self.optimal_2sigma_pct
         );
+        if let Some(c) = self.optimal_2sigma_controller_model_pct {
+            println!("                      {c:.3} %   (with the controllers' model)");
+        }
         match self.traverses_to_half {
             Some(t) => println!("traverses to halve    {t}"),
             None => println!("traverses to halve    not reached"),

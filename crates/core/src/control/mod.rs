@@ -15,6 +15,7 @@
 //! industrial gain matrix is refactored then; see [`Industrial`]).
 
 mod config;
+mod dense_qp;
 mod imc;
 mod industrial;
 mod kind;
@@ -29,7 +30,7 @@ pub use imc::{Imc, ImcBuildError};
 pub use industrial::{Industrial, IndustrialBuildError};
 pub use kind::ControllerKind;
 pub use lanes::{controlled_lanes, owner_zone, two_sigma};
-pub use optimal::{OptimalError, optimal_setpoints};
+pub use optimal::{OptimalError, optimal_setpoints, optimal_setpoints_for_response};
 pub use qp::SolverFailure;
 
 /// One traverse worth of input to a controller.

@@ -69,7 +69,7 @@ pub enum SolverFailure {
 /// Error building the QP.
 #[derive(Debug, thiserror::Error)]
 #[error("building the QP: {0}")]
-pub struct QpBuildError(String);
+pub struct QpBuildError(pub(crate) String);
 
 /// Per-solve data, all in %.
 pub(crate) struct QpData<'a> {

@@ -3,6 +3,7 @@
 
 use filmcd_core::truth::TrueResponse;
 
+use super::response::{RESPONSE_STEP_PCT, peak_lane};
 use super::state::FirstPrinciplesLine;
 use crate::line::{InputError, LineModel, SheetProfile, StepError};
 
@@ -65,9 +66,17 @@ impl LineModel for FirstPrinciplesLine {
         self.params().die.reference_pct
     }
 
-    /// The die flow network, draws and stenter give no closed-form response.
+    /// The die flow network, draws and stenter give no closed form: the response is measured
+    /// on the line itself, by finite differences of its steady state around the reference
+    /// outputs (`fp/response.rs`).
     fn true_response(&self) -> TrueResponse {
-        TrueResponse::NoClosedForm
+        let gain = self.steady_state_response(RESPONSE_STEP_PCT);
+        let zone_centres = gain.iter().map(|c| peak_lane(c)).collect();
+        TrueResponse::SteadyState {
+            step_pct: RESPONSE_STEP_PCT,
+            gain,
+            zone_centres,
+        }
     }
 
     fn set_disturbances(

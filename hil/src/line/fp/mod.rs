@@ -13,8 +13,10 @@ mod march;
 mod mesh;
 pub mod params;
 mod report;
+mod response;
 mod setup;
 mod state;
 
 pub use params::FpParams;
+pub use response::{RESPONSE_STEP_PCT, peak_lane};
 pub use state::{FirstPrinciplesLine, FpBuildError, FpInputs};
