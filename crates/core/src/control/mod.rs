@@ -20,6 +20,7 @@ mod imc;
 mod industrial;
 mod kind;
 mod lanes;
+pub mod observer;
 mod optimal;
 mod qp;
 
@@ -30,6 +31,7 @@ pub use imc::{Imc, ImcBuildError};
 pub use industrial::{Industrial, IndustrialBuildError};
 pub use kind::ControllerKind;
 pub use lanes::{controlled_lanes, owner_zone, two_sigma};
+pub use observer::{Observer, ObserverBuildError, ObserverModel};
 pub use optimal::{OptimalError, optimal_setpoints, optimal_setpoints_for_response};
 pub use qp::SolverFailure;
 

@@ -10,6 +10,7 @@ use thiserror::Error;
 
 use super::state_space::{ModelError, StateSpaceModel};
 use crate::control::ControlModel;
+use crate::control::observer::{ModeModel, ObserverModel};
 
 /// Which spatial modes to keep.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -210,6 +211,31 @@ impl ModalModel {
     }
     pub fn states(&self) -> usize {
         self.modes.iter().map(StateSpaceModel::states).sum()
+    }
+
+    /// The same model as the observer-based controller takes it (`control::observer`): plain
+    /// per-mode matrices, each mode reduced to its observable part, beside the bases and
+    /// offsets.
+    pub fn observer_model(&self) -> ObserverModel {
+        ObserverModel {
+            modes: self
+                .modes
+                .iter()
+                .map(|m| {
+                    ModeModel {
+                        a: m.a().clone(),
+                        b: m.b().clone(),
+                        c: m.c().clone(),
+                        d: m.d()[(0, 0)],
+                    }
+                    .observable_part()
+                })
+                .collect(),
+            output_modes: self.basis.output_modes.clone(),
+            input_modes: self.basis.input_modes.clone(),
+            input_offset: self.input_offset.clone(),
+            output_offset: self.output_offset.clone(),
+        }
     }
 
     /// The largest spectral radius over the modes (that of the full, block-diagonal A).

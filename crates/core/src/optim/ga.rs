@@ -105,9 +105,20 @@ impl GaSettings {
 }
 
 /// Minimises `objective` over R^`dim`. A non-finite score ranks last.
-pub fn minimise<F>(
+pub fn minimise<F>(dim: usize, settings: &GaSettings, objective: F) -> Result<GaOutcome, GaError>
+where
+    F: FnMut(&[f64]) -> f64,
+{
+    minimise_from(dim, settings, &[], objective)
+}
+
+/// As [`minimise`], with known candidates (each of length `dim`, at most the population) in
+/// place of the first random individuals of the initial population: the result is never worse
+/// than the best of them (the elite survive). The random stream is that of [`minimise`].
+pub fn minimise_from<F>(
     dim: usize,
     settings: &GaSettings,
+    seeds: &[Vec<f64>],
     mut objective: F,
 ) -> Result<GaOutcome, GaError>
 where
@@ -123,6 +134,9 @@ where
     let mut pop: Vec<Vec<f64>> = (0..n)
         .map(|_| (0..dim).map(|_| rng.random_range(-range..=range)).collect())
         .collect();
+    for (ind, seed) in pop.iter_mut().zip(seeds.iter().filter(|s| s.len() == dim)) {
+        ind.clone_from(seed);
+    }
     let mut scores = vec![0.0; n];
     let mut order: Vec<usize> = (0..n).collect();
     let mut history = Vec::with_capacity(settings.generations);
