@@ -95,7 +95,11 @@ fn optimum_from_truth(head: &TruthHeader, edge_zones: usize, mean: f64) -> f64 {
     let x = kkt.lu().solve(&rhs).expect("KKT system singular");
     for i in 0..k {
         let u = head.reference_pct + x[i];
-        assert!((0.0..=100.0).contains(&u), "zone {}: optimum {u} % off the box", auto[i]);
+        assert!(
+            (0.0..=100.0).contains(&u),
+            "zone {}: optimum {u} % off the box",
+            auto[i]
+        );
     }
     let y = d + ra * x.rows(0, k);
     let sel: Vec<f64> = (0..m).filter(|&l| mask[l]).map(|l| y[l]).collect();
@@ -126,7 +130,9 @@ fn fp_demo_closes_the_loop_to_near_the_optimum() {
         .parse()
         .unwrap();
     let edge = cfg["control"]["edge_zones"].as_integer().unwrap() as usize;
-    let mean = cfg["control"]["imc"]["operating_mean_pct"].as_float().unwrap();
+    let mean = cfg["control"]["imc"]["operating_mean_pct"]
+        .as_float()
+        .unwrap();
     let independent = optimum_from_truth(&head, edge, mean);
     println!(
         "optimum from the truth log {independent:.4} %, the demo's {optimal:.4} %, with the \

@@ -75,7 +75,11 @@ fn time_steps(ctrl: &mut dyn CdController, m: &ControlModel, steps: usize) -> (V
     let (mut wall, mut cpu) = (Vec::new(), Vec::new());
     ctrl.reset_to(&applied);
     for i in 0..steps + 10 {
-        let y: Vec<f64> = (&kp_gr * &w).iter().zip(&dist).map(|(a, b)| a + b).collect();
+        let y: Vec<f64> = (&kp_gr * &w)
+            .iter()
+            .zip(&dist)
+            .map(|(a, b)| a + b)
+            .collect();
         let input = ControlInput {
             lane_profile_pct: &y,
             lane_valid: &valid,
@@ -101,7 +105,9 @@ fn time_steps(ctrl: &mut dyn CdController, m: &ControlModel, steps: usize) -> (V
 fn main() {
     let args = BenchArgs::from_env("observer [--samples N] [--reps R]", false);
     let (steps, reps) = (args.samples.unwrap_or(200), args.reps.unwrap_or(3));
-    println!("| zones / lanes | design s | J₁ designed / Kalman | step p50 ms | step p99 ms | CPU p50 / p99 ms |");
+    println!(
+        "| zones / lanes | design s | J₁ designed / Kalman | step p50 ms | step p99 ms | CPU p50 / p99 ms |"
+    );
     println!("|---|---|---|---|---|---|");
     for zones in [49, 300] {
         let m = model(zones);

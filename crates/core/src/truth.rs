@@ -218,7 +218,10 @@ mod tests {
         let measured = || TruthHeader {
             response: TrueResponse::SteadyState {
                 step_pct: 2.0,
-                gain: vec![vec![0.1, -0.05, -0.03, -0.02], vec![-0.02, -0.03, -0.05, 0.1]],
+                gain: vec![
+                    vec![0.1, -0.05, -0.03, -0.02],
+                    vec![-0.02, -0.03, -0.05, 0.1],
+                ],
                 zone_centres: vec![0.0, 3.0],
             },
             ..header()

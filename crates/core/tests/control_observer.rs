@@ -75,13 +75,8 @@ fn designed_gain_beats_the_kalman_gain_at_the_thesis_size() {
     let started = std::time::Instant::now();
     let design = design_gain(&a, &c, &settings, 0).unwrap();
     let took = started.elapsed();
-    let kalman = gain::kalman_gain(
-        &a,
-        &c,
-        &DMatrix::identity(14, 14),
-        &DMatrix::identity(8, 8),
-    )
-    .unwrap();
+    let kalman =
+        gain::kalman_gain(&a, &c, &DMatrix::identity(14, 14), &DMatrix::identity(8, 8)).unwrap();
     let (j1_k, j2_k) = (gain::j1(&a, &c, &kalman), gain::j2(&a, &c, &kalman));
     println!(
         "8 × 8, 14 states: designed J₁ {:.4} J₂ {:.4}, Kalman J₁ {j1_k:.4} J₂ {j2_k:.4}: \
@@ -90,7 +85,11 @@ fn designed_gain_beats_the_kalman_gain_at_the_thesis_size() {
         design.j2,
         100.0 * (1.0 - design.j1 / j1_k)
     );
-    assert!(design.j1 <= j1_k, "designed J₁ {} vs Kalman {j1_k}", design.j1);
+    assert!(
+        design.j1 <= j1_k,
+        "designed J₁ {} vs Kalman {j1_k}",
+        design.j1
+    );
     // The observer has the assigned eigenvalues, all in the region.
     let mut got = real_eigenvalues(&(&a - &design.gain * &c));
     let mut want = design.eigenvalues.clone();
@@ -140,9 +139,20 @@ fn modal_design_beats_kalman_and_its_j1_is_that_of_the_whole_observer() {
             .copy_from(&(&d.gain * u_k.transpose()));
         s += nk;
     }
-    let (j1, j2) = (gain::j1(&full_a, &full_c, &k), gain::j2(&full_a, &full_c, &k));
-    assert!((j1 - design.j1()).abs() < 1e-6 * j1, "{j1} vs {}", design.j1());
-    assert!((j2 - design.j2()).abs() < 1e-6 * j2, "{j2} vs {}", design.j2());
+    let (j1, j2) = (
+        gain::j1(&full_a, &full_c, &k),
+        gain::j2(&full_a, &full_c, &k),
+    );
+    assert!(
+        (j1 - design.j1()).abs() < 1e-6 * j1,
+        "{j1} vs {}",
+        design.j1()
+    );
+    assert!(
+        (j2 - design.j2()).abs() < 1e-6 * j2,
+        "{j2} vs {}",
+        design.j2()
+    );
 }
 
 #[test]
@@ -152,11 +162,7 @@ fn observer_with_zero_gain_is_the_imc() {
         let roles = roles(model.zones);
         let u0 = vec![50.0; model.zones];
         let dist = disturbance(model.lanes, 3, 3.0);
-        (
-            Plant::at_rest(mismatched(1.2, 0.8), &u0, dist),
-            roles,
-            u0,
-        )
+        (Plant::at_rest(mismatched(1.2, 0.8), &u0, dist), roles, u0)
     };
     let mut plant_b = Plant::at_rest(plant_a.model.clone(), &u0, plant_a.dist.clone());
     let model = plant_model();
@@ -172,12 +178,11 @@ fn observer_with_zero_gain_is_the_imc() {
     imc.reset_to(&u0);
     let a = run(&mut obs, &mut plant_a, &roles, &u0, 25, 0.02, 9);
     let b = run(&mut imc, &mut plant_b, &roles, &u0, 25, 0.02, 9);
-    let worst = a
-        .u
-        .iter()
-        .zip(&b.u)
-        .flat_map(|(x, y)| x.iter().zip(y).map(|(p, q)| (p - q).abs()))
-        .fold(0.0f64, f64::max);
+    let worst =
+        a.u.iter()
+            .zip(&b.u)
+            .flat_map(|(x, y)| x.iter().zip(y).map(|(p, q)| (p - q).abs()))
+            .fold(0.0f64, f64::max);
     assert!(worst < 1e-3, "setpoints differ by up to {worst} %");
 }
 
@@ -209,7 +214,10 @@ fn observer_closes_the_loop_near_the_optimum_under_mismatch() {
             closed / optimal
         );
         assert!(r.statuses.iter().all(|s| *s == StepStatus::Updated));
-        assert!(closed <= 1.2 * optimal, "closed {closed} vs optimal {optimal}");
+        assert!(
+            closed <= 1.2 * optimal,
+            "closed {closed} vs optimal {optimal}"
+        );
         let max_move = imc_tuning().max_move_pct.unwrap();
         let mut prev = u0.clone();
         for u in &r.u {

@@ -284,8 +284,7 @@ impl Summary {
             TrueResponse::SteadyState {
                 gain, zone_centres, ..
             } => {
-                let matrix =
-                    nalgebra::DMatrix::from_fn(self.lanes, self.zones, |l, j| gain[j][l]);
+                let matrix = nalgebra::DMatrix::from_fn(self.lanes, self.zones, |l, j| gain[j][l]);
                 // Lanes belong to the zone whose measured response peaks nearest.
                 let owner = ControlModel {
                     zone_centres: Some(zone_centres.clone()),

@@ -120,8 +120,10 @@ pub fn optimal_setpoints_for_response(
 ) -> Result<(), OptimalError> {
     tuning.validate()?;
     let (m, n) = response.shape();
-    for (what, got, expected) in [("model.zones", owner.zones, n), ("model.lanes", owner.lanes, m)]
-    {
+    for (what, got, expected) in [
+        ("model.zones", owner.zones, n),
+        ("model.lanes", owner.lanes, m),
+    ] {
         if got != expected {
             return Err(OptimalError::Length {
                 what,
@@ -276,7 +278,10 @@ mod tests {
         assert!(worst < 1e-3, "largest difference {worst} %");
         assert_eq!(dense[20], 57.0);
         let mean = |u: &[f64]| {
-            let auto: Vec<f64> = (0..n).filter(|&j| !roles[j].is_held()).map(|j| u[j]).collect();
+            let auto: Vec<f64> = (0..n)
+                .filter(|&j| !roles[j].is_held())
+                .map(|j| u[j])
+                .collect();
             auto.iter().sum::<f64>() / auto.len() as f64
         };
         assert!((mean(&dense) - tuning.operating_mean_pct).abs() < 1e-6);
@@ -293,6 +298,9 @@ mod tests {
             &mut dense,
         )
         .unwrap_err();
-        assert_eq!(e.to_string(), format!("`model.zones` has length {n}, expected {}", n - 1));
+        assert_eq!(
+            e.to_string(),
+            format!("`model.zones` has length {n}, expected {}", n - 1)
+        );
     }
 }

@@ -26,7 +26,8 @@ impl FirstPrinciplesLine {
         };
         (0..self.p.zones)
             .map(|zone| {
-                let at = |delta: f64| move |j: usize| reference + if j == zone { delta } else { 0.0 };
+                let at =
+                    |delta: f64| move |j: usize| reference + if j == zone { delta } else { 0.0 };
                 let up = settled_pct(&at(step_pct));
                 let down = settled_pct(&at(-step_pct));
                 up.iter()
@@ -41,11 +42,7 @@ impl FirstPrinciplesLine {
 /// Lane (0-based, fractional) at which a response column peaks: its largest entry, refined by
 /// the parabola through it and its two neighbours.
 pub fn peak_lane(column: &[f64]) -> f64 {
-    let Some((i, _)) = column
-        .iter()
-        .enumerate()
-        .max_by(|a, b| a.1.total_cmp(b.1))
-    else {
+    let Some((i, _)) = column.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)) else {
         return 0.0;
     };
     if i == 0 || i + 1 >= column.len() {
@@ -119,6 +116,9 @@ mod tests {
         // The column peaks at the zone's lanes, a little inward of the straight line (neck-in).
         let centre = peak_lane(&gain[5]);
         let straight = (5.0 + 0.5) * lanes as f64 / zones as f64 - 0.5;
-        assert!((centre - straight).abs() < 3.0, "centre {centre} vs {straight}");
+        assert!(
+            (centre - straight).abs() < 3.0,
+            "centre {centre} vs {straight}"
+        );
     }
 }

@@ -178,14 +178,20 @@ impl Observer {
     fn residual(&mut self, profile: &[f64]) {
         let u = &self.model.output_modes;
         for (k, md) in self.model.modes.iter().enumerate() {
-            let cx: f64 = md.c.iter().zip(self.states[k].iter()).map(|(a, b)| a * b).sum();
+            let cx: f64 =
+                md.c.iter()
+                    .zip(self.states[k].iter())
+                    .map(|(a, b)| a * b)
+                    .sum();
             self.mode_outputs[k] = cx + md.d * self.u_modes[k];
         }
         let outputs = &self.mode_outputs;
         for l in 0..self.residual.len() {
             self.residual[l] = if self.weights[l] > 0.0 {
                 let y_hat = self.model.output_offset[l]
-                    + (0..outputs.len()).map(|k| u[(l, k)] * outputs[k]).sum::<f64>();
+                    + (0..outputs.len())
+                        .map(|k| u[(l, k)] * outputs[k])
+                        .sum::<f64>();
                 profile[l] - y_hat
             } else {
                 0.0

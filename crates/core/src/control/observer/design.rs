@@ -29,10 +29,7 @@ pub struct DesignSettings {
 impl Default for DesignSettings {
     fn default() -> Self {
         Self {
-            region: EigenRegion {
-                lo: -0.5,
-                hi: 0.95,
-            },
+            region: EigenRegion { lo: -0.5, hi: 0.95 },
             ga: GaSettings {
                 // z covers sin² over one half period.
                 initial_range: std::f64::consts::FRAC_PI_2,
@@ -72,7 +69,10 @@ pub fn design_gain(
     let free_w = p > 1;
     let dim = n + if free_w { p * n } else { 0 };
     let unpack = |x: &[f64]| {
-        let lambdas: Vec<f64> = x[..n].iter().map(|&z| settings.region.eigenvalue(z)).collect();
+        let lambdas: Vec<f64> = x[..n]
+            .iter()
+            .map(|&z| settings.region.eigenvalue(z))
+            .collect();
         let w = if free_w {
             DMatrix::from_column_slice(p, n, &x[n..])
         } else {

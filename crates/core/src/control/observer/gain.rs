@@ -85,9 +85,9 @@ fn rcond(m: &DMatrix<f64>) -> f64 {
         return 0.0;
     }
     let s = m.singular_values();
-    let (lo, hi) = s
-        .iter()
-        .fold((f64::INFINITY, 0.0f64), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+    let (lo, hi) = s.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &x| {
+        (lo.min(x), hi.max(x))
+    });
     if hi > 0.0 { lo / hi } else { 0.0 }
 }
 
