@@ -93,12 +93,11 @@ fn optimum_from_truth(head: &TruthHeader, edge_zones: usize, mean: f64) -> f64 {
     }
     rhs[k] = (mean - head.reference_pct) * k as f64;
     let x = kkt.lu().solve(&rhs).expect("KKT system singular");
-    for i in 0..k {
-        let u = head.reference_pct + x[i];
+    for (zone, xi) in auto.iter().zip(x.rows(0, k).iter()) {
+        let u = head.reference_pct + xi;
         assert!(
             (0.0..=100.0).contains(&u),
-            "zone {}: optimum {u} % off the box",
-            auto[i]
+            "zone {zone}: optimum {u} % off the box"
         );
     }
     let y = d + ra * x.rows(0, k);

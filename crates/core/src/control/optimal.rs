@@ -176,8 +176,8 @@ pub fn optimal_setpoints_for_response(
 }
 
 fn write_out(u: &[f64], roles: &[ZoneState], held_pct: &[f64], out_pct: &mut [f64]) {
-    for j in 0..out_pct.len() {
-        out_pct[j] = if roles[j].is_held() {
+    for (j, o) in out_pct.iter_mut().enumerate() {
+        *o = if roles[j].is_held() {
             held_pct[j]
         } else {
             u[j].clamp(0.0, 100.0)

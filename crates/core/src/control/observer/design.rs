@@ -113,7 +113,7 @@ fn kalman_parameters(
     let (n, p) = (a.nrows(), c.nrows());
     let k = kalman_gain(a, c, &DMatrix::identity(n, n), &DMatrix::identity(p, p))?;
     let ft = (a - &k * c).transpose();
-    let eig = ft.clone().complex_eigenvalues();
+    let eig = ft.complex_eigenvalues();
     let mut lambdas = Vec::with_capacity(n);
     for e in eig.iter() {
         if e.im.abs() > 1e-9 || !(region.lo < e.re && e.re < region.hi) {

@@ -70,7 +70,7 @@ pub fn assign(
         v.set_column(i, &(-vi));
     }
     let rc = rcond(&v);
-    if !(rc >= RCOND_MIN) {
+    if rc.is_nan() || rc < RCOND_MIN {
         return Err(AssignError::SingularEigenvectors { rcond: rc });
     }
     let v_inv = v
