@@ -15,10 +15,12 @@
 //! industrial gain matrix is refactored then; see [`Industrial`]).
 
 mod config;
+mod dense_qp;
 mod imc;
 mod industrial;
 mod kind;
 mod lanes;
+pub mod observer;
 mod optimal;
 mod qp;
 
@@ -29,7 +31,8 @@ pub use imc::{Imc, ImcBuildError};
 pub use industrial::{Industrial, IndustrialBuildError};
 pub use kind::ControllerKind;
 pub use lanes::{controlled_lanes, owner_zone, two_sigma};
-pub use optimal::{OptimalError, optimal_setpoints};
+pub use observer::{Observer, ObserverBuildError, ObserverModel};
+pub use optimal::{OptimalError, optimal_setpoints, optimal_setpoints_for_response};
 pub use qp::SolverFailure;
 
 /// One traverse worth of input to a controller.
