@@ -33,6 +33,8 @@ pub struct RawSocket {
     /// Connections only engineers may take.
     pub reserved_engineer_connections: i64,
     pub idle_timeout_s: f64,
+    /// How long one answer or event may take to write before the client is dropped.
+    pub write_timeout_s: f64,
     pub max_request_bytes: i64,
     /// How long a change waits for the bolt-writer to report it applied.
     pub command_timeout_s: f64,
@@ -61,6 +63,7 @@ impl Default for RawSocket {
             reserved_operator_connections: 2,
             reserved_engineer_connections: 1,
             idle_timeout_s: 300.0,
+            write_timeout_s: 5.0,
             max_request_bytes: 64 * 1024,
             command_timeout_s: 2.0,
             poll_interval_ms: 10.0,
@@ -83,6 +86,8 @@ pub struct SocketConfig {
     /// The connection limit and its slots reserved for operators and engineers.
     pub connections: ConnectionLimits,
     pub idle_timeout: Duration,
+    /// A write not done within this closes the connection (a client that stopped reading).
+    pub write_timeout: Duration,
     pub max_request_bytes: usize,
     pub command_timeout: Duration,
     pub poll_interval: Duration,
@@ -127,6 +132,7 @@ pub fn validate(raw: RawSocket) -> Result<SocketConfig, FieldError> {
         ));
     }
     let idle = check::in_range("socket.idle_timeout_s", raw.idle_timeout_s, 0.01, 86_400.0)?;
+    let write = check::in_range("socket.write_timeout_s", raw.write_timeout_s, 0.01, 600.0)?;
     let cmd = check::in_range(
         "socket.command_timeout_s",
         raw.command_timeout_s,
@@ -146,6 +152,7 @@ pub fn validate(raw: RawSocket) -> Result<SocketConfig, FieldError> {
         ),
         connections,
         idle_timeout: Duration::from_secs_f64(idle),
+        write_timeout: Duration::from_secs_f64(write),
         max_request_bytes: check::int_in_range(
             "socket.max_request_bytes",
             raw.max_request_bytes,

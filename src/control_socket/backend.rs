@@ -25,6 +25,19 @@ impl Snapshot {
             | self.stats.as_ref().map_or(0, |s| s.stamp.alarms)
     }
 
+    /// Failed publishes per topic, as each producer counts them in its payload's stamp (`None`:
+    /// no payload of that topic seen yet).
+    pub fn publish_errors(&self) -> [(&'static str, Option<u64>); 5] {
+        use crate::shm::topic;
+        [
+            (topic::GAUGE_BATCH, self.gauge.as_ref().map(|g| g.stamp.publish_errors)),
+            (topic::LANE_PROFILE, self.profile.as_ref().map(|p| p.stamp.publish_errors)),
+            (topic::SETPOINTS, self.setpoints.as_ref().map(|s| s.stamp.publish_errors)),
+            (topic::WRITER_STATUS, self.writer.as_ref().map(|w| w.stamp.publish_errors)),
+            (topic::STATS, self.stats.as_ref().map(|s| s.stamp.publish_errors)),
+        ]
+    }
+
     /// The newest cycle any payload names.
     pub fn cycle(&self) -> u64 {
         let w = self.writer.as_ref().map_or(0, |w| w.stamp.cycle);

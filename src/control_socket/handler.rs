@@ -13,7 +13,8 @@ use super::backend::Backend;
 use super::line::Line;
 use super::protocol::{ErrorCode, ProtoError, Request, ZoneRange};
 use super::views;
-use crate::identity::{AuditRecord, Identity, Permission, Role};
+use super::counters::SocketCounters;
+use crate::identity::{Accounting, AuditRecord, Identity, Permission, Role};
 use crate::shm::{Command, ZONE_MANUAL};
 use filmcd_core::zone::ZoneMode;
 
@@ -22,6 +23,9 @@ pub struct Ctx<B: Backend> {
     pub line: Rc<RefCell<Line<B>>>,
     /// One command in flight at a time: the writer reports only the last one it took.
     pub command_lock: Mutex<()>,
+    /// Connections open per role, with the slots reserved for operators and engineers.
+    pub slots: Accounting,
+    pub counters: SocketCounters,
 }
 
 fn unavailable() -> ProtoError {
@@ -94,9 +98,13 @@ pub async fn handle<B: Backend>(
                 since,
             ))
         }
-        Request::Stats => views::stats(line.borrow().snapshot()).ok_or_else(|| {
-            ProtoError::new(ErrorCode::Unavailable, "no timing statistics published yet")
-        }),
+        Request::Stats => {
+            let mut v = views::stats(line.borrow().snapshot()).ok_or_else(|| {
+                ProtoError::new(ErrorCode::Unavailable, "no timing statistics published yet")
+            })?;
+            v["socket"] = ctx.counters.view(&ctx.slots);
+            Ok(v)
+        }
         Request::Zones => {
             let l = line.borrow();
             views::zones(l.zones, l.limits, l.snapshot()).ok_or_else(unavailable)

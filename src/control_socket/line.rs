@@ -18,6 +18,10 @@ use crate::shm::{WriterStatus, ZONE_MANUAL};
 use filmcd_core::control::ControllerKind;
 use filmcd_core::zone::ZoneMode;
 
+/// Events each subscriber may be behind before it misses some (told as `lagged`): at a traverse
+/// a second and a burst of zone alarms, minutes of events.
+pub const EVENT_QUEUE: usize = 256;
+
 /// How often a change of the sent setpoints alone is written (modes and alarms go at once).
 const SENT_PERSIST_EVERY: Duration = Duration::from_secs(1);
 
@@ -85,7 +89,7 @@ impl<B: Backend> Line<B> {
             last_cycle: 0,
             last_advance: None,
             backend_failing: false,
-            events: broadcast::channel(256).0,
+            events: broadcast::channel(EVENT_QUEUE).0,
             polled: watch::channel(0).0,
         }
     }

@@ -12,6 +12,7 @@ mod alarm_requests;
 pub mod alarms;
 pub mod backend;
 pub mod client;
+mod counters;
 pub mod gateway;
 mod handler;
 mod line;
@@ -194,6 +195,8 @@ where
                 let ctx = Rc::new(handler::Ctx {
                     line: Rc::new(RefCell::new(line)),
                     command_lock: Default::default(),
+                    slots: crate::identity::Accounting::new(cfg.connections),
+                    counters: Default::default(),
                 });
                 let poll_every = cfg.poll_interval;
                 let poller = {

@@ -90,31 +90,49 @@ pub struct ZoneRange {
     pub last: u32,
 }
 
+/// Most items (numbers, or parts of a text list) one zone set may have: more than any line has
+/// zones, so a real request never meets it, and a hostile one is refused before anything is
+/// expanded.
+pub const MAX_ZONE_ITEMS: usize = crate::shm::MAX_ZONES;
+
 impl ZoneSpec {
     /// Checks every zone against `zones` and folds them into sorted, disjoint 0-based ranges.
+    /// Work and memory are bounded by `zones` and [`MAX_ZONE_ITEMS`], whatever the request:
+    /// items are counted and range ends checked before a range is expanded, and the zones are
+    /// marked in a table of `zones` entries.
     pub fn ranges(&self, zones: usize) -> Result<Vec<ZoneRange>, ProtoError> {
-        let mut list: Vec<u64> = match self {
-            ZoneSpec::One(z) => vec![*z],
-            ZoneSpec::List(v) => v.clone(),
+        let spans: Vec<(u64, u64)> = match self {
+            ZoneSpec::One(z) => vec![(*z, *z)],
+            ZoneSpec::List(v) => {
+                too_many(v.len())?;
+                v.iter().map(|&z| (z, z)).collect()
+            }
             ZoneSpec::Text(s) => parse_text(s)?,
         };
-        if list.is_empty() {
+        if spans.is_empty() {
             return Err(ProtoError::new(
                 ErrorCode::BadArgument,
                 "zones: no zone given",
             ));
         }
-        if let Some(bad) = list.iter().find(|&&z| z == 0 || z > zones as u64) {
+        let outside = |z: u64| z == 0 || z > zones as u64;
+        if let Some(bad) = spans
+            .iter()
+            .flat_map(|&(a, b)| [a, b])
+            .find(|&z| outside(z))
+        {
             return Err(ProtoError::new(
                 ErrorCode::OutOfRange,
                 format!("zones: zone {bad} is outside 1–{zones}"),
             ));
         }
-        list.sort_unstable();
-        list.dedup();
+        let mut marked = vec![false; zones];
+        for (a, b) in spans {
+            marked[(a - 1) as usize..b as usize].fill(true);
+        }
         let mut out: Vec<ZoneRange> = Vec::new();
-        for z in list {
-            let z0 = (z - 1) as u32;
+        for z0 in (0..zones).filter(|&z| marked[z]) {
+            let z0 = z0 as u32;
             match out.last_mut() {
                 Some(r) if r.last + 1 == z0 => r.last = z0,
                 _ => out.push(ZoneRange {
@@ -127,14 +145,25 @@ impl ZoneSpec {
     }
 }
 
-/// `"7"`, `"3-9"` or `"1,4-6"`.
-pub fn parse_text(s: &str) -> Result<Vec<u64>, ProtoError> {
+fn too_many(items: usize) -> Result<(), ProtoError> {
+    if items > MAX_ZONE_ITEMS {
+        return Err(ProtoError::new(
+            ErrorCode::BadArgument,
+            format!("zones: at most {MAX_ZONE_ITEMS} items in a zone set, got {items}"),
+        ));
+    }
+    Ok(())
+}
+
+/// `"7"`, `"3-9"` or `"1,4-6"` as inclusive spans `(first, last)`, 1-based, not expanded.
+pub fn parse_text(s: &str) -> Result<Vec<(u64, u64)>, ProtoError> {
     let bad = || {
         ProtoError::new(
             ErrorCode::BadArgument,
             format!("zones: expected like \"7\", \"3-9\" or \"1,4-6\", got {s:?}"),
         )
     };
+    too_many(s.split(',').count())?;
     let mut out = Vec::new();
     for part in s.split(',').map(str::trim) {
         let (a, b) = match part.split_once('-') {
@@ -143,10 +172,10 @@ pub fn parse_text(s: &str) -> Result<Vec<u64>, ProtoError> {
         };
         let a: u64 = a.parse().map_err(|_| bad())?;
         let b: u64 = b.parse().map_err(|_| bad())?;
-        if a > b || b - a > crate::shm::MAX_ZONES as u64 {
+        if a > b {
             return Err(bad());
         }
-        out.extend(a..=b);
+        out.push((a, b));
     }
     Ok(out)
 }
@@ -375,5 +404,26 @@ mod tests {
             ZoneSpec::Text("9-3".into()).ranges(49).unwrap_err().code,
             ErrorCode::BadArgument
         );
+    }
+
+    #[test]
+    fn hostile_zone_sets_are_refused_before_expansion() {
+        // 10,000 full-width ranges would expand to millions of zones; refused by count.
+        let many = vec!["1-49"; 10_000].join(",");
+        let e = ZoneSpec::Text(many).ranges(49).unwrap_err();
+        assert_eq!(e.code, ErrorCode::BadArgument);
+        assert!(e.message.contains("at most"), "{}", e.message);
+        let e = ZoneSpec::List(vec![1; MAX_ZONE_ITEMS + 1])
+            .ranges(49)
+            .unwrap_err();
+        assert_eq!(e.code, ErrorCode::BadArgument);
+        // A range reaching past the line is refused by its end, not expanded.
+        let e = ZoneSpec::Text(format!("1-{}", u64::MAX)).ranges(49).unwrap_err();
+        assert_eq!(e.code, ErrorCode::OutOfRange);
+        // Overlapping spans up to the item limit fold to one range.
+        let r = ZoneSpec::Text(vec!["1-49"; MAX_ZONE_ITEMS].join(","))
+            .ranges(49)
+            .unwrap();
+        assert_eq!(r, [ZoneRange { first: 0, last: 48 }]);
     }
 }

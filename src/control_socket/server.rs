@@ -1,11 +1,12 @@
 //! The accept loop and one connection: access check, bounded line reads (tokio-util's
-//! `LinesCodec`) with an idle timeout, one response per request, and the event stream after
-//! `subscribe`.
+//! `LinesCodec`) with an idle timeout, one response per request, every write bounded by the
+//! write timeout, and the event stream after `subscribe`.
 
 use std::rc::Rc;
+use std::time::Duration;
 
 use futures_util::StreamExt;
-use tokio::io::{AsyncRead, AsyncReadExt, AsyncWriteExt};
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::net::UnixListener;
 use tokio::net::UnixStream;
 use tokio::sync::broadcast::error::RecvError;
@@ -14,10 +15,11 @@ use tokio_util::codec::{Decoder, FramedRead, LinesCodec, LinesCodecError};
 
 use super::access;
 use super::backend::Backend;
+use super::counters::{SocketCounters, bump};
 use super::handler::{self, Ctx};
 use super::protocol::{self, ErrorCode, ProtoError, Request};
 use crate::config::socket::SocketConfig;
-use crate::identity::{self, Accounting};
+use crate::identity;
 
 /// One request line as read (without its newline).
 #[derive(Debug, PartialEq)]
@@ -64,8 +66,6 @@ pub async fn accept_loop<B: Backend + 'static>(
     cfg: Rc<SocketConfig>,
     ctx: Rc<Ctx<B>>,
 ) {
-    // Per-role accounting: viewers cannot take the slots kept for operators and engineers.
-    let slots = Accounting::new(cfg.connections);
     loop {
         let stream = match listener.accept().await {
             Ok((s, _)) => s,
@@ -75,43 +75,85 @@ pub async fn accept_loop<B: Backend + 'static>(
                 continue;
             }
         };
-        let (cfg, ctx, slots) = (cfg.clone(), ctx.clone(), slots.clone());
+        bump(&ctx.counters.accepted);
+        let (cfg, ctx) = (cfg.clone(), ctx.clone());
         tokio::task::spawn_local(async move {
-            if let Err(e) = connection(stream, &cfg, &ctx, &slots).await {
+            if let Err(e) = connection(stream, &cfg, &ctx).await {
                 tracing::debug!(error = %e, "control socket: connection ended with an error");
             }
         });
     }
 }
 
-async fn refuse(mut s: UnixStream, e: ProtoError) {
-    let _ = s.write_all(protocol::error_line(None, &e).as_bytes()).await;
+/// Whether a line reached the client in time.
+#[derive(Debug, PartialEq)]
+enum Sent {
+    Done,
+    /// Not written within the write timeout: the client stopped reading.
+    TimedOut,
+}
+
+/// Writes `bytes` unless that takes longer than `limit`: a client that does not read fills its
+/// socket buffer, and without a limit its task would wait for it forever, holding its slot.
+async fn send<W: AsyncWrite + Unpin>(
+    wr: &mut W,
+    bytes: &[u8],
+    limit: Duration,
+) -> std::io::Result<Sent> {
+    match tokio::time::timeout(limit, wr.write_all(bytes)).await {
+        Ok(r) => r.map(|()| Sent::Done),
+        Err(_) => Ok(Sent::TimedOut),
+    }
+}
+
+async fn refuse(mut s: UnixStream, e: ProtoError, limit: Duration) {
+    let _ = send(&mut s, protocol::error_line(None, &e).as_bytes(), limit).await;
     let _ = s.shutdown().await;
+}
+
+/// Sends one answer on a request connection; `false` when the connection is to end because the
+/// client stopped reading (counted, logged).
+async fn answer<W: AsyncWrite + Unpin, B: Backend>(
+    wr: &mut W,
+    line: &str,
+    cfg: &SocketConfig,
+    ctx: &Ctx<B>,
+) -> std::io::Result<bool> {
+    match send(wr, line.as_bytes(), cfg.write_timeout).await? {
+        Sent::Done => Ok(true),
+        Sent::TimedOut => {
+            bump(&ctx.counters.write_timeouts);
+            tracing::info!("control socket: a client stopped reading its answers; closed");
+            Ok(false)
+        }
+    }
 }
 
 async fn connection<B: Backend + 'static>(
     stream: UnixStream,
     cfg: &SocketConfig,
     ctx: &Ctx<B>,
-    slots: &Accounting,
 ) -> std::io::Result<()> {
     let who = access::identity_of(&stream)?;
     let Some(role) = cfg.roles.role_of(&who) else {
         identity::refused_connection(&who, "neither viewer, operator nor engineer");
+        bump(&ctx.counters.refused_unauthorised);
         let e = ProtoError::new(
             ErrorCode::Unauthorised,
             format!("{who} may not use this socket"),
         );
-        refuse(stream, e).await;
+        refuse(stream, e, cfg.write_timeout).await;
         return Ok(());
     };
+    // Per-role accounting: viewers cannot take the slots kept for operators and engineers.
     // Held until the connection ends: dropping it frees the slot.
-    let _slot = match slots.admit(role) {
+    let _slot = match ctx.slots.admit(role) {
         Ok(slot) => slot,
         Err(full) => {
             identity::refused_connection(&who, &full.to_string());
+            bump(&ctx.counters.refused_no_slot);
             let e = ProtoError::new(ErrorCode::TooManyConnections, full.to_string());
-            refuse(stream, e).await;
+            refuse(stream, e, cfg.write_timeout).await;
             return Ok(());
         }
     };
@@ -121,12 +163,12 @@ async fn connection<B: Backend + 'static>(
         let read = match tokio::time::timeout(cfg.idle_timeout, lines.next()).await {
             Ok(r) => r,
             Err(_) => {
+                bump(&ctx.counters.idle_timeouts);
                 let e = ProtoError::new(
                     ErrorCode::IdleTimeout,
                     "no request within the idle timeout; closing",
                 );
-                wr.write_all(protocol::error_line(None, &e).as_bytes())
-                    .await?;
+                answer(&mut wr, &protocol::error_line(None, &e), cfg, ctx).await?;
                 return Ok(());
             }
         };
@@ -135,6 +177,7 @@ async fn connection<B: Backend + 'static>(
             Some(Ok(line)) => line,
             Some(Err(LinesCodecError::MaxLineLengthExceeded)) => {
                 // The rest of an oversized line cannot be told from the next request: close.
+                bump(&ctx.counters.oversized_requests);
                 let e = ProtoError::new(
                     ErrorCode::RequestTooLarge,
                     format!(
@@ -142,8 +185,7 @@ async fn connection<B: Backend + 'static>(
                         cfg.max_request_bytes
                     ),
                 );
-                wr.write_all(protocol::error_line(None, &e).as_bytes())
-                    .await?;
+                answer(&mut wr, &protocol::error_line(None, &e), cfg, ctx).await?;
                 return Ok(());
             }
             Some(Err(LinesCodecError::Io(e))) => return Err(e),
@@ -156,8 +198,9 @@ async fn connection<B: Backend + 'static>(
                     ErrorCode::MalformedJson,
                     "not valid JSON: the line is not UTF-8",
                 );
-                wr.write_all(protocol::error_line(None, &e).as_bytes())
-                    .await?;
+                if !answer(&mut wr, &protocol::error_line(None, &e), cfg, ctx).await? {
+                    return Ok(());
+                }
                 continue;
             }
         };
@@ -175,26 +218,40 @@ async fn connection<B: Backend + 'static>(
         if subscribe {
             // Subscribe to the stream before answering, so no event between the two is lost.
             let rx = ctx.line.borrow().events.subscribe();
-            wr.write_all(reply.as_bytes()).await?;
-            return stream_events(lines.into_inner(), wr, rx).await;
+            if !answer(&mut wr, &reply, cfg, ctx).await? {
+                return Ok(());
+            }
+            return stream_events(lines.into_inner(), wr, rx, cfg.write_timeout, &ctx.counters)
+                .await;
         }
-        wr.write_all(reply.as_bytes()).await?;
+        if !answer(&mut wr, &reply, cfg, ctx).await? {
+            return Ok(());
+        }
     }
 }
 
 /// Sends events until the client closes; input after `subscribe` is read and dropped.
-async fn stream_events<R: AsyncRead + Unpin, W: AsyncWriteExt + Unpin>(
+///
+/// Each subscriber has its own bounded queue: its place in the event channel, which holds the
+/// last [`EVENT_QUEUE`](super::line::EVENT_QUEUE) events; one that falls further behind is told
+/// how many it `lagged`. A subscriber that does not read at all fills its socket buffer, and the
+/// next event not written within `write_timeout` drops it (counted): it holds neither its task
+/// nor its slot, and the others' events never wait for it.
+async fn stream_events<R: AsyncRead + Unpin, W: AsyncWrite + Unpin>(
     mut rd: R,
     mut wr: W,
     mut rx: tokio::sync::broadcast::Receiver<std::sync::Arc<str>>,
+    write_timeout: Duration,
+    counters: &SocketCounters,
 ) -> std::io::Result<()> {
     let mut dropped = [0u8; 1024];
     loop {
-        tokio::select! {
+        let line = tokio::select! {
             ev = rx.recv() => match ev {
-                Ok(line) => wr.write_all(line.as_bytes()).await?,
+                Ok(line) => line,
                 Err(RecvError::Lagged(n)) => {
-                    wr.write_all(format!("{{\"event\":\"lagged\",\"missed\":{n}}}\n").as_bytes()).await?
+                    counters.events_lagged.set(counters.events_lagged.get().saturating_add(n));
+                    std::sync::Arc::from(format!("{{\"event\":\"lagged\",\"missed\":{n}}}\n"))
                 }
                 Err(RecvError::Closed) => return Ok(()),
             },
@@ -202,7 +259,13 @@ async fn stream_events<R: AsyncRead + Unpin, W: AsyncWriteExt + Unpin>(
                 if got? == 0 {
                     return Ok(());
                 }
+                continue;
             }
+        };
+        if send(&mut wr, line.as_bytes(), write_timeout).await? == Sent::TimedOut {
+            bump(&counters.subscribers_dropped);
+            tracing::info!("control socket: a subscriber stopped reading its events; dropped");
+            return Ok(());
         }
     }
 }

@@ -89,6 +89,7 @@ pub fn stats(s: &Snapshot) -> Option<Value> {
         "safe_state": st.safe_state == 1,
         "cycle_start_latency": timing(&st.cycle_start_latency), "cycle_execution": timing(&st.cycle_execution),
         "tasks": tasks,
+        "publish_errors": s.publish_errors().iter().map(|(t, n)| ((*t).to_string(), json!(n))).collect::<serde_json::Map<_, _>>(),
         "gauge": s.gauge.as_deref().map(|g| json!({
             "frames": g.frames, "malformed_frames": g.malformed_frames, "lost_frames": g.lost_frames,
             "late_frames": g.late_frames, "frame_seq_restarts": g.frame_seq_restarts,
