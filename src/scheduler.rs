@@ -85,6 +85,7 @@ pub struct Scheduler<C: Clock> {
     slots: Vec<Slot>,
     inputs: Box<dyn CycleInputs>,
     stats_pub: Option<Pub<Stats>>,
+    stats_publish_watch: crate::ipc::PublishWatch,
     stop: Arc<AtomicBool>,
     commands: [Command; MAX_COMMANDS_PER_CYCLE],
     task_stats: [TaskStats; 4],
@@ -117,6 +118,7 @@ impl<C: Clock> Scheduler<C> {
             slots: Vec::new(),
             inputs,
             stats_pub: None,
+            stats_publish_watch: Default::default(),
             stop: Arc::new(AtomicBool::new(false)),
             commands: [zero; MAX_COMMANDS_PER_CYCLE],
             task_stats: Default::default(),
@@ -281,13 +283,19 @@ impl<C: Clock> Scheduler<C> {
         }
         self.stats.cycles += 1;
         self.stats.safe_state = self.safe_state as u8;
+        let publish_errors = self.stats_pub.as_ref().map_or(0, |p| p.failures());
+        let mut alarms = if self.safe_state {
+            crate::alarm::CYCLE_OVERRUN_SAFE_STATE.bit
+        } else {
+            0
+        };
+        if self.stats_publish_watch.failing(k, publish_errors) {
+            alarms |= crate::alarm::PUBLISH_FAILED.bit;
+        }
         self.stats.stamp = Stamp {
             cycle: k,
-            alarms: if self.safe_state {
-                crate::alarm::CYCLE_OVERRUN_SAFE_STATE.bit
-            } else {
-                0
-            },
+            alarms,
+            publish_errors,
         };
     }
 
@@ -302,7 +310,8 @@ impl<C: Clock> Scheduler<C> {
         // No histogram walk here: the p99s were refreshed one per cycle before (see stats.rs).
         self.summarise();
         if let Some(p) = &self.stats_pub {
-            // Losing a stats sample is harmless; the next one carries the totals.
+            // Losing a stats sample is harmless; the next one carries the totals and the
+            // publisher's count of failures.
             let _ = p.publish(&self.stats);
         }
     }

@@ -9,7 +9,7 @@ use filmcd_core::zone::ZoneMode;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bump whenever any payload below changes layout or meaning.
-pub const SHM_VERSION: u32 = 4;
+pub const SHM_VERSION: u32 = 5;
 
 /// Largest configured lane count (the 1500-lane real-life case fits).
 pub const MAX_LANES: usize = 1536;
@@ -26,6 +26,9 @@ pub struct Stamp {
     pub cycle: u64,
     /// Alarm bits raised by the producing task (see [`crate::alarm`]).
     pub alarms: u64,
+    /// Publishes of this topic by its producer that failed since it started: a lost sample is
+    /// otherwise invisible (the next one that gets through carries the count).
+    pub publish_errors: u64,
 }
 
 /// One gauge sample as the lane-map task sees it.

@@ -200,3 +200,23 @@ fn a_huge_zone_set_is_refused_at_once_and_sends_nothing() {
     eprintln!("three hostile zone sets refused in {:?}", t.elapsed());
     assert!(h.sent().is_empty());
 }
+
+#[test]
+fn publish_errors_of_every_topic_are_shown_in_stats() {
+    let h = start_with(SetpointLimits::FULL, |_| {});
+    {
+        let mut l = h.line.lock().unwrap();
+        l.writer.stamp.publish_errors = 4;
+        l.setpoints.stamp.publish_errors = 2;
+        l.stats.stamp.publish_errors = 1;
+    }
+    h.settle();
+    let v = h.ask(json!({"cmd": "stats"})).unwrap();
+    let p = &v["publish_errors"];
+    assert_eq!(p["writer-status"], 4, "{p}");
+    assert_eq!(p["setpoints"], 2, "{p}");
+    assert_eq!(p["stats"], 1, "{p}");
+    assert_eq!(p["lane-profile"], 0, "{p}");
+    // The fake line publishes no gauge batch: not seen yet, not zero.
+    assert_eq!(p["gauge-batch"], Value::Null, "{p}");
+}

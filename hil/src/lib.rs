@@ -7,5 +7,6 @@ pub mod gauge;
 pub mod heaters;
 pub mod line;
 pub mod lockstep;
+pub mod pace;
 pub mod process;
 pub mod scenario;

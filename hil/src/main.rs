@@ -41,6 +41,10 @@ struct Args {
     /// (e.g. /dev/shm/line1.tick): as fast as the CPU allows, `--tick-ms` of runtime time a step.
     #[arg(long)]
     lockstep: Option<PathBuf>,
+    /// Keep the plant's timing (how far behind wall time it fell) in this JSON file, written
+    /// every second and at the end.
+    #[arg(long)]
+    status_file: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -79,6 +83,7 @@ fn main() -> ExitCode {
         tick: Duration::from_secs_f64(args.tick_ms / 1e3),
         seed: args.seed,
         lockstep: args.lockstep,
+        status_file: args.status_file,
     };
     match run(setup, opts, stop) {
         Ok(()) => ExitCode::SUCCESS,

@@ -18,6 +18,7 @@ use crate::config::PlantConfig;
 use crate::gauge::{GaugeEmulator, GaugeEmulatorConfig, GaugeEmulatorConfigRaw};
 use crate::heaters::{HeaterNodes, HeaterNodesConfigRaw};
 use crate::lockstep::{LockstepError, PlantLockstep};
+use crate::pace::Pace;
 use crate::scenario::Scenario;
 
 #[derive(Debug, thiserror::Error)]
@@ -129,6 +130,9 @@ pub struct RunOptions {
     pub seed: u64,
     /// Step in lockstep with the runtime on the tick block created at this path.
     pub lockstep: Option<PathBuf>,
+    /// Where the plant keeps its timing (`pace::PlantTiming`, JSON): how far behind wall
+    /// time it fell. Written every second and at the end of a wall-time run.
+    pub status_file: Option<PathBuf>,
 }
 
 /// Runs until `stop` is set or the duration has passed.
@@ -189,6 +193,7 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
     let dt = opts.tick.as_secs_f64() * scale;
     let start = Instant::now();
     let mut k: u32 = 0;
+    let mut pace = Pace::new(opts.status_file.clone());
     tracing::info!(zones, lanes, scale, can = %setup.can_listen, gauge_to = %setup.gauge_to, "plant running");
     while !stop.load(Ordering::Relaxed) {
         let t = line.time_s();
@@ -282,9 +287,16 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
         }
         k = k.wrapping_add(1);
         let next = start + opts.tick * k;
-        if let Some(wait) = next.checked_duration_since(Instant::now()) {
+        let now = Instant::now();
+        // Behind: no sleep, so the loop catches up as fast as it can; the lag is reported.
+        let lag = now.saturating_duration_since(next);
+        pace.on_tick(lag, now - start, line.time_s());
+        if let Some(wait) = next.checked_duration_since(now) {
             std::thread::sleep(wait);
         }
+    }
+    if lockstep.is_none() {
+        pace.finish();
     }
     if let Some(t) = &mut truth {
         let _ = t.flush();

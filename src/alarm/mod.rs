@@ -139,6 +139,9 @@ pub const STATE_RESTORED: Definition = line(15, "state-restored", Medium);
 /// at the heaters' applied setpoints and the controller is off until an operator resumes. An
 /// event: it stands until acknowledged.
 pub const STATE_LOST: Definition = line(16, "state-lost", High);
+/// A task's publishes keep failing (`ipc::PublishWatch`: three within 100 cycles): its
+/// readers see stale samples. The failures are counted in every payload's stamp.
+pub const PUBLISH_FAILED: Definition = line(17, "publish-failed", High);
 
 /// Alarms the control socket raises itself, once, at start (events of the start-up, not
 /// conditions of a payload); each stands until acknowledged.
@@ -163,6 +166,7 @@ pub const ALL: &[Definition] = &[
     CONTROLLER_FAILED,
     STATE_RESTORED,
     STATE_LOST,
+    PUBLISH_FAILED,
 ];
 
 /// Names of the alarms set in `bits`, in bit order, without allocating.

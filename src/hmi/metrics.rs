@@ -67,6 +67,11 @@ struct TaskLabel {
 }
 
 #[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct TopicLabel {
+    topic: &'static str,
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
 struct KindLabel {
     kind: &'static str,
 }
@@ -363,6 +368,17 @@ pub fn registry(s: &Snapshot, alarm_list: &Value, hmi: &HmiCounters, now_utc_ms:
             g.foreign_frames,
         );
     }
+    let failed: Family<TopicLabel, Counter> = Family::default();
+    for (topic, n) in s.publish_errors() {
+        if let Some(n) = n {
+            failed.get_or_create(&TopicLabel { topic }).inc_by(n);
+        }
+    }
+    reg.register(
+        "publish_errors",
+        "Samples a task failed to publish on its topic (counted by the producer)",
+        failed,
+    );
     alarms(&mut reg, alarm_list);
     gauge(
         &mut reg,
@@ -402,5 +418,30 @@ pub fn encode(reg: &Registry, accept: &str) -> (&'static str, String) {
             prometheus_client::encoding::prometheus_text::CONTENT_TYPE,
             out,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn publish_errors_are_a_counter_per_topic() {
+        let mut s = Snapshot::default();
+        let mut w: Box<crate::shm::WriterStatus> = Box::default();
+        w.stamp.publish_errors = 7;
+        s.writer = Some(w);
+        let dropped = AtomicU64::new(0);
+        let hmi = HmiCounters {
+            streams: 0,
+            dropped_frames: &dropped,
+        };
+        let reg = registry(&s, &Value::Array(vec![]), &hmi, 0);
+        let (_, text) = encode(&reg, "text/plain");
+        assert!(
+            text.contains("filmcd_publish_errors_total{topic=\"writer-status\"} 7"),
+            "{text}"
+        );
+        assert!(!text.contains("topic=\"setpoints\""), "not seen, not counted: {text}");
     }
 }

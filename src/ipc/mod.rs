@@ -150,7 +150,11 @@ impl Ipc {
                 service: topic.into(),
                 reason: format!("{e:?}"),
             })?;
-        Ok(Pub { p, topic })
+        Ok(Pub {
+            p,
+            topic,
+            failures: Default::default(),
+        })
     }
 
     pub fn subscriber<T: Debug + ZeroCopySend + Copy>(
@@ -184,19 +188,26 @@ impl Ipc {
 pub struct Pub<T: Debug + ZeroCopySend + Copy + 'static> {
     p: Publisher<LineService, T, ()>,
     topic: &'static str,
+    /// Publishes that failed since start: every publisher counts its own, so no caller can
+    /// lose an error silently; tasks carry it in their payload's [`crate::shm::Stamp`].
+    failures: std::cell::Cell<u64>,
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Pub<T> {
     pub fn publish(&self, value: &T) -> Result<(), IpcError> {
-        let sample = self
-            .p
-            .loan_uninit()
-            .map_err(|e| IpcError::Publish(self.topic, format!("{e:?}")))?;
-        sample
-            .write_payload(*value)
-            .send()
-            .map(|_| ())
-            .map_err(|e| IpcError::Publish(self.topic, format!("{e:?}")))
+        let sent = match self.p.loan_uninit() {
+            Ok(sample) => sample.write_payload(*value).send().map(|_| ()),
+            Err(e) => Err(e.into()),
+        };
+        sent.map_err(|e| {
+            self.failures.set(self.failures.get().saturating_add(1));
+            IpcError::Publish(self.topic, format!("{e:?}"))
+        })
+    }
+
+    /// Publishes that failed since this publisher was created.
+    pub fn failures(&self) -> u64 {
+        self.failures.get()
     }
 }
 
@@ -247,5 +258,50 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
             n += 1;
         }
         Ok(n)
+    }
+}
+
+/// Cycles over which [`PublishWatch`] counts failed publishes.
+pub const PUBLISH_WATCH_CYCLES: u64 = 100;
+/// Failed publishes within [`PUBLISH_WATCH_CYCLES`] that make a failure persistent.
+pub const PUBLISH_WATCH_FAILURES: u64 = 3;
+
+/// Decides whether a publisher's failures are persistent (the `publish-failed` alarm): at least
+/// [`PUBLISH_WATCH_FAILURES`] within the current or the previous window of
+/// [`PUBLISH_WATCH_CYCLES`]. A single lost sample is counted but not alarmed: the next one
+/// carries the same state. Counted in cycles, so a replay gives the same alarm.
+#[derive(Debug, Default, Clone)]
+pub struct PublishWatch {
+    window: Option<(u64, u64)>,
+    previous_rise: u64,
+}
+
+impl PublishWatch {
+    /// `failures`: the publisher's count ([`Pub::failures`]) at `cycle`.
+    pub fn failing(&mut self, cycle: u64, failures: u64) -> bool {
+        let (start, mut at_start) = *self.window.get_or_insert((cycle, failures));
+        if cycle.saturating_sub(start) >= PUBLISH_WATCH_CYCLES {
+            self.previous_rise = failures.saturating_sub(at_start);
+            self.window = Some((cycle, failures));
+            at_start = failures;
+        }
+        let rise = failures.saturating_sub(at_start);
+        rise >= PUBLISH_WATCH_FAILURES || self.previous_rise >= PUBLISH_WATCH_FAILURES
+    }
+}
+
+#[cfg(test)]
+mod publish_watch_tests {
+    use super::*;
+
+    #[test]
+    fn one_lost_sample_is_not_an_alarm_but_repeated_failures_are_until_they_stop() {
+        let mut w = PublishWatch::default();
+        assert!(!w.failing(0, 0));
+        assert!(!w.failing(10, 1), "one failure");
+        assert!(!w.failing(20, 2));
+        assert!(w.failing(30, 3), "three within the window");
+        assert!(w.failing(120, 3), "stands through the next window");
+        assert!(!w.failing(220, 3), "a window without failures clears it");
     }
 }

@@ -37,6 +37,8 @@ pub struct ControlTask {
     profile_in: Sub<LaneProfile>,
     writer_in: Sub<WriterStatus>,
     out: Pub<Setpoints>,
+    /// Raises `publish-failed` while this task's publishes keep failing.
+    publish_watch: crate::ipc::PublishWatch,
     link: SolverLink,
     profile: Box<LaneProfile>,
     writer: Box<WriterStatus>,
@@ -69,6 +71,7 @@ impl ControlTask {
             profile_in,
             writer_in,
             out,
+            publish_watch: Default::default(),
             link,
             profile: Box::default(),
             writer: Box::default(),
@@ -267,11 +270,16 @@ impl Task for ControlTask {
             alarms |= alarm::CONTROLLER_FAILED.bit;
             self.msg.held = 1;
         }
+        if self.publish_watch.failing(cx.cycle, self.out.failures()) {
+            alarms |= alarm::PUBLISH_FAILED.bit;
+        }
         self.msg.stamp = Stamp {
             cycle: cx.cycle,
             alarms,
+            publish_errors: self.out.failures(),
         };
-        // A lost sample is seen by the writer as a missed heartbeat; nothing else to do here.
+        // A lost sample is seen by the writer as a missed heartbeat; the publisher counts it
+        // and the next sample carries the count.
         let _ = self.out.publish(&self.msg);
     }
 }

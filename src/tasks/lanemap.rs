@@ -16,6 +16,8 @@ pub struct LaneMapTask {
     mapper: LaneMapper,
     input: Sub<GaugeBatch>,
     out: Pub<LaneProfile>,
+    /// Raises `publish-failed` while this task's publishes keep failing.
+    publish_watch: crate::ipc::PublishWatch,
     batch: Box<GaugeBatch>,
     msg: Box<LaneProfile>,
     /// Alarm bits forwarded from the ingest task (gauge-stale).
@@ -81,6 +83,7 @@ impl LaneMapTask {
             mapper: LaneMapper::with_guard(cfg, settings.guard),
             input,
             out,
+            publish_watch: Default::default(),
             batch: Box::default(),
             msg,
             upstream_alarms: 0,
@@ -176,10 +179,16 @@ impl Task for LaneMapTask {
         if self.msg.profiles > 0 && self.msg.valid == 0 {
             alarms |= alarm::PROFILE_INVALID.bit;
         }
+        if self.publish_watch.failing(cx.cycle, self.out.failures()) {
+            alarms |= alarm::PUBLISH_FAILED.bit;
+        }
         self.msg.stamp = Stamp {
             cycle: cx.cycle,
             alarms,
+            publish_errors: self.out.failures(),
         };
+        // Counted by the publisher; the profile is republished every cycle, so the next one
+        // carries it and the count.
         let _ = self.out.publish(&self.msg);
     }
 }

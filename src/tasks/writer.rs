@@ -34,6 +34,8 @@ pub struct WriterTask {
     bus: Box<dyn WriterBus>,
     input: Sub<Setpoints>,
     out: Pub<WriterStatus>,
+    /// Raises `publish-failed` while this task's publishes keep failing.
+    publish_watch: crate::ipc::PublishWatch,
     setpoints: Box<Setpoints>,
     msg: Box<WriterStatus>,
     manual: Vec<Option<f64>>,
@@ -71,6 +73,7 @@ impl WriterTask {
             bus,
             input,
             out,
+            publish_watch: Default::default(),
             setpoints: Box::default(),
             msg,
             manual,
@@ -169,9 +172,13 @@ impl WriterTask {
         if a.bad_target.iter().any(|&s| s) {
             bits |= alarm::SETPOINT_REJECTED.bit;
         }
+        if self.publish_watch.failing(cycle, self.out.failures()) {
+            bits |= alarm::PUBLISH_FAILED.bit;
+        }
         m.stamp = Stamp {
             cycle,
             alarms: bits,
+            publish_errors: self.out.failures(),
         };
     }
 }
@@ -206,6 +213,7 @@ impl Task for WriterTask {
         self.writer
             .on_cycle(cx.cycle, target, &self.manual, holding, self.bus.as_mut());
         self.fill_status(cx.cycle, control_lost, holding);
+        // Counted by the publisher; the next status carries the count.
         let _ = self.out.publish(&self.msg);
     }
 }

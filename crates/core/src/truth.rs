@@ -136,6 +136,30 @@ impl TruthHeader {
     }
 }
 
+/// The plant's timing against wall time, as it writes it to its status file
+/// (`filmcd-plant --status-file`) and the demo's summary reports it: a plant that cannot step
+/// at its time scale falls behind, and its line then runs slower than the runtime's clock.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantTiming {
+    pub ticks: u64,
+    /// Ticks that started more than the plant's lateness threshold behind their due time.
+    pub late_ticks: u64,
+    /// Largest lag seen, ms.
+    pub max_lag_ms: f64,
+    /// Lag at the last tick, ms.
+    pub lag_ms: f64,
+    /// Process seconds stepped (the line model's clock).
+    pub process_s: f64,
+}
+
+impl PlantTiming {
+    /// Whether the plant ever fell behind wall time by more than its threshold.
+    pub fn fell_behind(&self) -> bool {
+        self.late_ticks > 0
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

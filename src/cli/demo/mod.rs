@@ -340,6 +340,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     std::fs::write(&pl_path, toml::to_string(&pl)?)?;
 
     let truth = work.join("truth.jsonl");
+    let plant_status = work.join("plant-status.json");
     let log = |n: &str| -> anyhow::Result<Stdio> {
         Ok(Stdio::from(std::fs::File::create(work.join(n))?))
     };
@@ -350,7 +351,9 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         .arg("--truth-log")
         .arg(&truth)
         .arg("--duration")
-        .arg(a.duration.to_string());
+        .arg(a.duration.to_string())
+        .arg("--status-file")
+        .arg(&plant_status);
     if let Some(s) = &a.scenario {
         plant_cmd.arg("--scenario").arg(s);
     }
@@ -488,6 +491,10 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     drop(runtime);
     let mut summary = s.finish(&truth, closed_at, &stats)?;
     summary.hmi_url = Some(hmi.url.clone());
+    // Only a wall-time plant writes it (in lockstep the plant owns time and cannot lag).
+    summary.plant_timing = std::fs::read_to_string(&plant_status)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
     if a.json {
         println!("{}", serde_json::to_string(&summary)?);
     } else {

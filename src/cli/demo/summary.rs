@@ -41,6 +41,8 @@ pub struct Summary {
     pub optimum_model: &'static str,
     /// Where the run's web HMI was served.
     pub hmi_url: Option<String>,
+    /// How far the plant fell behind wall time (none in lockstep, where it owns time).
+    pub plant_timing: Option<filmcd_core::truth::PlantTiming>,
     #[serde(flatten)]
     pub setpoint_figures: Option<SetpointFigures>,
     #[serde(skip)]
@@ -130,6 +132,7 @@ impl Summary {
             operating_mean_pct: cfg.control.imc.operating_mean_pct,
             optimum_model: "",
             hmi_url: None,
+            plant_timing: None,
             setpoint_figures: None,
             open_traverses: 0,
             setpoints: SetpointLog::default(),
@@ -297,6 +300,17 @@ impl Summary {
                 "setpoints sent        {:.2} … {:.2} %, mean off by ≤ {:.4} %, bound hits ≤ {} per zone",
                 f.setpoint_min_pct, f.setpoint_max_pct, f.mean_deviation_max_pct, f.bound_hits_max
             );
+        }
+        match &self.plant_timing {
+            Some(t) if t.fell_behind() => println!(
+                "plant vs wall time    FELL BEHIND: {} of {} ticks late, by up to {:.0} ms (lower --time-scale)",
+                t.late_ticks, t.ticks, t.max_lag_ms
+            ),
+            Some(t) => println!(
+                "plant vs wall time    kept (largest lag {:.1} ms)",
+                t.max_lag_ms
+            ),
+            None => {}
         }
         println!("overruns              {}", self.overruns);
         println!("start latency p99     {:.1} µs", self.start_latency_p99_us);

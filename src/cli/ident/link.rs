@@ -159,6 +159,7 @@ impl LineLink {
         self.msg.stamp = Stamp {
             cycle: self.ws.stamp.cycle,
             alarms: 0,
+            publish_errors: self.out.failures(),
         };
         self.out
             .publish(&self.msg)
@@ -227,6 +228,8 @@ impl LineLink {
             {
                 return;
             }
+            // A failed republish is counted by the publisher (in the next sample's stamp); the
+            // loop republishes until the writer shows the operating point anyway.
             let _ = self.publish();
             std::thread::sleep(REPUBLISH);
         }

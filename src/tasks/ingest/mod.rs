@@ -128,6 +128,8 @@ impl GaugeSource for ReplayGauge {
 pub struct IngestTask {
     source: Box<dyn GaugeSource>,
     out: Pub<GaugeBatch>,
+    /// Raises `publish-failed` while this task's publishes keep failing.
+    publish_watch: crate::ipc::PublishWatch,
     batch: Box<GaugeBatch>,
     datagram: [u8; MAX_FRAME_LEN + 1],
     decoded: [GaugeSample; MAX_SAMPLES_PER_FRAME],
@@ -149,6 +151,7 @@ impl IngestTask {
         Self {
             source,
             out,
+            publish_watch: Default::default(),
             batch: Box::default(),
             datagram: [0; MAX_FRAME_LEN + 1],
             decoded: [GaugeSample::default(); MAX_SAMPLES_PER_FRAME],
@@ -221,10 +224,15 @@ impl Task for IngestTask {
         b.late_frames = self.frame_seq.late;
         b.frame_seq_restarts = self.frame_seq.restarts;
         b.foreign_frames = self.source.foreign();
+        if self.publish_watch.failing(cx.cycle, self.out.failures()) {
+            alarms |= alarm::PUBLISH_FAILED.bit;
+        }
         b.stamp = Stamp {
             cycle: cx.cycle,
             alarms,
+            publish_errors: self.out.failures(),
         };
+        // Counted by the publisher; the next batch carries the count (its samples are lost).
         let _ = self.out.publish(b);
     }
 }
