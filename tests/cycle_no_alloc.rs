@@ -163,6 +163,7 @@ fn publishing_and_receiving_through_ipc_does_not_allocate() {
             stamp: Stamp {
                 cycle: k,
                 alarms: 0,
+                publish_errors: 0,
             },
             value: [k as f64; 8],
         };
