@@ -89,6 +89,8 @@ fn heater_nodes(map: &ZoneMap) -> anyhow::Result<HeaterNodes> {
         rate_limit_pct_per_s: 5.0,
         output_tau_s: 1.0,
         initial_applied_pct: 50.0,
+        // Measures the setpoint path, not the NMT start-up.
+        boot_operational: true,
     };
     Ok(HeaterNodes::new(
         raw.validate(map.zones(), "bench.heaters")?,

@@ -71,6 +71,8 @@ fn cannelloni_throughput(secs: f64) {
                 rate_limit_pct_per_s: 5.0,
                 output_tau_s: 1.0,
                 initial_applied_pct: 50.0,
+                // Measures the setpoint path, not the NMT start-up.
+                boot_operational: true,
             };
             let mut heaters = HeaterNodes::new(raw.validate(ZONES, "bench").unwrap());
             let mut out = Vec::with_capacity(4 * ZONES);

@@ -107,7 +107,7 @@ fn assert_pct_signal(sig: &Signal) {
 fn dbc_lists_exactly_the_messages_of_the_zone_map() {
     let dbc = dbc();
     let map = map();
-    let mut want: Vec<u32> = Vec::new();
+    let mut want: Vec<u32> = vec![filmcd_core::wire::diebolt::NMT_COB_ID];
     for node in map.node_ids() {
         let n = u32::from(node);
         let rpdos = map.zones_of_node(node).len().div_ceil(4);

@@ -34,6 +34,9 @@ pub struct HeaterNodesConfigRaw {
     /// Time constant of the heater output following the applied setpoint.
     pub output_tau_s: f64,
     pub initial_applied_pct: f64,
+    /// Go to Operational by themselves after boot-up; otherwise (the default, as a CiA 301
+    /// node without auto-start) stay pre-operational until an NMT master sends Start.
+    pub boot_operational: bool,
 }
 
 impl Default for HeaterNodesConfigRaw {
@@ -46,6 +49,7 @@ impl Default for HeaterNodesConfigRaw {
             rate_limit_pct_per_s: 2.0,
             output_tau_s: 5.0,
             initial_applied_pct: 50.0,
+            boot_operational: false,
         }
     }
 }
@@ -66,6 +70,7 @@ pub struct HeaterNodesConfig {
     pub rate_limit_pct_per_s: f64,
     pub output_tau_s: f64,
     pub initial_applied_pct: f64,
+    pub boot_operational: bool,
 }
 
 impl HeaterNodesConfigRaw {
@@ -115,6 +120,7 @@ impl HeaterNodesConfigRaw {
             rate_limit_pct_per_s: self.rate_limit_pct_per_s,
             output_tau_s: self.output_tau_s,
             initial_applied_pct: self.initial_applied_pct,
+            boot_operational: self.boot_operational,
         })
     }
 }
@@ -317,9 +323,14 @@ impl HeaterNodes {
         for (k, node_id) in map.node_ids().enumerate() {
             let node = &mut self.nodes[k];
             if !node.booted {
-                // CiA 301 boot-up message, then straight to Operational (no NMT master needed).
+                // CiA 301 boot-up message, then pre-operational until an NMT master starts
+                // the node (or Operational at once when configured to start by itself).
                 node.booted = true;
-                node.state = NmtState::Operational;
+                node.state = if self.cfg.boot_operational {
+                    NmtState::Operational
+                } else {
+                    NmtState::PreOperational
+                };
                 node.since_heartbeat_s = 0.0;
                 node.since_status_s = self.cfg.status_period_s;
                 if !node.silent {
@@ -365,6 +376,7 @@ mod tests {
             rate_limit_pct_per_s: 10.0,
             output_tau_s: 0.0,
             initial_applied_pct: 20.0,
+            boot_operational: true,
         }
     }
 
@@ -385,6 +397,35 @@ mod tests {
         out.iter()
             .map(|f| h.zone_map().decode(f).unwrap())
             .collect()
+    }
+
+    #[test]
+    fn a_node_boots_pre_operational_and_takes_setpoints_once_started() {
+        let mut r = raw();
+        r.boot_operational = false;
+        let mut h = HeaterNodes::new(r.validate(6, "plant.heaters").unwrap());
+        let mut out = Vec::new();
+        h.step(0.6, &mut out);
+        let msgs = decode_all(&h, &out);
+        assert!(msgs.contains(&DieBoltMessage::Heartbeat {
+            node: 1,
+            state: NmtState::BootUp
+        }));
+        assert_eq!(h.nmt_state(1), Some(NmtState::PreOperational));
+        assert!(
+            !msgs.iter().any(|m| matches!(m, DieBoltMessage::Status(_))),
+            "no PDOs before Operational"
+        );
+        command(&mut h, &[80.0; 6]);
+        h.step(1.0, &mut out);
+        assert_eq!(h.applied_pct()[0], 20.0, "setpoints ignored while pre-operational");
+        h.on_frame(&CanFrame::new_standard(NMT_COMMAND_COB_ID, &[0x01, 1]).unwrap());
+        assert_eq!(h.nmt_state(1), Some(NmtState::Operational));
+        assert_eq!(h.nmt_state(2), Some(NmtState::PreOperational), "addressed to node 1 only");
+        command(&mut h, &[80.0; 6]);
+        h.step(1.0, &mut out);
+        assert_eq!(h.applied_pct()[0], 30.0);
+        assert_eq!(h.applied_pct()[4], 20.0, "node 2 still pre-operational");
     }
 
     #[test]

@@ -13,7 +13,7 @@ use super::{CanBus, CanFrame};
 use crate::config::writer::{
     BoltWriterConfig, BoltWriterConfigError, BoltWriterConfigRaw, SetpointLimits,
 };
-use filmcd_core::wire::diebolt::{DieBoltMessage, FaultBits, NmtState, ZoneMap};
+use filmcd_core::wire::diebolt::{DieBoltMessage, FaultBits, NmtCommand, NmtState, ZoneMap};
 
 /// Alarms raised by the writer (current state, not latched).
 #[derive(Debug, Clone, PartialEq)]
@@ -43,6 +43,8 @@ pub struct WriterCounters {
     pub reconnects: u64,
     pub reconnect_failures: u64,
     pub bad_targets: u64,
+    /// NMT Start commands sent to nodes that reported boot-up or pre-operational.
+    pub nmt_starts_sent: u64,
 }
 
 /// What the writer did and knows after one cycle.
@@ -72,6 +74,9 @@ pub struct BoltWriter {
     frames: Vec<CanFrame>,
     node_last_heard: Vec<Option<u64>>,
     node_state: Vec<Option<NmtState>>,
+    /// Cycle of the last NMT Start sent to each node (retried every heartbeat timeout while
+    /// the node stays out of Operational).
+    nmt_start_sent: Vec<Option<u64>>,
     first_cycle: Option<u64>,
     first_write_cycle: Option<u64>,
     connected: bool,
@@ -114,6 +119,7 @@ impl BoltWriter {
             frames: vec![placeholder; map.setpoint_frame_count()],
             node_last_heard: vec![None; nodes],
             node_state: vec![None; nodes],
+            nmt_start_sent: vec![None; nodes],
             first_cycle: None,
             first_write_cycle: None,
             connected: true,
@@ -181,6 +187,7 @@ impl BoltWriter {
         }
         if self.connected {
             self.drain_rx(cycle, bus);
+            self.start_nodes(cycle, bus);
         }
         self.update_availability(cycle, first);
 
@@ -314,11 +321,49 @@ impl BoltWriter {
                 let k = usize::from(node - first_node);
                 self.node_last_heard[k] = Some(cycle);
                 self.node_state[k] = Some(state);
+                if state == NmtState::BootUp {
+                    // A node that (re)booted is started at once, whenever it was last started.
+                    self.nmt_start_sent[k] = None;
+                }
             }
             // Another master's setpoints: not ours to act on.
             Ok(DieBoltMessage::Setpoints { .. }) => c.rx_foreign += 1,
             Err(filmcd_core::wire::diebolt::DecodeError::Foreign(_)) => c.rx_foreign += 1,
             Err(_) => c.rx_malformed += 1,
+        }
+    }
+
+    /// The NMT master's part: a node that reports boot-up or pre-operational processes no
+    /// setpoints (CiA 301), so it is sent Start, again every heartbeat timeout until its
+    /// heartbeat says Operational. A stopped node was stopped on purpose and is left alone.
+    fn start_nodes(&mut self, cycle: u64, bus: &mut dyn CanBus) {
+        let retry = u64::from(self.cfg.heartbeat_timeout_cycles).max(1);
+        for (k, node) in self.map.node_ids().enumerate() {
+            let wants_start = matches!(
+                self.node_state[k],
+                Some(NmtState::BootUp | NmtState::PreOperational)
+            );
+            let due = self.nmt_start_sent[k].is_none_or(|c| cycle.saturating_sub(c) >= retry);
+            if !(wants_start && due) {
+                continue;
+            }
+            let Ok(frame) = self.map.encode_nmt(NmtCommand::Start, node) else {
+                continue;
+            };
+            match bus.send(&frame) {
+                Ok(()) => {
+                    self.nmt_start_sent[k] = Some(cycle);
+                    self.report.counters.nmt_starts_sent += 1;
+                }
+                Err(_) => {
+                    self.report.counters.bus_errors += 1;
+                    self.report.alarms.bus_error = true;
+                    if !bus.is_connected() {
+                        self.on_bus_error(cycle);
+                    }
+                    return;
+                }
+            }
         }
     }
 

@@ -372,3 +372,52 @@ fn malformed_and_foreign_frames_are_counted_not_fatal() {
     assert_eq!(r.counters.rx_foreign - before.rx_foreign, 2);
     assert!(!r.alarms.bus_error);
 }
+
+/// NMT Start commands the writer sent to `node`, read off the nodes' side of the bus (other
+/// frames dropped).
+fn nmt_starts_to(nodes: &mut Nodes, node: u8) -> usize {
+    let mut n = 0;
+    while let Some(f) = nodes.bus.try_recv().unwrap() {
+        if f.id() == filmcd_core::wire::diebolt::NMT_COB_ID && f.data() == [0x01, node] {
+            n += 1;
+        }
+    }
+    n
+}
+
+#[test]
+fn a_node_that_boots_pre_operational_is_started_and_becomes_available() {
+    let (mut w, mut bus, mut nodes) = started();
+    // Node 6 (zones 5–8) reboots: boot-up, then pre-operational heartbeats.
+    nodes.heartbeat(6, NmtState::BootUp);
+    let r = w.on_cycle(10, None, &none(10), false, &mut bus);
+    assert!(!r.zone_available[4], "a booting node processes no setpoints");
+    assert_eq!(nmt_starts_to(&mut nodes, 6), 1, "started at its boot-up message");
+    // Still pre-operational: started again once per heartbeat timeout, not every cycle.
+    let timeout = u64::from(cfg().heartbeat_timeout_cycles);
+    let mut starts = 0;
+    for c in 11..11 + 2 * timeout {
+        nodes.heartbeat(6, NmtState::PreOperational);
+        nodes.heartbeat(5, NmtState::Operational);
+        nodes.heartbeat(7, NmtState::Operational);
+        w.on_cycle(c, None, &none(10), false, &mut bus);
+        starts += nmt_starts_to(&mut nodes, 6);
+    }
+    assert!((1..=2).contains(&starts), "{starts} retries in 2 timeouts");
+    assert!(!w.report().zone_available[4]);
+    // It obeys: Operational, available again, and no more starts.
+    nodes.heartbeat(6, NmtState::Operational);
+    let c = 11 + 2 * timeout;
+    let r = w.on_cycle(c, None, &none(10), false, &mut bus);
+    assert!(r.zone_available[4..8].iter().all(|&a| a));
+    for c in c + 1..c + 2 * timeout {
+        nodes.heartbeat(6, NmtState::Operational);
+        w.on_cycle(c, None, &none(10), false, &mut bus);
+    }
+    assert_eq!(nmt_starts_to(&mut nodes, 6), 0);
+    // A stopped node was stopped on purpose: not restarted.
+    nodes.heartbeat(7, NmtState::Stopped);
+    w.on_cycle(c + 2 * timeout, None, &none(10), false, &mut bus);
+    assert_eq!(nmt_starts_to(&mut nodes, 7), 0);
+    assert!(w.report().counters.nmt_starts_sent >= 2);
+}

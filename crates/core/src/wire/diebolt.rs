@@ -11,6 +11,8 @@
 //! - TPDO1 (0x180 + node, DLC 6), multiplexed by byte 0 = zone index within the node:
 //!   applied setpoint u16 (0.01 %), heater output u16 (0.01 %), fault bits u8.
 //! - Heartbeat (0x700 + node, DLC 1): NMT state.
+//! - NMT command (0x000, DLC 2): command, node id; the writer is the NMT master and sends
+//!   Start to a node that reports boot-up or pre-operational.
 //!
 //! With 16 zones per node a line of up to 127 × 16 = 2032 zones fits in the node-id range.
 
@@ -35,6 +37,43 @@ pub const SETPOINT_UNUSED: u16 = 0xFFFF;
 pub const RPDO_DLC: u8 = 8;
 pub const STATUS_DLC: u8 = 6;
 pub const HEARTBEAT_DLC: u8 = 1;
+/// COB-ID of the NMT master's commands (CiA 301).
+pub const NMT_COB_ID: u32 = 0x000;
+pub const NMT_DLC: u8 = 2;
+
+/// NMT master commands (CiA 301), byte 0 of an NMT frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NmtCommand {
+    Start,
+    Stop,
+    EnterPreOperational,
+    ResetNode,
+    ResetCommunication,
+}
+
+impl NmtCommand {
+    pub const ALL: [NmtCommand; 5] = [
+        NmtCommand::Start,
+        NmtCommand::Stop,
+        NmtCommand::EnterPreOperational,
+        NmtCommand::ResetNode,
+        NmtCommand::ResetCommunication,
+    ];
+
+    pub fn code(self) -> u8 {
+        match self {
+            NmtCommand::Start => 0x01,
+            NmtCommand::Stop => 0x02,
+            NmtCommand::EnterPreOperational => 0x80,
+            NmtCommand::ResetNode => 0x81,
+            NmtCommand::ResetCommunication => 0x82,
+        }
+    }
+
+    pub fn from_code(code: u8) -> Option<Self> {
+        Self::ALL.into_iter().find(|c| c.code() == code)
+    }
+}
 
 /// CANopen NMT state as carried in the heartbeat byte.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -334,6 +373,16 @@ impl ZoneMap {
             .map_err(|_| EncodeError::NoSuchNode { node })
     }
 
+    /// The NMT command `cmd` for `node` (one of this map's nodes; CiA 301's "all nodes", 0, is
+    /// never sent: other masters' nodes may share the bus).
+    pub fn encode_nmt(&self, cmd: NmtCommand, node: u8) -> Result<CanFrame, EncodeError> {
+        if !self.node_ids().contains(&node) {
+            return Err(EncodeError::NoSuchNode { node });
+        }
+        CanFrame::new_standard(NMT_COB_ID, &[cmd.code(), node])
+            .map_err(|_| EncodeError::NoSuchNode { node })
+    }
+
     /// Decodes any die-bolt frame of this map. Never panics; frames of other nodes or other
     /// protocols are [`DecodeError::Foreign`].
     pub fn decode(&self, frame: &CanFrame) -> Result<DieBoltMessage, DecodeError> {
@@ -548,6 +597,27 @@ mod tests {
                 code: 0x42
             })
         );
+    }
+
+    #[test]
+    fn nmt_commands_are_addressed_to_one_node_of_the_map() {
+        let map = ZoneMap::new(20, 8, 10).unwrap();
+        let f = map.encode_nmt(NmtCommand::Start, 11).unwrap();
+        assert_eq!(f.id(), NMT_COB_ID);
+        assert_eq!(f.data(), &[0x01, 11]);
+        assert_eq!(
+            map.encode_nmt(NmtCommand::Start, 0),
+            Err(EncodeError::NoSuchNode { node: 0 })
+        );
+        assert_eq!(
+            map.encode_nmt(NmtCommand::Start, 13),
+            Err(EncodeError::NoSuchNode { node: 13 })
+        );
+        for c in NmtCommand::ALL {
+            assert_eq!(NmtCommand::from_code(c.code()), Some(c));
+        }
+        // An NMT frame is the master's, never a die-bolt message to decode.
+        assert!(matches!(map.decode(&f), Err(DecodeError::Foreign(_))));
     }
 
     #[test]
