@@ -47,7 +47,10 @@ fn ctl_as(hil: &Hil, uid: u32, args: &[&str]) -> Output {
 /// nothing) and never reading: connected between fork and exec after dropping to that uid, so
 /// the kernel records the viewer's credentials on each.
 fn hold_as_viewer(hil: &Hil, n: usize, request: &'static [u8]) -> std::process::Child {
-    let path = hil.path("control.sock").into_os_string().into_encoded_bytes();
+    let path = hil
+        .path("control.sock")
+        .into_os_string()
+        .into_encoded_bytes();
     // SAFETY: sockaddr_un is plain data; zeroed is a valid (empty) address.
     let mut addr: libc::sockaddr_un = unsafe { std::mem::zeroed() };
     addr.sun_family = libc::AF_UNIX as libc::sa_family_t;

@@ -72,7 +72,10 @@ fn assert_closed(s: &mut UnixStream) {
 fn wait_until(what: &str, limit: Duration, mut f: impl FnMut() -> bool) -> Duration {
     let t = Instant::now();
     while !f() {
-        assert!(t.elapsed() < limit, "timed out after {limit:?} waiting for {what}");
+        assert!(
+            t.elapsed() < limit,
+            "timed out after {limit:?} waiting for {what}"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
     t.elapsed()
@@ -88,7 +91,10 @@ fn a_subscriber_that_never_reads_is_dropped_and_counted_while_others_keep_their_
     let mut silent = UnixStream::connect(h.path()).unwrap();
     silent.write_all(b"{\"cmd\":\"subscribe\"}\n").unwrap();
     let mut reader = h.client();
-    reader.request(&json!({"cmd": "subscribe"})).unwrap().unwrap();
+    reader
+        .request(&json!({"cmd": "subscribe"}))
+        .unwrap()
+        .unwrap();
     let traverses = Traverses::start(&h);
     // The reader drains its stream on a thread of its own for the whole test.
     let got = Arc::new(std::sync::atomic::AtomicU64::new(0));
@@ -100,9 +106,11 @@ fn a_subscriber_that_never_reads_is_dropped_and_counted_while_others_keep_their_
             }
         }
     });
-    let took = wait_until("the silent subscriber's drop", Duration::from_secs(60), || {
-        socket_stats(&h)["subscribers_dropped"] == 1
-    });
+    let took = wait_until(
+        "the silent subscriber's drop",
+        Duration::from_secs(60),
+        || socket_stats(&h)["subscribers_dropped"] == 1,
+    );
     eprintln!("silent subscriber dropped after {took:?}");
     // The server closed it: after the buffered events, end of stream.
     assert_closed(&mut silent);

@@ -418,10 +418,18 @@ mod tests {
         );
         command(&mut h, &[80.0; 6]);
         h.step(1.0, &mut out);
-        assert_eq!(h.applied_pct()[0], 20.0, "setpoints ignored while pre-operational");
+        assert_eq!(
+            h.applied_pct()[0],
+            20.0,
+            "setpoints ignored while pre-operational"
+        );
         h.on_frame(&CanFrame::new_standard(NMT_COMMAND_COB_ID, &[0x01, 1]).unwrap());
         assert_eq!(h.nmt_state(1), Some(NmtState::Operational));
-        assert_eq!(h.nmt_state(2), Some(NmtState::PreOperational), "addressed to node 1 only");
+        assert_eq!(
+            h.nmt_state(2),
+            Some(NmtState::PreOperational),
+            "addressed to node 1 only"
+        );
         command(&mut h, &[80.0; 6]);
         h.step(1.0, &mut out);
         assert_eq!(h.applied_pct()[0], 30.0);

@@ -74,7 +74,10 @@ impl Pace {
             Ok(t) => t,
             Err(_) => return,
         };
-        if std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, path)).is_err() {
+        if std::fs::write(&tmp, text)
+            .and_then(|()| std::fs::rename(&tmp, path))
+            .is_err()
+        {
             tracing::warn!(path = %path.display(), "cannot write the plant's status file");
         }
     }
@@ -91,7 +94,11 @@ impl Pace {
                 "plant fell behind wall time during the run"
             );
         } else {
-            tracing::info!(ticks = t.ticks, max_lag_ms = t.max_lag_ms, "plant kept wall time");
+            tracing::info!(
+                ticks = t.ticks,
+                max_lag_ms = t.max_lag_ms,
+                "plant kept wall time"
+            );
         }
     }
 }

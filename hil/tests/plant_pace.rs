@@ -52,5 +52,8 @@ fn a_plant_behind_wall_time_warns_and_reports_its_lag() {
     assert!(t.max_lag_ms > 50.0, "{t:?}");
     assert!((199_000..=201_000).contains(&t.ticks), "{t:?}");
     assert!(log.contains("plant behind wall time"), "{log}");
-    assert!(log.contains("plant fell behind wall time during the run"), "{log}");
+    assert!(
+        log.contains("plant fell behind wall time during the run"),
+        "{log}"
+    );
 }

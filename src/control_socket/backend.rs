@@ -30,11 +30,26 @@ impl Snapshot {
     pub fn publish_errors(&self) -> [(&'static str, Option<u64>); 5] {
         use crate::shm::topic;
         [
-            (topic::GAUGE_BATCH, self.gauge.as_ref().map(|g| g.stamp.publish_errors)),
-            (topic::LANE_PROFILE, self.profile.as_ref().map(|p| p.stamp.publish_errors)),
-            (topic::SETPOINTS, self.setpoints.as_ref().map(|s| s.stamp.publish_errors)),
-            (topic::WRITER_STATUS, self.writer.as_ref().map(|w| w.stamp.publish_errors)),
-            (topic::STATS, self.stats.as_ref().map(|s| s.stamp.publish_errors)),
+            (
+                topic::GAUGE_BATCH,
+                self.gauge.as_ref().map(|g| g.stamp.publish_errors),
+            ),
+            (
+                topic::LANE_PROFILE,
+                self.profile.as_ref().map(|p| p.stamp.publish_errors),
+            ),
+            (
+                topic::SETPOINTS,
+                self.setpoints.as_ref().map(|s| s.stamp.publish_errors),
+            ),
+            (
+                topic::WRITER_STATUS,
+                self.writer.as_ref().map(|w| w.stamp.publish_errors),
+            ),
+            (
+                topic::STATS,
+                self.stats.as_ref().map(|s| s.stamp.publish_errors),
+            ),
         ]
     }
 

@@ -10,10 +10,10 @@ use tokio::sync::Mutex;
 
 use super::alarm_requests;
 use super::backend::Backend;
+use super::counters::SocketCounters;
 use super::line::Line;
 use super::protocol::{ErrorCode, ProtoError, Request, ZoneRange};
 use super::views;
-use super::counters::SocketCounters;
 use crate::identity::{Accounting, AuditRecord, Identity, Permission, Role};
 use crate::shm::{Command, ZONE_MANUAL};
 use filmcd_core::zone::ZoneMode;

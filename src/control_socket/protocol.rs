@@ -418,7 +418,9 @@ mod tests {
             .unwrap_err();
         assert_eq!(e.code, ErrorCode::BadArgument);
         // A range reaching past the line is refused by its end, not expanded.
-        let e = ZoneSpec::Text(format!("1-{}", u64::MAX)).ranges(49).unwrap_err();
+        let e = ZoneSpec::Text(format!("1-{}", u64::MAX))
+            .ranges(49)
+            .unwrap_err();
         assert_eq!(e.code, ErrorCode::OutOfRange);
         // Overlapping spans up to the item limit fold to one range.
         let r = ZoneSpec::Text(vec!["1-49"; MAX_ZONE_ITEMS].join(","))

@@ -442,6 +442,9 @@ mod tests {
             text.contains("filmcd_publish_errors_total{topic=\"writer-status\"} 7"),
             "{text}"
         );
-        assert!(!text.contains("topic=\"setpoints\""), "not seen, not counted: {text}");
+        assert!(
+            !text.contains("topic=\"setpoints\""),
+            "not seen, not counted: {text}"
+        );
     }
 }

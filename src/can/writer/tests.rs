@@ -391,8 +391,15 @@ fn a_node_that_boots_pre_operational_is_started_and_becomes_available() {
     // Node 6 (zones 5–8) reboots: boot-up, then pre-operational heartbeats.
     nodes.heartbeat(6, NmtState::BootUp);
     let r = w.on_cycle(10, None, &none(10), false, &mut bus);
-    assert!(!r.zone_available[4], "a booting node processes no setpoints");
-    assert_eq!(nmt_starts_to(&mut nodes, 6), 1, "started at its boot-up message");
+    assert!(
+        !r.zone_available[4],
+        "a booting node processes no setpoints"
+    );
+    assert_eq!(
+        nmt_starts_to(&mut nodes, 6),
+        1,
+        "started at its boot-up message"
+    );
     // Still pre-operational: started again once per heartbeat timeout, not every cycle.
     let timeout = u64::from(cfg().heartbeat_timeout_cycles);
     let mut starts = 0;

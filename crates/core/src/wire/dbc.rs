@@ -7,8 +7,8 @@ use std::fmt::Write;
 
 use super::diebolt::{
     DIEBOLT_WIRE_VERSION, HEARTBEAT_COB_BASE, HEARTBEAT_DLC, NMT_COB_ID, NMT_DLC, NmtCommand,
-    NmtState, RPDO_COB_BASE, RPDO_DLC,
-    SETPOINT_UNUSED, STATUS_DLC, TPDO1_COB_BASE, ZONES_PER_RPDO, ZoneMap,
+    NmtState, RPDO_COB_BASE, RPDO_DLC, SETPOINT_UNUSED, STATUS_DLC, TPDO1_COB_BASE, ZONES_PER_RPDO,
+    ZoneMap,
 };
 
 /// The DBC text for `map`, ending in a newline.
