@@ -131,10 +131,14 @@ fn sigkill_and_restart_keep_manual_zones_frames_and_unacknowledged_alarms() {
     let map = ZoneMap::new(49, 8, 1).unwrap();
     wait_for(Duration::from_secs(10), || {
         sub.latest(&mut ws).unwrap();
-        (ws.stamp.alarms & alarm::CAN_BUS_ERROR.bit == 0 && (ws.applied_pct[6] - 48.5).abs() < 0.01)
+        // Both manual zones: the restarted plant's nodes take setpoints only once the writer
+        // has started them (they boot pre-operational), so neither is there at once.
+        (ws.stamp.alarms & alarm::CAN_BUS_ERROR.bit == 0
+            && (ws.applied_pct[6] - 48.5).abs() < 0.01
+            && (ws.applied_pct[19] - 41.25).abs() < 0.01)
             .then_some(())
     })
-    .expect("bus back and heater 7 at 48.5 %");
+    .expect("bus back and heaters 7 and 20 at their manual setpoints");
     std::thread::sleep(Duration::from_millis(500));
     let mut before = vec![None; 49];
     last_frames(&mut bus, &map, &mut before);
