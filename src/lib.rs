@@ -7,6 +7,7 @@ pub mod can;
 pub mod clock;
 pub mod config;
 pub mod control_socket;
+pub mod historian;
 pub mod hmi;
 pub mod identity;
 pub mod ids;

@@ -11,9 +11,15 @@ use std::time::Duration;
 use common::{Child2, Hil, wait_for};
 
 /// Summary keys measured in wall time, which lockstep does not make reproducible.
-/// Figures of the run rather than of the process: wall-clock latency, and the HMI's address
-/// (a free port each run).
-const WALL_TIME_KEYS: [&str; 2] = ["start_latency_p99_us", "hmi_url"];
+/// Figures of the run rather than of the process: wall-clock latency, the HMI's address
+/// (a free port each run), the history file (in each run's work folder) and the traverses its
+/// historian kept (a thread off the lockstep that may stop before the last one).
+const WALL_TIME_KEYS: [&str; 4] = [
+    "start_latency_p99_us",
+    "hmi_url",
+    "history_db",
+    "history_traverses",
+];
 
 fn demo(seed: u64) -> serde_json::Map<String, serde_json::Value> {
     common::plant_bin();

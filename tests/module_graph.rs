@@ -409,6 +409,11 @@ const RULES: &[(&str, &str, Rule)] = &[
     ("filmcd (lib)", "monitor", Rule::Not(&["tasks", "runtime"])),
     (
         "filmcd (lib)",
+        "historian",
+        Rule::Not(&["tasks", "runtime", "scheduler", "control_socket", "hmi"]),
+    ),
+    (
+        "filmcd (lib)",
         "control_socket",
         Rule::Not(&["tasks", "runtime", "scheduler"]),
     ),

@@ -140,6 +140,14 @@ pub const STATE_RESTORED: Definition = line(15, "state-restored", Medium);
 /// event: it stands until acknowledged.
 pub const STATE_LOST: Definition = line(16, "state-lost", High);
 
+/// The historian drops rows (its queue is full: a slow disk) or cannot write its database: the
+/// line runs on, its history has gaps. Off-delay of a hundred cycles so a slow disk that keeps
+/// dropping now and then reads as one alarm.
+pub const HISTORIAN_LAGGING: Definition = Definition {
+    off_delay: Delay::Cycles(100),
+    ..line(17, "historian-lagging", Low)
+};
+
 /// Alarms the control socket raises itself, once, at start (events of the start-up, not
 /// conditions of a payload); each stands until acknowledged.
 pub const START_EVENTS: u64 = STATE_RESTORED.bit | STATE_LOST.bit;
@@ -163,6 +171,7 @@ pub const ALL: &[Definition] = &[
     CONTROLLER_FAILED,
     STATE_RESTORED,
     STATE_LOST,
+    HISTORIAN_LAGGING,
 ];
 
 /// Names of the alarms set in `bits`, in bit order, without allocating.

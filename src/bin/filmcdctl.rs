@@ -87,6 +87,26 @@ enum Cmd {
     },
     /// Stream traverse summaries and alarm events (one JSON object per line)
     Subscribe,
+    /// Rows kept by the historian in a time window, oldest first, every page fetched in turn.
+    /// Times: RFC 3339 (2026-12-17T09:30:00Z), milliseconds since 1970, now, or -90m / -2h / -7d.
+    History {
+        #[arg(long)]
+        from: String,
+        #[arg(long, default_value = "now")]
+        to: String,
+        /// profile, stats, setpoints, alarms or audit
+        #[arg(long)]
+        what: String,
+        /// Only this zone (1-based): profile, setpoints, alarms
+        #[arg(long)]
+        zone: Option<u64>,
+        /// One CSV table, arrays spread over numbered columns (sent_pct_1, …)
+        #[arg(long, conflicts_with = "json")]
+        csv: bool,
+        /// Stop after this many rows
+        #[arg(long)]
+        max_rows: Option<u64>,
+    },
     /// Live view refreshing in place (q, Esc or Ctrl-C to quit)
     Top {
         #[arg(long, default_value_t = 1.0)]
@@ -224,6 +244,25 @@ fn run(cli: &Cli, path: &std::path::Path, timeout: Duration) -> Result<(), Failu
                 println!("{}", c.read_line()?);
             }
         }
+        Cmd::History {
+            from,
+            to,
+            what,
+            zone,
+            csv,
+            max_rows,
+        } => {
+            let format = match (cli.json, *csv) {
+                (true, _) => Format::Json,
+                (_, true) => Format::Csv,
+                _ => Format::Table,
+            };
+            let mut req = json!({"cmd": "history", "from": from, "to": to, "what": what});
+            if let Some(z) = zone {
+                req["zone"] = json!(z);
+            }
+            history(&mut c, req, format, max_rows.unwrap_or(u64::MAX))?;
+        }
         Cmd::Top { interval } => {
             let every = Duration::from_secs_f64(if interval.is_finite() && *interval >= 0.1 {
                 *interval
@@ -237,6 +276,102 @@ fn run(cli: &Cli, path: &std::path::Path, timeout: Duration) -> Result<(), Failu
         }
     }
     Ok(())
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Format {
+    Table,
+    Json,
+    Csv,
+}
+
+/// Fetches page after page, printing each as it comes (memory stays one page).
+fn history(c: &mut Client, mut req: Value, format: Format, max_rows: u64) -> Result<(), Failure> {
+    let mut printed = 0u64;
+    let mut header = None;
+    loop {
+        let page = ask(c, req.clone())?;
+        let columns: Vec<String> = page["columns"]
+            .as_array()
+            .map(|a| a.iter().map(text).collect())
+            .unwrap_or_default();
+        let rows = page["rows"].as_array().cloned().unwrap_or_default();
+        for row in rows {
+            if printed >= max_rows {
+                return Ok(());
+            }
+            let cells = row.as_array().cloned().unwrap_or_default();
+            match format {
+                Format::Json => {
+                    let obj: serde_json::Map<String, Value> =
+                        columns.iter().cloned().zip(cells).collect();
+                    println!("{}", Value::Object(obj));
+                }
+                Format::Csv => {
+                    if header.is_none() {
+                        let h = csv_header(&columns, &cells);
+                        println!("{h}");
+                        header = Some(h);
+                    }
+                    println!("{}", csv_row(&cells));
+                }
+                Format::Table => {
+                    if header.is_none() {
+                        let h = columns.join("\t");
+                        println!("{h}");
+                        header = Some(h);
+                    }
+                    let shown: Vec<String> = cells.iter().map(cell_text).collect();
+                    println!("{}", shown.join("\t"));
+                }
+            }
+            printed += 1;
+        }
+        match page["next"].as_str() {
+            Some(next) => req["after"] = json!(next),
+            None => return Ok(()),
+        }
+    }
+}
+
+/// An array's column spread over `name_1 … name_n` (1-based, as lanes and zones are counted).
+fn csv_header(columns: &[String], first: &[Value]) -> String {
+    let mut h = Vec::new();
+    for (name, v) in columns.iter().zip(first) {
+        match v.as_array() {
+            Some(a) => h.extend((1..=a.len()).map(|i| format!("{name}_{i}"))),
+            None => h.push(name.clone()),
+        }
+    }
+    h.join(",")
+}
+
+fn csv_row(cells: &[Value]) -> String {
+    let mut out = Vec::new();
+    for v in cells {
+        match v.as_array() {
+            Some(a) => out.extend(a.iter().map(csv_cell)),
+            None => out.push(csv_cell(v)),
+        }
+    }
+    out.join(",")
+}
+
+fn csv_cell(v: &Value) -> String {
+    match v {
+        Value::Null => String::new(),
+        Value::String(s) if s.contains([',', '"', '\n']) => format!("\"{}\"", s.replace('"', "\"\"")),
+        Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
+}
+
+fn cell_text(v: &Value) -> String {
+    match v {
+        Value::Array(a) => format!("[{} values]", a.len()),
+        Value::Null => "-".into(),
+        other => text(other),
+    }
 }
 
 /// Redraws status and zones every `every` until a quit key.

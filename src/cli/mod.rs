@@ -88,6 +88,21 @@ enum Cmd {
     Demo(demo::DemoArgs),
     /// System identification: bump tests and PRBS experiments on the running line, N4SID.
     Ident(ident::IdentArgs),
+    /// Export a historian database's traverses to a Parquet file (docs/historian.md).
+    Export {
+        /// The line's history database (`historian.path`).
+        #[arg(long)]
+        db: PathBuf,
+        /// First time kept: RFC 3339, milliseconds since 1970, now, or -2h / -7d…; default the
+        /// beginning.
+        #[arg(long)]
+        from: Option<String>,
+        /// Last time kept, same forms; default now.
+        #[arg(long)]
+        to: Option<String>,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Add or replace a web HMI user; the password is read from standard input (one line).
     HmiUser {
         /// The users file (`hmi.users_file`); created if absent.
@@ -125,6 +140,49 @@ fn hmi_user(file: &std::path::Path, name: &str, role: &str) -> ExitCode {
         Err(e) => {
             eprintln!("{e}");
             ExitCode::from(2)
+        }
+    }
+}
+
+/// `filmcd export`: exit 2 for bad times or an unreadable database, 1 for a failed write.
+fn export(db: &std::path::Path, from: Option<&str>, to: Option<&str>, out: &std::path::Path) -> ExitCode {
+    use filmcd::clock::Clock;
+    use filmcd::historian::{HistorianError, export, time};
+    let now = filmcd::clock::MonotonicClock.utc();
+    let parse = |key: &str, t: Option<&str>, default: u64| match t {
+        None => Ok(default),
+        Some(t) => time::parse(t, now).map_err(|e| format!("--{key}: {e}")),
+    };
+    let window = parse("from", from, 0).and_then(|f| Ok((f, parse("to", to, now)?)));
+    let (from, to) = match window {
+        Ok((f, t)) if f <= t => (f, t),
+        Ok(_) => {
+            eprintln!("--from: must not be later than --to");
+            return ExitCode::from(2);
+        }
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::from(2);
+        }
+    };
+    match export::export(db, from, to, out) {
+        Ok(x) => {
+            println!(
+                "exported {} traverses ({} lanes, {} zones) to {}",
+                x.rows,
+                x.lanes,
+                x.zones,
+                out.display()
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e @ (HistorianError::Db { .. } | HistorianError::NewerSchema { .. })) => {
+            eprintln!("{e}");
+            ExitCode::from(2)
+        }
+        Err(e) => {
+            eprintln!("{e}");
+            ExitCode::FAILURE
         }
     }
 }
@@ -257,11 +315,15 @@ fn write_dbc(cfg: &RuntimeConfig, out: Option<&std::path::Path>) -> anyhow::Resu
 
 fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> anyhow::Result<()> {
     let stop = stop_on_signals()?;
+    let mut historian = None;
     let mut socket = None;
     let mut hmi = None;
     let mut watchdog = None;
     if opts.only.is_none() {
         let start_events = restore(cfg, &mut opts);
+        if let Some(hc) = &cfg.historian {
+            historian = Some(filmcd::historian::spawn(hc, &cfg.line_id)?);
+        }
         if let Some(sc) = &cfg.socket {
             let limits = sc.manual_limits;
             socket = Some(filmcd::control_socket::spawn(
@@ -270,6 +332,7 @@ fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> a
                 cfg.zones,
                 limits,
                 start_events,
+                historian.as_ref().map(|h| h.link()),
             )?);
         }
         if let (Some(hc), Some(gw)) = (&cfg.hmi, socket.as_ref().and_then(|s| s.gateway())) {
@@ -297,6 +360,8 @@ fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> a
     }
     drop(hmi);
     drop(socket);
+    // After the socket: its last alarm and audit rows are still written.
+    drop(historian);
     let stats = stats?;
     tracing::info!(
         cycles = stats.cycles,
@@ -411,6 +476,9 @@ pub fn main() -> ExitCode {
             }
         }
         Cmd::Demo(args) => demo::run(args),
+        Cmd::Export { db, from, to, out } => {
+            return export(&db, from.as_deref(), to.as_deref(), &out);
+        }
         Cmd::Ident(args) => return ident::run(args),
         Cmd::HmiUser {
             users_file,

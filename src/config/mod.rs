@@ -5,7 +5,10 @@ mod error;
 mod model_file;
 mod sections;
 pub use model_file::load_state_space;
-use sections::{can, control, gauge, hmi, lanemap, line, rt, scheduler, socket, tasks, writer};
+use sections::{
+    can, control, gauge, historian, hmi, lanemap, line, rt, scheduler, socket, tasks, writer,
+};
+pub mod historian;
 pub mod hmi;
 pub mod raw;
 pub mod socket;
@@ -132,6 +135,7 @@ pub struct RuntimeConfig {
     pub control: ControlConfig,
     pub socket: Option<socket::SocketConfig>,
     pub hmi: Option<hmi::HmiConfig>,
+    pub historian: Option<historian::HistorianConfig>,
 }
 
 impl RuntimeConfig {
@@ -211,6 +215,7 @@ fn validate(path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldErr
     let control = control(&raw.control, zones, lanes, zone_centres, scheduler.period)?;
     let socket = socket(raw.socket, &writer)?;
     let hmi = hmi(raw.hmi, socket.is_some())?;
+    let historian = historian(raw.historian)?;
     Ok(RuntimeConfig {
         file: path.to_path_buf(),
         line_id,
@@ -226,5 +231,6 @@ fn validate(path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldErr
         control,
         socket,
         hmi,
+        historian,
     })
 }

@@ -28,6 +28,8 @@ pub struct RawRuntime {
     pub socket: Option<super::socket::RawSocket>,
     /// The web HMI; absent or `enabled = false` = no HMI.
     pub hmi: Option<super::hmi::RawHmi>,
+    /// The embedded historian; absent or `enabled = false` = no history.
+    pub historian: Option<super::historian::RawHistorian>,
 }
 
 #[derive(Debug, Deserialize)]

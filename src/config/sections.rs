@@ -245,6 +245,12 @@ pub(super) fn hmi(
     Ok(hmi)
 }
 
+pub(super) fn historian(
+    raw: Option<super::historian::RawHistorian>,
+) -> Result<Option<super::historian::HistorianConfig>, FieldError> {
+    raw.map_or(Ok(None), super::historian::validate)
+}
+
 /// Milliseconds → whole cycles (at least one).
 fn cycles(key: &str, ms: f64, period: Duration) -> Result<u64, FieldError> {
     let ms = check::in_range(key, ms, 0.0, 86_400_000.0)?;

@@ -14,6 +14,8 @@ pub struct AlarmLog {
     zone_states: Vec<ZoneState>,
     /// Start-up events (`alarm::START_EVENTS`) standing until acknowledged.
     events: u64,
+    /// Conditions of the services around the cycle (`historian-lagging`), as last reported.
+    external: u64,
 }
 
 impl AlarmLog {
@@ -23,7 +25,14 @@ impl AlarmLog {
             zone_bits: vec![0; zones],
             zone_states: vec![ZoneState::Auto; zones],
             events: 0,
+            external: 0,
         }
+    }
+
+    /// The conditions the services around the cycle report (bits of `alarm::HISTORIAN_LAGGING`;
+    /// others are ignored), taken at the next [`AlarmLog::observe`].
+    pub fn set_external(&mut self, bits: u64) {
+        self.external = bits & alarm::HISTORIAN_LAGGING.bit;
     }
 
     /// Raises start-up events (bits of `alarm::START_EVENTS`; others are ignored).
@@ -38,7 +47,7 @@ impl AlarmLog {
 
     /// One step of the model on the snapshot seen at UTC `utc_ms`.
     pub fn observe(&mut self, s: &Snapshot, utc_ms: u64, on: impl FnMut(&Transition)) {
-        let bits = s.alarm_bits() | self.events;
+        let bits = s.alarm_bits() | self.events | self.external;
         self.zone_bits.fill(0);
         self.zone_states.fill(ZoneState::Auto);
         if let Some(w) = s.writer.as_deref() {
@@ -139,6 +148,29 @@ mod tests {
         assert_eq!(seen[0].0, None, "can-bus-error, line-wide");
         assert_eq!(seen[1].1, State::ReturnedUnacknowledged, "zone 3 cleared");
         assert_eq!(seen.len(), 2);
+    }
+
+    #[test]
+    fn historian_lagging_reported_from_outside_raises_and_clears_after_its_off_delay() {
+        let mut log = AlarmLog::new(4);
+        let mut seen = Vec::new();
+        log.set_external(alarm::HISTORIAN_LAGGING.bit | alarm::GAUGE_STALE.bit);
+        log.observe(&snap(1), 100, |t| seen.push((t.def.name, t.to)));
+        assert_eq!(
+            seen,
+            [("historian-lagging", State::Unacknowledged)],
+            "only the historian's bit is taken from outside"
+        );
+        seen.clear();
+        log.set_external(0);
+        for c in 2..=100 {
+            log.observe(&snap(c), c * 100, |t| seen.push((t.def.name, t.to)));
+        }
+        assert!(seen.is_empty(), "still within the off-delay");
+        for c in 101..=103 {
+            log.observe(&snap(c), c * 100, |t| seen.push((t.def.name, t.to)));
+        }
+        assert_eq!(seen, [("historian-lagging", State::ReturnedUnacknowledged)]);
     }
 
     #[test]

@@ -6,12 +6,12 @@ use std::cell::RefCell;
 use std::rc::Rc;
 
 use serde_json::{Value, json};
-use tokio::sync::Mutex;
+use tokio::sync::{Mutex, Semaphore};
 
 use super::alarm_requests;
 use super::backend::Backend;
 use super::line::Line;
-use super::protocol::{ErrorCode, ProtoError, Request, ZoneRange};
+use super::protocol::{ErrorCode, History, ProtoError, Request, ZoneRange};
 use super::views;
 use crate::identity::{AuditRecord, Identity, Permission, Role};
 use crate::shm::{Command, ZONE_MANUAL};
@@ -22,7 +22,12 @@ pub struct Ctx<B: Backend> {
     pub line: Rc<RefCell<Line<B>>>,
     /// One command in flight at a time: the writer reports only the last one it took.
     pub command_lock: Mutex<()>,
+    /// History queries running at once (each on tokio's blocking pool, never this thread).
+    pub history_slots: Semaphore,
 }
+
+/// History queries that may run at once; more are answered `busy`.
+pub const HISTORY_QUERIES: usize = 2;
 
 fn unavailable() -> ProtoError {
     ProtoError::new(
@@ -39,15 +44,16 @@ fn show(r: ZoneRange) -> String {
     }
 }
 
-/// Audits one change as it ended.
-struct Auditor<'a> {
+/// Audits one change as it ended: in the log and in the historian's audit trail.
+struct Auditor<'a, B: Backend> {
     who: &'a Identity,
     role: Role,
+    line: &'a RefCell<Line<B>>,
 }
 
-impl Auditor<'_> {
+impl<B: Backend> Auditor<'_, B> {
     fn log(&self, change: &str, what: &str, old: &str, new: &str, outcome: &str) {
-        AuditRecord {
+        self.line.borrow().audit(&AuditRecord {
             who: self.who,
             role: self.role,
             change,
@@ -55,8 +61,7 @@ impl Auditor<'_> {
             old,
             new,
             outcome,
-        }
-        .log();
+        });
     }
 }
 
@@ -80,8 +85,12 @@ pub async fn handle<B: Backend>(
             ),
         ));
     }
-    let audit = Auditor { who, role };
     let line = &ctx.line;
+    let audit = Auditor {
+        who,
+        role,
+        line,
+    };
     match req {
         Request::Status => {
             let l = line.borrow();
@@ -106,6 +115,7 @@ pub async fn handle<B: Backend>(
         }),
         Request::Alarms => Ok(views::alarms(&line.borrow().alarms)),
         Request::Subscribe => Ok(json!({"subscribed": ["traverse", "alarm"]})),
+        Request::History(h) => history(ctx, h).await,
         Request::AckAlarm(a) => {
             alarm_change(ctx, &audit, "ack-alarm", |l| alarm_requests::ack(l, a))
         }
@@ -236,18 +246,17 @@ pub async fn handle<B: Backend>(
 /// (the model's state is in no payload).
 fn alarm_change<B: Backend>(
     ctx: &Ctx<B>,
-    audit: &Auditor,
+    audit: &Auditor<B>,
     change: &str,
     f: impl FnOnce(&mut Line<B>) -> Result<alarm_requests::Done, ProtoError>,
 ) -> Result<Value, ProtoError> {
-    let mut l = ctx.line.borrow_mut();
-    let (answer, done) = f(&mut l)?;
+    let (answer, done) = f(&mut ctx.line.borrow_mut())?;
     for t in &done {
         let what = alarm_requests::label(t);
         audit.log(change, &what, t.from.name(), t.to.name(), "applied");
-        l.emit_alarm(t, audit.who.uid());
+        ctx.line.borrow().emit_alarm(t, audit.who.uid());
     }
-    l.persist_now();
+    ctx.line.borrow_mut().persist_now();
     Ok(answer)
 }
 
@@ -363,4 +372,83 @@ fn refusal(code: u32) -> String {
         _ => "unknown reason",
     };
     format!("the bolt-writer refused the command: {why} (code {code})")
+}
+
+/// `history`: one page read on tokio's blocking pool with a read connection of its own, so the
+/// socket thread never waits on SQLite; at most [`HISTORY_QUERIES`] at once.
+async fn history<B: Backend>(ctx: &Ctx<B>, h: History) -> Result<Value, ProtoError> {
+    use crate::historian::query::{Cursor, Query, What};
+    let (reader, zones, now) = {
+        let l = ctx.line.borrow();
+        (l.historian.as_ref().map(|x| x.reader.clone()), l.zones, l.utc_ns())
+    };
+    let reader = reader.ok_or_else(|| {
+        ProtoError::new(
+            ErrorCode::Unavailable,
+            "this line keeps no history (no [historian] section in its line.toml)",
+        )
+    })?;
+    let what = What::parse(&h.what).ok_or_else(|| {
+        ProtoError::new(
+            ErrorCode::BadArgument,
+            format!(
+                "what: expected profile, stats, setpoints, alarms or audit, got {:?}",
+                h.what
+            ),
+        )
+    })?;
+    let from = h.from.resolve("from", now)?;
+    let to = h.to.resolve("to", now)?;
+    if from > to {
+        return Err(ProtoError::new(
+            ErrorCode::OutOfRange,
+            "from: must not be later than to",
+        ));
+    }
+    let zone = match h.zone {
+        None => None,
+        Some(_) if matches!(what, What::Audit | What::Stats) => {
+            return Err(ProtoError::new(
+                ErrorCode::BadArgument,
+                format!("zone: {} rows are not per zone", h.what),
+            ));
+        }
+        Some(z) if z == 0 || z > zones as u64 => {
+            return Err(ProtoError::new(
+                ErrorCode::OutOfRange,
+                format!("zone: zone {z} is outside 1–{zones}"),
+            ));
+        }
+        Some(z) => Some(z as u32),
+    };
+    let after = match &h.after {
+        None => None,
+        Some(a) => Some(Cursor::parse(a).ok_or_else(|| {
+            ProtoError::new(
+                ErrorCode::BadArgument,
+                "after: pass the previous page's \"next\" unchanged",
+            )
+        })?),
+    };
+    let _slot = ctx.history_slots.try_acquire().map_err(|_| {
+        ProtoError::new(
+            ErrorCode::Busy,
+            "other history queries are running; try again",
+        )
+    })?;
+    let q = Query {
+        from_utc_ns: from,
+        to_utc_ns: to,
+        what,
+        zone,
+        after,
+        limit: h.limit.map(|n| n.min(u32::MAX as u64) as usize),
+    };
+    let page = tokio::task::spawn_blocking(move || reader.query(&q))
+        .await
+        .map_err(|e| ProtoError::new(ErrorCode::Unavailable, format!("history query: {e}")))?
+        .map_err(|e| ProtoError::new(ErrorCode::Unavailable, format!("history: {e}")))?;
+    let mut v = page.to_json();
+    v["what"] = json!(h.what);
+    Ok(v)
 }

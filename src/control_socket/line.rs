@@ -13,6 +13,8 @@ use super::views;
 use crate::alarm::{At, State, Transition};
 use crate::clock::Clock;
 use crate::config::writer::SetpointLimits;
+use crate::historian::{AlarmRow, AuditRow, Link, Row};
+use crate::identity::AuditRecord;
 use crate::persist::{self, PersistedAlarm, PersistedShelve, PersistedState};
 use crate::shm::{WriterStatus, ZONE_MANUAL};
 use filmcd_core::control::ControllerKind;
@@ -40,6 +42,8 @@ pub struct Line<B: Backend> {
     pub events: broadcast::Sender<Arc<str>>,
     /// Bumped after every poll, so waiters see new payloads without polling themselves.
     pub polled: watch::Sender<u64>,
+    /// The historian's journal (alarm transitions, audit records) and its read side.
+    pub historian: Option<Link>,
 }
 
 impl<B: Backend> Line<B> {
@@ -87,6 +91,7 @@ impl<B: Backend> Line<B> {
             backend_failing: false,
             events: broadcast::channel(256).0,
             polled: watch::channel(0).0,
+            historian: None,
         }
     }
 
@@ -107,8 +112,27 @@ impl<B: Backend> Line<B> {
         }
     }
 
-    /// Emits and logs one alarm transition, with the peer that caused it if any.
+    /// The wall clock's UTC, ns.
+    pub fn utc_ns(&self) -> u64 {
+        self.clock.utc()
+    }
+
+    /// Logs one audit record and hands it to the historian (never waiting for it).
+    pub fn audit(&self, r: &AuditRecord) {
+        r.log();
+        if let Some(h) = &self.historian {
+            h.journal
+                .offer(Row::Audit(AuditRow::from_record(r, self.clock.utc())));
+        }
+    }
+
+    /// Emits and logs one alarm transition, with the peer that caused it if any, and hands it
+    /// to the historian's alarm journal.
     pub fn emit_alarm(&self, t: &Transition, uid: Option<u32>) {
+        if let Some(h) = &self.historian {
+            h.journal
+                .offer(Row::Alarm(AlarmRow::from_transition(t, uid)));
+        }
         let ev = views::alarm_event(t, uid);
         if t.to == State::Unacknowledged || t.to == State::Suppressed {
             tracing::warn!(
@@ -154,6 +178,11 @@ impl<B: Backend> Line<B> {
         }
         let mut changes = Vec::new();
         let utc_ms = self.clock.utc() / 1_000_000;
+        let external = self
+            .historian
+            .as_ref()
+            .map_or(0, |h| h.journal.condition_bits());
+        self.alarms.set_external(external);
         self.alarms.observe(snap, utc_ms, |t| changes.push(*t));
         for t in &changes {
             self.emit_alarm(t, None);

@@ -33,6 +33,7 @@ pub use gateway::Gateway;
 use crate::clock::{Clock, MonotonicClock};
 use crate::config::socket::SocketConfig;
 use crate::config::writer::SetpointLimits;
+use crate::historian::Link;
 use crate::shm::MAX_ZONES;
 
 /// The running socket thread. Dropping it stops the thread and removes the socket file.
@@ -76,13 +77,15 @@ impl Drop for SocketHandle {
 }
 
 /// Serves the control socket for `line_id` over iceoryx2 (its own node, role `control-socket`).
-/// `start_events`: start-up alarms to raise (`alarm::START_EVENTS` bits, e.g. `state-lost`).
+/// `start_events`: start-up alarms to raise (`alarm::START_EVENTS` bits, e.g. `state-lost`);
+/// `historian`: where alarm transitions and audit records are kept and `history` is read.
 pub fn spawn(
     cfg: SocketConfig,
     line_id: String,
     zones: usize,
     limits: SetpointLimits,
     start_events: u64,
+    historian: Option<Link>,
 ) -> io::Result<SocketHandle> {
     let id = line_id.clone();
     spawn_with_clock(
@@ -92,6 +95,7 @@ pub fn spawn(
         limits,
         Box::new(MonotonicClock),
         start_events,
+        historian,
         move || IpcBackend::open(&id).map_err(|e| e.to_string()),
     )
 }
@@ -116,6 +120,7 @@ where
         limits,
         Box::new(MonotonicClock),
         0,
+        None,
         make,
     )
 }
@@ -128,6 +133,7 @@ pub fn spawn_with_clock<B, F>(
     limits: SetpointLimits,
     clock: Box<dyn Clock>,
     start_events: u64,
+    historian: Option<Link>,
     make: F,
 ) -> io::Result<SocketHandle>
 where
@@ -189,11 +195,13 @@ where
                     clock,
                 );
                 line.alarms.raise_events(start_events);
+                line.historian = historian;
                 let (gateway, gateway_server) =
                     gateway::channel(line.events.clone(), cfg.command_timeout);
                 let ctx = Rc::new(handler::Ctx {
                     line: Rc::new(RefCell::new(line)),
                     command_lock: Default::default(),
+                    history_slots: tokio::sync::Semaphore::new(handler::HISTORY_QUERIES),
                 });
                 let poll_every = cfg.poll_interval;
                 let poller = {

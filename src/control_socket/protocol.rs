@@ -203,6 +203,45 @@ pub struct UnshelveAlarm {
     pub zone: Option<u64>,
 }
 
+/// A time as a client writes it: RFC 3339 text, `now`, `-2h`…, or milliseconds since 1970.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum TimeSpec {
+    UnixMs(u64),
+    Text(String),
+}
+
+impl TimeSpec {
+    /// UTC ns, `now_ns` anchoring relative times.
+    pub fn resolve(&self, key: &str, now_ns: u64) -> Result<u64, ProtoError> {
+        match self {
+            TimeSpec::UnixMs(ms) => ms.checked_mul(1_000_000).ok_or_else(|| {
+                ProtoError::new(ErrorCode::OutOfRange, format!("{key}: {ms} ms is too far out"))
+            }),
+            TimeSpec::Text(t) => crate::historian::time::parse(t, now_ns)
+                .map_err(|e| ProtoError::new(ErrorCode::BadArgument, format!("{key}: {e}"))),
+        }
+    }
+}
+
+/// `history`: one page of the historian's rows (docs/historian.md).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct History {
+    pub from: TimeSpec,
+    pub to: TimeSpec,
+    /// profile, stats, setpoints, alarms or audit.
+    pub what: String,
+    /// 1-based.
+    #[serde(default)]
+    pub zone: Option<u64>,
+    /// The `next` cursor of the previous page.
+    #[serde(default)]
+    pub after: Option<String>,
+    #[serde(default)]
+    pub limit: Option<u64>,
+}
+
 /// A parsed request.
 #[derive(Debug)]
 pub enum Request {
@@ -220,6 +259,7 @@ pub enum Request {
     UnshelveAlarm(UnshelveAlarm),
     Profile,
     Subscribe,
+    History(History),
 }
 
 impl Request {
@@ -314,6 +354,7 @@ fn request(cmd: &str, args: Value) -> Result<Request, ProtoError> {
         "ack-alarm" => typed(cmd, args).map(Request::AckAlarm),
         "shelve-alarm" => typed(cmd, args).map(Request::ShelveAlarm),
         "unshelve-alarm" => typed(cmd, args).map(Request::UnshelveAlarm),
+        "history" => typed(cmd, args).map(Request::History),
         other => Err(ProtoError::new(
             ErrorCode::UnknownCommand,
             format!("unknown command {other:?}"),

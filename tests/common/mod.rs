@@ -140,6 +140,11 @@ impl Hil {
             "socket.persist_path",
             dir.join("state.json").display().to_string(),
         );
+        set(
+            &mut rt,
+            "historian.path",
+            dir.join("history.sqlite").display().to_string(),
+        );
         let mut plant: toml::Table =
             std::fs::read_to_string(repo().join("runtime-config/plant-die-response.toml"))
                 .unwrap()

@@ -257,6 +257,7 @@ fn launch(
         limits,
         clock,
         0,
+        None,
         move || {
             Ok(FakeBackend {
                 line: l2,

@@ -263,6 +263,14 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         work.join("control.sock").display().to_string().into(),
     )?;
     set(&mut rt, &["socket", "persist_path"], "".into())?;
+    // The run's history, in the work folder.
+    let history_db = work.join("history.sqlite");
+    set(&mut rt, &["historian", "enabled"], true.into())?;
+    set(
+        &mut rt,
+        &["historian", "path"],
+        history_db.display().to_string().into(),
+    )?;
     let hmi = hmi_setup(&a, &work, &mut rt)?;
     if first_principles_plant(&a) {
         overlay_fp_model(
@@ -488,13 +496,41 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     drop(runtime);
     let mut summary = s.finish(&truth, closed_at, &stats)?;
     summary.hmi_url = Some(hmi.url.clone());
+    summary.history_db = Some(history_db.display().to_string());
+    summary.history_traverses = history_traverses(&history_db);
     if a.json {
         println!("{}", serde_json::to_string(&summary)?);
     } else {
         summary.print();
+        if a.work_dir.is_none() {
+            println!("(the temporary work folder, history included, goes at exit; keep it with --work-dir)");
+        }
     }
     scratch.passed = true;
     Ok(())
+}
+
+/// Traverses the run's historian kept (read after the runtime ended); `None` if unreadable.
+fn history_traverses(db: &Path) -> Option<u64> {
+    use filmcd::historian::query::{Query, Reader, What};
+    let reader = Reader::new(db.to_path_buf(), 10_000);
+    let mut q = Query {
+        from_utc_ns: 0,
+        to_utc_ns: u64::MAX,
+        what: What::Stats,
+        zone: None,
+        after: None,
+        limit: None,
+    };
+    let mut n = 0u64;
+    loop {
+        let page = reader.query(&q).ok()?;
+        n += page.rows.len() as u64;
+        match page.next {
+            Some(c) => q.after = Some(c),
+            None => return Some(n),
+        }
+    }
 }
 
 /// The demo's HMI: its URL and, when the demo made the users file, the operator's password.

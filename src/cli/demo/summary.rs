@@ -41,6 +41,9 @@ pub struct Summary {
     pub optimum_model: &'static str,
     /// Where the run's web HMI was served.
     pub hmi_url: Option<String>,
+    /// The run's historian database, and the traverses it kept.
+    pub history_db: Option<String>,
+    pub history_traverses: Option<u64>,
     #[serde(flatten)]
     pub setpoint_figures: Option<SetpointFigures>,
     #[serde(skip)]
@@ -130,6 +133,8 @@ impl Summary {
             operating_mean_pct: cfg.control.imc.operating_mean_pct,
             optimum_model: "",
             hmi_url: None,
+            history_db: None,
+            history_traverses: None,
             setpoint_figures: None,
             open_traverses: 0,
             setpoints: SetpointLog::default(),
@@ -300,6 +305,12 @@ impl Summary {
         }
         println!("overruns              {}", self.overruns);
         println!("start latency p99     {:.1} µs", self.start_latency_p99_us);
+        if let Some(db) = &self.history_db {
+            match self.history_traverses {
+                Some(n) => println!("history               {db} ({n} traverses)"),
+                None => println!("history               {db} (unreadable)"),
+            }
+        }
     }
 }
 
