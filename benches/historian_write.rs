@@ -52,7 +52,12 @@ fn row(i: u64, lanes: usize, zones: usize) -> Row {
         s.target_pct[z] = w.sent_pct[z] + 0.02;
         p.zone_pct[z] = p.lane_pct[z % lanes];
     }
-    Row::Traverse(Box::new(TraverseRow::from_payloads(&p, Some(&w), Some(&s), 0)))
+    Row::Traverse(Box::new(TraverseRow::from_payloads(
+        &p,
+        Some(&w),
+        Some(&s),
+        0,
+    )))
 }
 
 fn main() -> anyhow::Result<()> {

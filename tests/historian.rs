@@ -77,27 +77,52 @@ fn traverses_alarms_and_audit_are_kept_and_filmcdctl_pages_through_them() {
     wait_rows(&hil, 12, "after the change");
 
     // Stats, every page: each kept traverse once, in order, none missing.
-    let (code, out, err) = ctl(&hil, &["--json", "history", "--from", "-1h", "--what", "stats"]);
+    let (code, out, err) = ctl(
+        &hil,
+        &["--json", "history", "--from", "-1h", "--what", "stats"],
+    );
     assert_eq!(code, 0, "{err}");
     let rows = json_lines(&out);
     let c = db(&hil);
     let in_db = count(&c, "SELECT count(*) FROM traverse");
-    assert!(rows.len() as i64 >= 12 && rows.len() as i64 <= in_db, "{} of {in_db}", rows.len());
+    assert!(
+        rows.len() as i64 >= 12 && rows.len() as i64 <= in_db,
+        "{} of {in_db}",
+        rows.len()
+    );
     let seqs: Vec<i64> = rows.iter().map(|r| r["seq"].as_i64().unwrap()).collect();
     assert!(
         seqs.windows(2).all(|w| w[1] == w[0] + 1),
         "one run, every traverse in order: {seqs:?}"
     );
     let first = &rows[0];
-    for key in ["mean_um", "raw_2sigma_pct", "filtered_2sigma_pct", "md_2sigma_pct", "cd_2sigma_pct"] {
-        assert!(first[key].as_f64().is_some_and(f64::is_finite), "{key}: {first}");
+    for key in [
+        "mean_um",
+        "raw_2sigma_pct",
+        "filtered_2sigma_pct",
+        "md_2sigma_pct",
+        "cd_2sigma_pct",
+    ] {
+        assert!(
+            first[key].as_f64().is_some_and(f64::is_finite),
+            "{key}: {first}"
+        );
     }
     assert!(first["utc"].as_str().unwrap().ends_with('Z'));
 
     // The zone the operator set: manual at 40 % in the traverses after the change.
     let (code, out, err) = ctl(
         &hil,
-        &["--json", "history", "--from", "-1h", "--what", "setpoints", "--zone", "3"],
+        &[
+            "--json",
+            "history",
+            "--from",
+            "-1h",
+            "--what",
+            "setpoints",
+            "--zone",
+            "3",
+        ],
     );
     assert_eq!(code, 0, "{err}");
     let rows = json_lines(&out);
@@ -105,10 +130,16 @@ fn traverses_alarms_and_audit_are_kept_and_filmcdctl_pages_through_them() {
     assert_eq!(last["mode"], "manual", "{last}");
     assert_eq!(last["manual_pct"], 40.0, "{last}");
     assert!(last["sent_pct"].as_f64().is_some() && last["applied_pct"].as_f64().is_some());
-    assert!(rows.iter().any(|r| r["mode"] == "auto"), "zone 3 was in auto before");
+    assert!(
+        rows.iter().any(|r| r["mode"] == "auto"),
+        "zone 3 was in auto before"
+    );
 
     // The audit trail names the change and who made it.
-    let (code, out, err) = ctl(&hil, &["--json", "history", "--from", "-1h", "--what", "audit"]);
+    let (code, out, err) = ctl(
+        &hil,
+        &["--json", "history", "--from", "-1h", "--what", "audit"],
+    );
     assert_eq!(code, 0, "{err}");
     let audit = json_lines(&out);
     let uid = unsafe { libc::getuid() };
@@ -124,7 +155,16 @@ fn traverses_alarms_and_audit_are_kept_and_filmcdctl_pages_through_them() {
     // Profiles as CSV: every lane a column.
     let (code, out, err) = ctl(
         &hil,
-        &["history", "--from", "-1h", "--what", "profile", "--csv", "--max-rows", "3"],
+        &[
+            "history",
+            "--from",
+            "-1h",
+            "--what",
+            "profile",
+            "--csv",
+            "--max-rows",
+            "3",
+        ],
     );
     assert_eq!(code, 0, "{err}");
     let mut lines = out.lines();
@@ -138,7 +178,10 @@ fn traverses_alarms_and_audit_are_kept_and_filmcdctl_pages_through_them() {
     // An alarm: the plant stops, the gauge goes stale; the journal keeps the raise.
     plant.kill9();
     wait_for(Duration::from_secs(20), || {
-        let (_, out, _) = ctl(&hil, &["--json", "history", "--from", "-1h", "--what", "alarms"]);
+        let (_, out, _) = ctl(
+            &hil,
+            &["--json", "history", "--from", "-1h", "--what", "alarms"],
+        );
         out.lines()
             .any(|l| l.contains("\"gauge-stale\"") && l.contains("\"raised\""))
             .then_some(())
@@ -147,13 +190,14 @@ fn traverses_alarms_and_audit_are_kept_and_filmcdctl_pages_through_them() {
     let (code, out, err) = ctl(&hil, &["ack", "gauge-stale"]);
     assert_eq!(code, 0, "{out}{err}");
     wait_for(Duration::from_secs(10), || {
-        let (_, out, _) = ctl(&hil, &["--json", "history", "--from", "-1h", "--what", "alarms"]);
+        let (_, out, _) = ctl(
+            &hil,
+            &["--json", "history", "--from", "-1h", "--what", "alarms"],
+        );
         json_lines(&out)
             .iter()
             .any(|a| {
-                a["alarm"] == "gauge-stale"
-                    && a["cause"] == "acknowledged"
-                    && a["peer_uid"] == uid
+                a["alarm"] == "gauge-stale" && a["cause"] == "acknowledged" && a["peer_uid"] == uid
             })
             .then_some(())
     })
@@ -168,7 +212,9 @@ fn traverses_alarms_and_audit_are_kept_and_filmcdctl_pages_through_them() {
     assert!(err.contains("what"), "{err}");
     let (code, _, err) = ctl(
         &hil,
-        &["history", "--from", "-1h", "--what", "profile", "--zone", "999"],
+        &[
+            "history", "--from", "-1h", "--what", "profile", "--zone", "999",
+        ],
     );
     assert_eq!(code, 1);
     assert!(err.contains("out-of-range"), "{err}");
@@ -202,7 +248,9 @@ fn kill9_at_random_moments_loses_at_most_the_traverse_being_written() {
         let seen = published(&sub, &mut p);
         rt.kill9();
         let c = db(&hil);
-        let ok: String = c.query_row("PRAGMA integrity_check", [], |r| r.get(0)).unwrap();
+        let ok: String = c
+            .query_row("PRAGMA integrity_check", [], |r| r.get(0))
+            .unwrap();
         assert_eq!(ok, "ok", "round {round}: the file is damaged");
         let run: i64 = count(&c, "SELECT max(run_id) FROM run");
         let (n, lo, hi): (i64, i64, i64) = c
@@ -228,5 +276,9 @@ fn kill9_at_random_moments_loses_at_most_the_traverse_being_written() {
         kept_before = count(&c, "SELECT count(*) FROM traverse");
     }
     let c = db(&hil);
-    assert_eq!(count(&c, "SELECT count(*) FROM run"), 5, "one run per start");
+    assert_eq!(
+        count(&c, "SELECT count(*) FROM run"),
+        5,
+        "one run per start"
+    );
 }

@@ -14,7 +14,8 @@ const ZONES: usize = 49;
 const T0: u64 = 1_797_500_000_000_000_000;
 
 fn dir(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("export-{name}-{}", std::process::id()));
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("export-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -47,7 +48,12 @@ fn traverse(i: u64) -> Row {
     s.zones = ZONES as u32;
     s.initialised = 1;
     s.controller = 1;
-    Row::Traverse(Box::new(TraverseRow::from_payloads(&p, Some(&w), Some(&s), 0)))
+    Row::Traverse(Box::new(TraverseRow::from_payloads(
+        &p,
+        Some(&w),
+        Some(&s),
+        0,
+    )))
 }
 
 /// A python with pyarrow: FILMCD_PYARROW_PYTHON, or a venv under target/ made here.
@@ -129,8 +135,15 @@ fn pyarrow_reads_the_exported_traverses_as_written() {
         .output()
         .unwrap();
     let said = String::from_utf8_lossy(&run.stdout);
-    assert!(run.status.success(), "{said}{}", String::from_utf8_lossy(&run.stderr));
-    assert!(said.contains("exported 1499 traverses (245 lanes, 49 zones)"), "{said}");
+    assert!(
+        run.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    assert!(
+        said.contains("exported 1499 traverses (245 lanes, 49 zones)"),
+        "{said}"
+    );
 
     let py = match pyarrow() {
         Ok(p) => p,
@@ -144,14 +157,22 @@ fn pyarrow_reads_the_exported_traverses_as_written() {
         .arg(&out)
         .output()
         .unwrap();
-    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    assert!(
+        res.status.success(),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
     assert_eq!(v["rows"], 1499);
     assert_eq!(v["lane_type"], "fixed_size_list<item: float>[245]");
     assert_eq!(v["sent_type"], "fixed_size_list<item: double>[49]");
     assert_eq!(v["utc_type"], "timestamp[ns, tz=UTC]");
     let seq: Vec<u64> = serde_json::from_value(v["seq"].clone()).unwrap();
-    assert_eq!(seq, (2..=1500).collect::<Vec<_>>(), "every traverse, in order");
+    assert_eq!(
+        seq,
+        (2..=1500).collect::<Vec<_>>(),
+        "every traverse, in order"
+    );
     // Traverse 6: lane l at 6 + l/1000 (as f32).
     let lanes: Vec<f64> = serde_json::from_value(v["lane_pct_row4"].clone()).unwrap();
     assert_eq!(lanes.len(), LANES);
@@ -165,7 +186,11 @@ fn pyarrow_reads_the_exported_traverses_as_written() {
     assert_eq!(v["utc_row1_ns"], T0 + 3 * 10_000_000_000);
     assert_eq!(v["controller"], serde_json::json!(["imc", "imc"]));
     let raw: Vec<f64> = serde_json::from_value(v["raw_2sigma_pct"].clone()).unwrap();
-    assert_eq!(raw, [1.0 + 2.0 / 100.0, 1.0 + 3.0 / 100.0], "f64 exactly as kept");
+    assert_eq!(
+        raw,
+        [1.0 + 2.0 / 100.0, 1.0 + 3.0 / 100.0],
+        "f64 exactly as kept"
+    );
 }
 
 #[test]
@@ -192,5 +217,9 @@ fn export_refuses_a_window_across_two_line_shapes_and_an_unknown_file() {
         .arg(d.join("y.parquet"))
         .output()
         .unwrap();
-    assert_eq!(run.status.code(), Some(2), "an unreadable database is bad input");
+    assert_eq!(
+        run.status.code(),
+        Some(2),
+        "an unreadable database is bad input"
+    );
 }

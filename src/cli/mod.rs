@@ -145,7 +145,12 @@ fn hmi_user(file: &std::path::Path, name: &str, role: &str) -> ExitCode {
 }
 
 /// `filmcd export`: exit 2 for bad times or an unreadable database, 1 for a failed write.
-fn export(db: &std::path::Path, from: Option<&str>, to: Option<&str>, out: &std::path::Path) -> ExitCode {
+fn export(
+    db: &std::path::Path,
+    from: Option<&str>,
+    to: Option<&str>,
+    out: &std::path::Path,
+) -> ExitCode {
     use filmcd::clock::Clock;
     use filmcd::historian::{HistorianError, export, time};
     let now = filmcd::clock::MonotonicClock.utc();

@@ -68,7 +68,12 @@ pub fn validate(raw: RawHistorian) -> Result<Option<HistorianConfig>, FieldError
     }
     let queue_rows = check::int_in_range("historian.queue_rows", raw.queue_rows, 1, 65_536)?;
     let days = check::in_range("historian.max_age_days", raw.max_age_days, 0.001, 36_500.0)?;
-    let mb = check::in_range("historian.max_size_mb", raw.max_size_mb, 1.0, 16.0 * 1024.0 * 1024.0)?;
+    let mb = check::in_range(
+        "historian.max_size_mb",
+        raw.max_size_mb,
+        1.0,
+        16.0 * 1024.0 * 1024.0,
+    )?;
     let every = check::in_range(
         "historian.retention_every_s",
         raw.retention_every_s,

@@ -86,11 +86,7 @@ pub async fn handle<B: Backend>(
         ));
     }
     let line = &ctx.line;
-    let audit = Auditor {
-        who,
-        role,
-        line,
-    };
+    let audit = Auditor { who, role, line };
     match req {
         Request::Status => {
             let l = line.borrow();
@@ -380,7 +376,11 @@ async fn history<B: Backend>(ctx: &Ctx<B>, h: History) -> Result<Value, ProtoErr
     use crate::historian::query::{Cursor, Query, What};
     let (reader, zones, now) = {
         let l = ctx.line.borrow();
-        (l.historian.as_ref().map(|x| x.reader.clone()), l.zones, l.utc_ns())
+        (
+            l.historian.as_ref().map(|x| x.reader.clone()),
+            l.zones,
+            l.utc_ns(),
+        )
     };
     let reader = reader.ok_or_else(|| {
         ProtoError::new(

@@ -216,7 +216,10 @@ impl TimeSpec {
     pub fn resolve(&self, key: &str, now_ns: u64) -> Result<u64, ProtoError> {
         match self {
             TimeSpec::UnixMs(ms) => ms.checked_mul(1_000_000).ok_or_else(|| {
-                ProtoError::new(ErrorCode::OutOfRange, format!("{key}: {ms} ms is too far out"))
+                ProtoError::new(
+                    ErrorCode::OutOfRange,
+                    format!("{key}: {ms} ms is too far out"),
+                )
             }),
             TimeSpec::Text(t) => crate::historian::time::parse(t, now_ns)
                 .map_err(|e| ProtoError::new(ErrorCode::BadArgument, format!("{key}: {e}"))),

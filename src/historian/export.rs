@@ -9,7 +9,9 @@ use arrow_array::builder::{
     BooleanBuilder, Float64Builder, Int64Builder, StringBuilder, TimestampNanosecondBuilder,
     UInt8Builder,
 };
-use arrow_array::{ArrayRef, FixedSizeListArray, Float32Array, Float64Array, RecordBatch, UInt8Array};
+use arrow_array::{
+    ArrayRef, FixedSizeListArray, Float32Array, Float64Array, RecordBatch, UInt8Array,
+};
 use arrow_schema::{DataType, Field, Schema, TimeUnit};
 use parquet::arrow::ArrowWriter;
 use parquet::basic::Compression;
@@ -44,7 +46,13 @@ const SCALARS: &[&str] = &[
     "cd_2sigma_pct",
     "residual_2sigma_pct",
 ];
-const ZONE_ARRAYS: &[&str] = &["zone_pct", "target_pct", "sent_pct", "applied_pct", "manual_pct"];
+const ZONE_ARRAYS: &[&str] = &[
+    "zone_pct",
+    "target_pct",
+    "sent_pct",
+    "applied_pct",
+    "manual_pct",
+];
 
 fn list(item: DataType, n: usize, nullable: bool) -> DataType {
     DataType::FixedSizeList(Arc::new(Field::new("item", item, nullable)), n as i32)
@@ -63,16 +71,32 @@ fn schema_for(lanes: usize, zones: usize) -> Schema {
         Field::new("direction", DataType::UInt8, false),
         Field::new("valid", DataType::Boolean, false),
     ];
-    f.extend(SCALARS.iter().map(|n| Field::new(*n, DataType::Float64, false)));
+    f.extend(
+        SCALARS
+            .iter()
+            .map(|n| Field::new(*n, DataType::Float64, false)),
+    );
     f.push(Field::new("controller", DataType::Utf8, true));
-    f.push(Field::new("lane_pct", list(DataType::Float32, lanes, false), false));
-    f.push(Field::new("lane_valid", list(DataType::UInt8, lanes, false), false));
+    f.push(Field::new(
+        "lane_pct",
+        list(DataType::Float32, lanes, false),
+        false,
+    ));
+    f.push(Field::new(
+        "lane_valid",
+        list(DataType::UInt8, lanes, false),
+        false,
+    ));
     for (i, n) in ZONE_ARRAYS.iter().enumerate() {
         // The zone profile is always there; the controller's and writer's arrays only once
         // they have started.
         f.push(Field::new(*n, list(DataType::Float64, zones, false), i > 0));
     }
-    f.push(Field::new("zone_mode", list(DataType::UInt8, zones, false), true));
+    f.push(Field::new(
+        "zone_mode",
+        list(DataType::UInt8, zones, false),
+        true,
+    ));
     Schema::new(f)
 }
 
@@ -81,15 +105,20 @@ fn schema_for(lanes: usize, zones: usize) -> Schema {
 /// reconfiguration is refused with the times to split it at.
 pub fn export(db: &Path, from_ns: u64, to_ns: u64, out: &Path) -> Result<Exported, HistorianError> {
     let c = schema::open_reader(db)?;
-    let (from, to) = (from_ns.min(i64::MAX as u64) as i64, to_ns.min(i64::MAX as u64) as i64);
+    let (from, to) = (
+        from_ns.min(i64::MAX as u64) as i64,
+        to_ns.min(i64::MAX as u64) as i64,
+    );
     let shapes: Vec<(i64, i64, i64, i64)> = c
         .prepare(
             "SELECT lanes, zones, min(utc_ns), max(utc_ns) FROM traverse
              WHERE utc_ns >= ?1 AND utc_ns <= ?2 GROUP BY lanes, zones",
         )
         .and_then(|mut s| {
-            s.query_map([from, to], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)))?
-                .collect()
+            s.query_map([from, to], |r| {
+                Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?))
+            })?
+            .collect()
         })
         .map_err(|e| HistorianError::db(db, e))?;
     if shapes.len() > 1 {
@@ -127,7 +156,9 @@ pub fn export(db: &Path, from_ns: u64, to_ns: u64, out: &Path) -> Result<Exporte
              FROM traverse WHERE utc_ns >= ?1 AND utc_ns <= ?2 ORDER BY utc_ns, id",
         )
         .map_err(|e| HistorianError::db(db, e))?;
-    let mut rows = st.query([from, to]).map_err(|e| HistorianError::db(db, e))?;
+    let mut rows = st
+        .query([from, to])
+        .map_err(|e| HistorianError::db(db, e))?;
     let mut group = Group::new(lanes, zones);
     let mut total = 0u64;
     while let Some(r) = rows.next().map_err(|e| HistorianError::db(db, e))? {
@@ -172,14 +203,21 @@ impl Group {
             zones,
             len: 0,
             utc: TimestampNanosecondBuilder::new().with_timezone("UTC"),
-            ints: [Int64Builder::new(), Int64Builder::new(), Int64Builder::new()],
+            ints: [
+                Int64Builder::new(),
+                Int64Builder::new(),
+                Int64Builder::new(),
+            ],
             direction: UInt8Builder::new(),
             valid: BooleanBuilder::new(),
             scalars: SCALARS.iter().map(|_| Float64Builder::new()).collect(),
             controller: StringBuilder::new(),
             lane_pct: Vec::new(),
             lane_valid: Vec::new(),
-            zone_arrays: ZONE_ARRAYS.iter().map(|_| (Vec::new(), Vec::new())).collect(),
+            zone_arrays: ZONE_ARRAYS
+                .iter()
+                .map(|_| (Vec::new(), Vec::new()))
+                .collect(),
             zone_mode: (Vec::new(), Vec::new()),
         }
     }
@@ -194,7 +232,8 @@ impl Group {
         for (i, b) in self.scalars.iter_mut().enumerate() {
             b.append_value(r.get(6 + i)?);
         }
-        self.controller.append_option(r.get::<_, Option<String>>(16)?);
+        self.controller
+            .append_option(r.get::<_, Option<String>>(16)?);
         let lanes: Vec<u8> = r.get(17)?;
         let mut lp = blob::read_f32(&lanes).unwrap_or_default();
         lp.resize(self.lanes, f32::NAN);
@@ -205,7 +244,9 @@ impl Group {
         let zones = self.zones;
         for (i, (vals, present)) in self.zone_arrays.iter_mut().enumerate() {
             let b: Option<Vec<u8>> = r.get(19 + i)?;
-            let v = b.and_then(|b| blob::read_f64(&b)).filter(|v| v.len() == zones);
+            let v = b
+                .and_then(|b| blob::read_f64(&b))
+                .filter(|v| v.len() == zones);
             present.push(v.is_some());
             vals.extend(v.unwrap_or_else(|| vec![0.0; zones]));
         }
@@ -244,15 +285,35 @@ impl Group {
         }
         cols.push(Arc::new(self.controller.finish()));
         let lp = std::mem::take(&mut self.lane_pct);
-        cols.push(fixed(DataType::Float32, self.lanes, Arc::new(Float32Array::from(lp)), None)?);
+        cols.push(fixed(
+            DataType::Float32,
+            self.lanes,
+            Arc::new(Float32Array::from(lp)),
+            None,
+        )?);
         let lv = std::mem::take(&mut self.lane_valid);
-        cols.push(fixed(DataType::UInt8, self.lanes, Arc::new(UInt8Array::from(lv)), None)?);
+        cols.push(fixed(
+            DataType::UInt8,
+            self.lanes,
+            Arc::new(UInt8Array::from(lv)),
+            None,
+        )?);
         for (vals, present) in &mut self.zone_arrays {
             let v = Arc::new(Float64Array::from(std::mem::take(vals)));
-            cols.push(fixed(DataType::Float64, self.zones, v, Some(std::mem::take(present)))?);
+            cols.push(fixed(
+                DataType::Float64,
+                self.zones,
+                v,
+                Some(std::mem::take(present)),
+            )?);
         }
         let m = Arc::new(UInt8Array::from(std::mem::take(&mut self.zone_mode.0)));
-        cols.push(fixed(DataType::UInt8, self.zones, m, Some(std::mem::take(&mut self.zone_mode.1)))?);
+        cols.push(fixed(
+            DataType::UInt8,
+            self.zones,
+            m,
+            Some(std::mem::take(&mut self.zone_mode.1)),
+        )?);
         self.len = 0;
         RecordBatch::try_new(schema.clone(), cols).map_err(err)
     }

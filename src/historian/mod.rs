@@ -35,7 +35,9 @@ pub const LAGGING_HOLD: Duration = Duration::from_secs(10);
 pub enum HistorianError {
     #[error("{path}: {reason}")]
     Db { path: PathBuf, reason: String },
-    #[error("{path}: schema version {found} was written by a newer filmcd (this one knows up to {known})")]
+    #[error(
+        "{path}: schema version {found} was written by a newer filmcd (this one knows up to {known})"
+    )]
     NewerSchema {
         path: PathBuf,
         found: i64,
@@ -247,7 +249,11 @@ pub struct Store {
 }
 
 impl Store {
-    pub fn open(path: &std::path::Path, line_id: &str, run_id: u64) -> Result<Self, HistorianError> {
+    pub fn open(
+        path: &std::path::Path,
+        line_id: &str,
+        run_id: u64,
+    ) -> Result<Self, HistorianError> {
         Ok(Self {
             c: writer::open(path, line_id, run_id)?,
             run_id,

@@ -155,7 +155,15 @@ pub fn run(c: &Connection, q: &Query, page_rows: usize) -> rusqlite::Result<Page
              lane_valid, zone_pct"
                 .into(),
             if q.zone.is_some() {
-                vec!["run_id", "seq", "traverse_id", "direction", "valid", "zone", "zone_pct"]
+                vec![
+                    "run_id",
+                    "seq",
+                    "traverse_id",
+                    "direction",
+                    "valid",
+                    "zone",
+                    "zone_pct",
+                ]
             } else {
                 vec![
                     "run_id",
@@ -179,14 +187,23 @@ pub fn run(c: &Connection, q: &Query, page_rows: usize) -> rusqlite::Result<Page
             [
                 &["run_id", "seq", "controller"][..],
                 if q.zone.is_some() { &["zone"][..] } else { &[] },
-                &["target_pct", "sent_pct", "applied_pct", "manual_pct", "mode", "state"],
+                &[
+                    "target_pct",
+                    "sent_pct",
+                    "applied_pct",
+                    "manual_pct",
+                    "mode",
+                    "state",
+                ],
             ]
             .concat(),
         ),
         What::Alarms => (
             "alarm",
             "cycle, name, priority, zone, from_state, to_state, cause, peer_uid".into(),
-            vec!["cycle", "alarm", "priority", "zone", "from", "to", "cause", "peer_uid"],
+            vec![
+                "cycle", "alarm", "priority", "zone", "from", "to", "cause", "peer_uid",
+            ],
         ),
         What::Audit => (
             "audit",
@@ -279,7 +296,9 @@ fn values(q: &Query, r: &SqlRow) -> rusqlite::Result<Vec<Value>> {
     };
     Ok(match q.what {
         What::Stats => {
-            let mut v: Vec<Value> = (2..2 + 5 + STATS.len() + 1).map(col).collect::<Result<_, _>>()?;
+            let mut v: Vec<Value> = (2..2 + 5 + STATS.len() + 1)
+                .map(col)
+                .collect::<Result<_, _>>()?;
             let held: Option<bool> = r.get(2 + 5 + STATS.len() + 1)?;
             let holding: Option<bool> = r.get(2 + 5 + STATS.len() + 2)?;
             let bits: i64 = r.get(2 + 5 + STATS.len() + 3)?;

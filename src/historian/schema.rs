@@ -113,7 +113,8 @@ pub fn open_writer(path: &Path) -> Result<Connection, HistorianError> {
             format!("journal_mode WAL refused (got {mode})"),
         ));
     }
-    c.pragma_update(None, "synchronous", "NORMAL").map_err(err)?;
+    c.pragma_update(None, "synchronous", "NORMAL")
+        .map_err(err)?;
     c.pragma_update(None, "foreign_keys", "ON").map_err(err)?;
     migrate(&mut c, path)?;
     Ok(c)
@@ -141,7 +142,9 @@ pub fn open_reader(path: &Path) -> Result<Connection, HistorianError> {
     if v < VERSION {
         return Err(HistorianError::db(
             path,
-            format!("schema version {v}, expected {VERSION}: not a filmcd history (or not yet migrated)"),
+            format!(
+                "schema version {v}, expected {VERSION}: not a filmcd history (or not yet migrated)"
+            ),
         ));
     }
     Ok(c)

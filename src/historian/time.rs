@@ -83,7 +83,9 @@ fn rfc3339_parse(s: &str) -> Option<u64> {
     }
     let num = |r: std::ops::Range<usize>| -> Option<i64> {
         let t = s.get(r)?;
-        t.bytes().all(|c| c.is_ascii_digit()).then(|| t.parse().ok())?
+        t.bytes()
+            .all(|c| c.is_ascii_digit())
+            .then(|| t.parse().ok())?
     };
     let (y, mo, d) = (num(0..4)?, num(5..7)?, num(8..10)?);
     if b[13] != b':' || b[16] != b':' {
@@ -146,7 +148,14 @@ mod tests {
         assert_eq!(parse("-2h", now).unwrap(), now - 7200 * 1_000_000_000);
         assert_eq!(parse("-90s", now).unwrap(), now - 90 * 1_000_000_000);
         assert_eq!(parse("1500", now).unwrap(), 1_500_000_000);
-        for bad in ["", "-2x", "-NaNh", "2026-13-01T00:00:00Z", "2026-12-17 09:30", "yesterday"] {
+        for bad in [
+            "",
+            "-2x",
+            "-NaNh",
+            "2026-13-01T00:00:00Z",
+            "2026-12-17 09:30",
+            "yesterday",
+        ] {
             assert!(parse(bad, now).is_err(), "{bad:?}");
         }
     }

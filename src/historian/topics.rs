@@ -46,10 +46,7 @@ fn read(line_id: &str, journal: &Journal, stop: &AtomicBool) -> Result<(), IpcEr
             }
             if p.profiles > last_seq + 1 && last_seq > 0 {
                 let gap = p.profiles - last_seq - 1;
-                journal
-                    .health()
-                    .missed
-                    .fetch_add(gap, Ordering::Relaxed);
+                journal.health().missed.fetch_add(gap, Ordering::Relaxed);
                 journal.health().trouble();
             }
             // A smaller sequence is a runtime that restarted under the same node name; keep

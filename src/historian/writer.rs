@@ -77,7 +77,9 @@ pub fn run(
     // Whatever is still queued at stop.
     let rest: Vec<Row> = rx.try_iter().collect();
     if !rest.is_empty() && write(&mut c, run_id, &rest).is_ok() {
-        health.written.fetch_add(rest.len() as u64, Ordering::Relaxed);
+        health
+            .written
+            .fetch_add(rest.len() as u64, Ordering::Relaxed);
     }
 }
 
@@ -213,8 +215,7 @@ pub fn retention(c: &Connection, cfg: &HistorianConfig, now_utc_ns: u64) -> rusq
     let cutoff = now_utc_ns.saturating_sub(cfg.max_age.as_nanos() as u64) as i64;
     let mut deleted = 0u64;
     for table in ["traverse", "alarm", "audit"] {
-        deleted +=
-            c.execute(&format!("DELETE FROM {table} WHERE utc_ns < ?1"), [cutoff])? as u64;
+        deleted += c.execute(&format!("DELETE FROM {table} WHERE utc_ns < ?1"), [cutoff])? as u64;
     }
     loop {
         let used = used_bytes(c)?;
@@ -291,7 +292,9 @@ mod tests {
         let mut c = open(&p, "l", 1).unwrap();
         let hour = 3_600_000_000_000u64;
         let t0 = 10 * hour;
-        let rows: Vec<Row> = (1..=400).map(|i| row(i, t0 + i * 1_000_000_000, 1536)).collect();
+        let rows: Vec<Row> = (1..=400)
+            .map(|i| row(i, t0 + i * 1_000_000_000, 1536))
+            .collect();
         write(&mut c, 1, &rows).unwrap();
         // Age: an hour kept, so rows older than t0 + 400 s - 1 h: none; then 2 h later all but
         // the last 200 s... use a cutoff inside the run instead.
@@ -307,7 +310,9 @@ mod tests {
             })
             .unwrap();
         assert!(left > 50 && left < 301, "{left} rows left");
-        let newest: i64 = c.query_row("SELECT max(seq) FROM traverse", [], |r| r.get(0)).unwrap();
+        let newest: i64 = c
+            .query_row("SELECT max(seq) FROM traverse", [], |r| r.get(0))
+            .unwrap();
         assert_eq!(newest, 400, "the newest rows stay");
         assert!(oldest > 100);
     }

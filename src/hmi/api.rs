@@ -295,7 +295,11 @@ async fn history(
     let req = match protocol::parse(line.as_bytes()).1 {
         Ok(r @ protocol::Request::History(_)) => r,
         Ok(_) => {
-            return refusal(StatusCode::BAD_REQUEST, ErrorCode::BadRequest, "not a history query");
+            return refusal(
+                StatusCode::BAD_REQUEST,
+                ErrorCode::BadRequest,
+                "not a history query",
+            );
         }
         Err(e) => return proto_refusal(&e),
     };

@@ -503,7 +503,9 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     } else {
         summary.print();
         if a.work_dir.is_none() {
-            println!("(the temporary work folder, history included, goes at exit; keep it with --work-dir)");
+            println!(
+                "(the temporary work folder, history included, goes at exit; keep it with --work-dir)"
+            );
         }
     }
     scratch.passed = true;
