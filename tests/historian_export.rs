@@ -164,8 +164,8 @@ fn pyarrow_reads_the_exported_traverses_as_written() {
     );
     let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
     assert_eq!(v["rows"], 1499);
-    assert_eq!(v["lane_type"], "fixed_size_list<item: float>[245]");
-    assert_eq!(v["sent_type"], "fixed_size_list<item: double>[49]");
+    assert_eq!(v["lane_type"], "fixed_size_list<item: float not null>[245]");
+    assert_eq!(v["sent_type"], "fixed_size_list<item: double not null>[49]");
     assert_eq!(v["utc_type"], "timestamp[ns, tz=UTC]");
     let seq: Vec<u64> = serde_json::from_value(v["seq"].clone()).unwrap();
     assert_eq!(

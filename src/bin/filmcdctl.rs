@@ -90,9 +90,9 @@ enum Cmd {
     /// Rows kept by the historian in a time window, oldest first, every page fetched in turn.
     /// Times: RFC 3339 (2026-12-17T09:30:00Z), milliseconds since 1970, now, or -90m / -2h / -7d.
     History {
-        #[arg(long)]
+        #[arg(long, allow_hyphen_values = true)]
         from: String,
-        #[arg(long, default_value = "now")]
+        #[arg(long, default_value = "now", allow_hyphen_values = true)]
         to: String,
         /// profile, stats, setpoints, alarms or audit
         #[arg(long)]

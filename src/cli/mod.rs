@@ -95,10 +95,10 @@ enum Cmd {
         db: PathBuf,
         /// First time kept: RFC 3339, milliseconds since 1970, now, or -2h / -7d…; default the
         /// beginning.
-        #[arg(long)]
+        #[arg(long, allow_hyphen_values = true)]
         from: Option<String>,
         /// Last time kept, same forms; default now.
-        #[arg(long)]
+        #[arg(long, allow_hyphen_values = true)]
         to: Option<String>,
         #[arg(long)]
         out: PathBuf,
