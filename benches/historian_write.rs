@@ -8,6 +8,8 @@
 //!
 //! Run: `cargo bench -p filmcd --bench historian_write -- --traverses 2000 --traverse-s 10`
 
+#![allow(clippy::needless_range_loop)] // lane and zone indices are the domain here
+
 use std::time::Instant;
 
 use clap::Parser;

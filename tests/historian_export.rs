@@ -2,6 +2,8 @@
 //! this test into a venv under target/. Where it cannot be installed the test says SKIPPED with
 //! the reason.
 
+#![allow(clippy::needless_range_loop)] // lane and zone indices are the domain here
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
