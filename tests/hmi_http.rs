@@ -112,32 +112,6 @@ fn hmi_operator_actions_go_through_the_socket_checks_and_are_audited() {
         .unwrap_or_else(|| panic!("no applied audit record: {log}"));
     assert!(line.contains("ana") && line.contains("hmi"), "{line}");
     assert!(line.contains("48.5"), "{line}");
-
-    // And kept in the historian's audit trail, read back through the HMI's history route.
-    let (s, v) = wait_for(Duration::from_secs(5), || {
-        let (s, v) = viewer.get_json("/api/history?from=-1h&what=audit");
-        v.to_string()
-            .contains("set-zone-setpoint")
-            .then_some((s, v))
-    })
-    .expect("no audit row in the history");
-    assert_eq!(s, 200, "{v}");
-    let cols = v["result"]["columns"].as_array().unwrap();
-    let who = cols.iter().position(|c| c == "who").unwrap();
-    assert!(
-        v["result"]["rows"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .any(|r| r[who] == "hmi user ana"),
-        "{v}"
-    );
-    let (s, v) = viewer.get_json("/api/history?from=-1h&what=bolts");
-    assert_eq!(
-        (s, v["error"]["code"].as_str()),
-        (400, Some("bad-argument")),
-        "{v}"
-    );
 }
 
 /// Opens an event stream and reads its first frame, then holds the connection without reading.

@@ -5,7 +5,6 @@
 //! needs the session's CSRF token in `X-CSRF-Token` and a same-origin request, and then goes to
 //! the control socket through the gateway — the socket's checks, error codes and audit decide.
 
-use std::collections::BTreeMap;
 use std::convert::Infallible;
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -13,7 +12,7 @@ use std::time::Duration;
 
 use axum::Router;
 use axum::body::Bytes;
-use axum::extract::{ConnectInfo, Path, Query, State};
+use axum::extract::{ConnectInfo, Path, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
@@ -266,51 +265,11 @@ async fn frame(State(app): State<App>, h: HeaderMap) -> Response {
     json_text(app.feed.latest().json.clone())
 }
 
-/// Without a query: the contour and trend kept in memory. With one (`?from=-8h&what=stats`,
-/// the socket's `history` arguments): a page of the historian's rows, read through the gateway
-/// with the socket's own checks and paging (docs/historian.md).
-async fn history(
-    State(app): State<App>,
-    ConnectInfo(remote): ConnectInfo<SocketAddr>,
-    h: HeaderMap,
-    Query(args): Query<BTreeMap<String, String>>,
-) -> Response {
-    let Some((_, s)) = session_of(&app, &h) else {
+async fn history(State(app): State<App>, h: HeaderMap) -> Response {
+    if session_of(&app, &h).is_none() {
         return login_needed();
-    };
-    if args.is_empty() {
-        return json_text(app.feed.history().to_string());
     }
-    let mut req = serde_json::Map::new();
-    req.insert("cmd".into(), json!("history"));
-    for (k, v) in args {
-        // Numbers where the protocol wants them; times stay text (RFC 3339, -2h, now).
-        let v = match (k.as_str(), v.parse::<u64>()) {
-            ("zone" | "limit", Ok(n)) => json!(n),
-            _ => json!(v),
-        };
-        req.insert(k, v);
-    }
-    let line = serde_json::Value::Object(req).to_string();
-    let req = match protocol::parse(line.as_bytes()).1 {
-        Ok(r @ protocol::Request::History(_)) => r,
-        Ok(_) => {
-            return refusal(
-                StatusCode::BAD_REQUEST,
-                ErrorCode::BadRequest,
-                "not a history query",
-            );
-        }
-        Err(e) => return proto_refusal(&e),
-    };
-    match app
-        .gateway
-        .request(user_identity(&s, remote), s.role, req)
-        .await
-    {
-        Ok(v) => (no_store(), axum::Json(json!({"ok": true, "result": v}))).into_response(),
-        Err(e) => proto_refusal(&e),
-    }
+    json_text(app.feed.history().to_string())
 }
 
 async fn events(State(app): State<App>, h: HeaderMap) -> Response {
