@@ -143,6 +143,14 @@ pub const STATE_LOST: Definition = line(16, "state-lost", High);
 /// readers see stale samples. The failures are counted in every payload's stamp.
 pub const PUBLISH_FAILED: Definition = line(17, "publish-failed", High);
 
+/// The historian drops rows (its queue is full: a slow disk) or cannot write its database: the
+/// line runs on, its history has gaps. Off-delay of a hundred cycles so a slow disk that keeps
+/// dropping now and then reads as one alarm.
+pub const HISTORIAN_LAGGING: Definition = Definition {
+    off_delay: Delay::Cycles(100),
+    ..line(18, "historian-lagging", Low)
+};
+
 /// Alarms the control socket raises itself, once, at start (events of the start-up, not
 /// conditions of a payload); each stands until acknowledged.
 pub const START_EVENTS: u64 = STATE_RESTORED.bit | STATE_LOST.bit;
@@ -167,6 +175,7 @@ pub const ALL: &[Definition] = &[
     STATE_RESTORED,
     STATE_LOST,
     PUBLISH_FAILED,
+    HISTORIAN_LAGGING,
 ];
 
 /// Names of the alarms set in `bits`, in bit order, without allocating.

@@ -49,6 +49,9 @@ pub struct Summary {
     pub hmi_url: Option<String>,
     /// How far the plant fell behind wall time (none in lockstep, where it owns time).
     pub plant_timing: Option<filmcd_core::truth::PlantTiming>,
+    /// The run's historian database, and the traverses it kept.
+    pub history_db: Option<String>,
+    pub history_traverses: Option<u64>,
     #[serde(flatten)]
     pub setpoint_figures: Option<SetpointFigures>,
     #[serde(skip)]
@@ -162,6 +165,8 @@ impl Summary {
             optimal_2sigma_controller_model_pct: None,
             hmi_url: None,
             plant_timing: None,
+            history_db: None,
+            history_traverses: None,
             setpoint_figures: None,
             open_traverses: 0,
             setpoints: SetpointLog::default(),
@@ -393,6 +398,12 @@ impl Summary {
         }
         println!("overruns              {}", self.overruns);
         println!("start latency p99     {:.1} µs", self.start_latency_p99_us);
+        if let Some(db) = &self.history_db {
+            match self.history_traverses {
+                Some(n) => println!("history               {db} ({n} traverses)"),
+                None => println!("history               {db} (unreadable)"),
+            }
+        }
     }
 }
 
