@@ -201,6 +201,54 @@ impl Command {
     pub const REFUSED_ZONE_STATE: u32 = 5;
 }
 
+/// One residual generator's latest result (`FddStatus`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct ShmResidual {
+    /// r(k) of thesis Eq. 6.9.
+    pub value: f64,
+    /// The threshold: the generator exceeds when |value − centre| > limit.
+    pub centre: f64,
+    pub limit: f64,
+    /// |value − centre| / limit.
+    pub ratio: f64,
+}
+
+/// What `FddStatus::diagnosis` names.
+pub const FDD_NONE: u8 = 0;
+pub const FDD_GAUGE: u8 = 1;
+pub const FDD_BOLT: u8 = 2;
+
+/// control → writer and observers: the fault monitor's latest evaluation (thesis ch. 6),
+/// published every cycle the control task runs with a design. A new evaluation arrived when
+/// `evaluations` increases.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+#[type_name("filmcd.FddStatus.v1")]
+pub struct FddStatus {
+    pub stamp: Stamp,
+    /// Traverses evaluated since start.
+    pub evaluations: u64,
+    /// The gauge's id of the latest evaluated traverse, and the lane map's count of it.
+    pub traverse: u64,
+    pub profiles: u64,
+    /// Traverses in the parity window since it last restarted.
+    pub window_traverses: u64,
+    pub zones: u32,
+    /// 1 once the window is full: residuals are meaningful.
+    pub ready: u8,
+    /// `FDD_NONE`, `FDD_GAUGE` or `FDD_BOLT` (§6.4: the exceeding generator with the largest
+    /// ratio names the fault).
+    pub diagnosis: u8,
+    pub _pad: [u8; 2],
+    /// The bolt's zone (0-based) when `diagnosis` is `FDD_BOLT`.
+    pub diagnosed_zone: u32,
+    pub _pad2: u32,
+    pub gauge: ShmResidual,
+    /// One per zone's bolt generator.
+    pub bolts: [ShmResidual; MAX_ZONES],
+}
+
 /// Upper bounds of the timing histograms' buckets, ns; [`TimingSummary::bucket_counts`] has
 /// one more bucket for everything above the last bound. Fixed, so a metrics scrape can turn
 /// them into a Prometheus histogram without the cycle walking its HDR histograms.
@@ -275,6 +323,7 @@ pub mod topic {
     pub const WRITER_STATUS: &str = "writer-status";
     pub const COMMANDS: &str = "commands";
     pub const STATS: &str = "stats";
+    pub const FDD: &str = "fdd";
 }
 
 /// Full service name for a topic on a line.
@@ -292,7 +341,7 @@ macro_rules! zeroed_default {
         }
     )*};
 }
-zeroed_default!(GaugeBatch, LaneProfile, Setpoints, WriterStatus);
+zeroed_default!(GaugeBatch, LaneProfile, Setpoints, WriterStatus, FddStatus);
 
 #[cfg(test)]
 mod tests {
@@ -322,6 +371,10 @@ mod tests {
                 + MAX_ZONES * 8
         );
         assert_eq!(size_of::<ShmGaugeSample>(), 32);
+        assert_eq!(
+            size_of::<FddStatus>(),
+            16 + 4 * 8 + 4 + 4 + 8 + 32 + MAX_ZONES * 32
+        );
         assert_eq!(
             size_of::<GaugeBatch>(),
             16 + 8 + 56 + MAX_GAUGE_SAMPLES * 32

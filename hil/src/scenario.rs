@@ -6,6 +6,11 @@
 //! - `mass-flow-variation`, `speed-variation`: `amplitude_pct`, `hold_s` — a seeded random
 //!   multiplier within ±amplitude, linear between knots every `hold_s` seconds (thesis §5.3.2–3);
 //! - `stuck-bolt`: `bolt` (1-based die bolt number): the zone keeps its last applied output;
+//! - `dead-element`: `bolt`: the heater reports and applies its output normally, but the film
+//!   no longer sees it (a failed element): the profile changes at once (die-response line only);
+//! - `cd-step`: `bolt`, `amplitude_pct`: a CD disturbance step shaped like that bolt's own
+//!   response (peak `amplitude_pct` % of mean thickness), so the loop asks the bolt and its
+//!   neighbours to move (die-response line only);
 //! - `silent-node`: `node_id` (the CAN node id): that heater node sends nothing;
 //! - `gauge-bias`: `bias_pct`: the gauge reads (1 + bias/100) × the true thickness;
 //! - `scan-gap`: the gauge stops scanning between `start_s` and `end_s` (required);
@@ -59,6 +64,15 @@ pub enum EventKind {
     StuckBolt {
         zone: usize,
     },
+    /// Zone index, 0-based.
+    DeadElement {
+        zone: usize,
+    },
+    /// Zone index, 0-based, and the peak of the step, %.
+    CdStep {
+        zone: usize,
+        amplitude_pct: f64,
+    },
     SilentNode {
         node_id: u32,
     },
@@ -95,6 +109,10 @@ pub struct ScenarioState {
     pub speed_multiplier: f64,
     /// Zones (0-based) whose bolts are stuck.
     pub stuck_zones: Vec<usize>,
+    /// Zones (0-based) whose heater element is dead.
+    pub dead_zones: Vec<usize>,
+    /// CD disturbance steps in force: (zone, peak %), shaped like the zone's response.
+    pub cd_steps: Vec<(usize, f64)>,
     /// CAN node ids of heater nodes that are silent.
     pub silent_nodes: Vec<u32>,
     /// Gauge reading bias, % of the true thickness.
@@ -112,6 +130,8 @@ impl Default for ScenarioState {
             mass_flow_multiplier: 1.0,
             speed_multiplier: 1.0,
             stuck_zones: Vec::new(),
+            cd_steps: Vec::new(),
+            dead_zones: Vec::new(),
             silent_nodes: Vec::new(),
             gauge_bias_pct: 0.0,
             scan_gap: false,
@@ -150,6 +170,8 @@ impl Scenario {
     pub fn new_state(&self) -> ScenarioState {
         ScenarioState {
             stuck_zones: Vec::with_capacity(self.events.len()),
+            cd_steps: Vec::with_capacity(self.events.len()),
+            dead_zones: Vec::with_capacity(self.events.len()),
             silent_nodes: Vec::with_capacity(self.events.len()),
             ..ScenarioState::default()
         }
@@ -167,6 +189,8 @@ impl Scenario {
         out.mass_flow_multiplier = 1.0;
         out.speed_multiplier = 1.0;
         out.stuck_zones.clear();
+        out.cd_steps.clear();
+        out.dead_zones.clear();
         out.silent_nodes.clear();
         out.gauge_bias_pct = 0.0;
         out.scan_gap = false;
@@ -192,6 +216,11 @@ impl Scenario {
                         + amplitude_pct / 100.0 * random_walk(stream, (t_s - e.start_s) / hold_s);
                 }
                 EventKind::StuckBolt { zone } => push_unique(&mut out.stuck_zones, zone),
+                EventKind::DeadElement { zone } => push_unique(&mut out.dead_zones, zone),
+                EventKind::CdStep {
+                    zone,
+                    amplitude_pct,
+                } => out.cd_steps.push((zone, amplitude_pct)),
                 EventKind::SilentNode { node_id } => push_unique(&mut out.silent_nodes, node_id),
                 EventKind::GaugeBias { bias_pct } => out.gauge_bias_pct += bias_pct,
                 EventKind::ScanGap => out.scan_gap = true,
@@ -245,7 +274,8 @@ fn validate_event(e: &RawEvent) -> Result<Event, KeyReason> {
     };
     let allowed: &[&str] = match e.kind.as_str() {
         "mass-flow-variation" | "speed-variation" => &["amplitude_pct", "hold_s"],
-        "stuck-bolt" => &["bolt"],
+        "stuck-bolt" | "dead-element" => &["bolt"],
+        "cd-step" => &["bolt", "amplitude_pct"],
         "silent-node" => &["node_id"],
         "gauge-bias" => &["bias_pct"],
         "scan-gap" | "gauge-traverse-reset" => &[],
@@ -253,7 +283,7 @@ fn validate_event(e: &RawEvent) -> Result<Event, KeyReason> {
             return Err((
                 "kind",
                 format!(
-                    "unknown kind {other:?}; expected one of mass-flow-variation, speed-variation, stuck-bolt, silent-node, gauge-bias, scan-gap, gauge-traverse-reset"
+                    "unknown kind {other:?}; expected one of mass-flow-variation, speed-variation, stuck-bolt, dead-element, cd-step, silent-node, gauge-bias, scan-gap, gauge-traverse-reset"
                 ),
             ));
         }
@@ -293,7 +323,7 @@ fn validate_event(e: &RawEvent) -> Result<Event, KeyReason> {
                 }
             }
         }
-        "stuck-bolt" => {
+        "stuck-bolt" | "dead-element" => {
             let bolt = required(e.bolt, "bolt", &e.kind)?;
             if bolt < 1 {
                 return Err((
@@ -301,8 +331,32 @@ fn validate_event(e: &RawEvent) -> Result<Event, KeyReason> {
                     format!("must be a die bolt number >= 1 (1-based), got {bolt}"),
                 ));
             }
-            EventKind::StuckBolt {
+            let zone = (bolt - 1) as usize;
+            if e.kind == "stuck-bolt" {
+                EventKind::StuckBolt { zone }
+            } else {
+                EventKind::DeadElement { zone }
+            }
+        }
+        "cd-step" => {
+            let bolt = required(e.bolt, "bolt", &e.kind)?;
+            if bolt < 1 {
+                return Err((
+                    "bolt",
+                    format!("must be a die bolt number >= 1 (1-based), got {bolt}"),
+                ));
+            }
+            let amplitude_pct = required(e.amplitude_pct, "amplitude_pct", &e.kind)?;
+            if !(amplitude_pct.is_finite() && amplitude_pct != 0.0 && amplitude_pct.abs() <= 20.0)
+            {
+                return Err((
+                    "amplitude_pct",
+                    format!("must be a non-zero number in [-20, 20], got {amplitude_pct}"),
+                ));
+            }
+            EventKind::CdStep {
                 zone: (bolt - 1) as usize,
+                amplitude_pct,
             }
         }
         "silent-node" => {

@@ -53,6 +53,8 @@ pub struct Suppress {
     pub line_stopped: bool,
     /// Start-up or open loop: the writer or the controller has not taken its start values yet.
     pub start_up: bool,
+    /// No zone is in auto (the operators run the line open loop).
+    pub open_loop: bool,
 }
 
 impl Suppress {
@@ -60,6 +62,7 @@ impl Suppress {
         zone_not_auto: false,
         line_stopped: false,
         start_up: false,
+        open_loop: false,
     };
 }
 
@@ -103,6 +106,7 @@ pub const PROFILE_INVALID: Definition = Definition {
         zone_not_auto: false,
         line_stopped: true,
         start_up: true,
+        open_loop: false,
     },
     ..line(6, "profile-invalid", Low)
 };
@@ -120,6 +124,7 @@ pub const ZONE_UNAVAILABLE: Definition = Definition {
         zone_not_auto: false,
         line_stopped: true,
         start_up: true,
+        open_loop: false,
     },
     ..line(11, "zone-unavailable", Medium)
 };
@@ -139,6 +144,35 @@ pub const STATE_RESTORED: Definition = line(15, "state-restored", Medium);
 /// at the heaters' applied setpoints and the controller is off until an operator resumes. An
 /// event: it stands until acknowledged.
 pub const STATE_LOST: Definition = line(16, "state-lost", High);
+
+/// The fault monitor (thesis §6.4) names this zone's die bolt: its generator exceeds its
+/// threshold by the largest ratio. Raised per evaluated traverse (the thresholds are set for the
+/// configured false-alarm rate per test, so no on-delay); the off-delay keeps a stuck bolt,
+/// which shows only while the loop asks it to move, one alarm. Suppressed while the zone is not
+/// in auto (the residual then mostly sees the operator's moves) and at start-up or line stop.
+pub const ACTUATOR_FAULT: Definition = Definition {
+    off_delay: Delay::Traverses(5),
+    zoned: true,
+    suppress: Suppress {
+        zone_not_auto: true,
+        line_stopped: true,
+        start_up: true,
+        open_loop: false,
+    },
+    ..line(17, "actuator-fault", High)
+};
+/// The fault monitor names the gauge (a sensor fault, Eq. 6.31). Suppressed with the loop
+/// open, at start-up and with the line stopped.
+pub const GAUGE_FAULT: Definition = Definition {
+    off_delay: Delay::Traverses(5),
+    suppress: Suppress {
+        zone_not_auto: false,
+        line_stopped: true,
+        start_up: true,
+        open_loop: true,
+    },
+    ..line(18, "gauge-fault", High)
+};
 
 /// Alarms the control socket raises itself, once, at start (events of the start-up, not
 /// conditions of a payload); each stands until acknowledged.
@@ -163,6 +197,8 @@ pub const ALL: &[Definition] = &[
     CONTROLLER_FAILED,
     STATE_RESTORED,
     STATE_LOST,
+    ACTUATOR_FAULT,
+    GAUGE_FAULT,
 ];
 
 /// Names of the alarms set in `bits`, in bit order, without allocating.

@@ -87,6 +87,8 @@ pub struct At {
 pub struct Context<'a> {
     pub line_stopped: bool,
     pub start_up: bool,
+    /// No zone is in auto: the controller moves nothing (the loop is open).
+    pub open_loop: bool,
     /// Per zone (0-based); a zone not listed suppresses nothing.
     pub zone_states: &'a [ZoneState],
 }
@@ -222,6 +224,7 @@ impl Instance {
         });
         (s.line_stopped && c.line_stopped)
             || (s.start_up && c.start_up)
+            || (s.open_loop && c.open_loop)
             || (s.zone_not_auto && zone_held)
     }
 

@@ -38,6 +38,7 @@ const STOPPABLE: Definition = Definition {
         zone_not_auto: false,
         line_stopped: true,
         start_up: true,
+        open_loop: false,
     },
     ..PLAIN
 };
@@ -49,6 +50,7 @@ const ZONED: Definition = Definition {
         zone_not_auto: true,
         line_stopped: false,
         start_up: false,
+        open_loop: false,
     },
     ..PLAIN
 };
@@ -98,6 +100,7 @@ impl Rig {
             context: Context {
                 line_stopped: self.line_stopped,
                 start_up: self.start_up,
+                open_loop: false,
                 zone_states: &self.zone_states,
             },
         };

@@ -44,6 +44,8 @@ enum Cmd {
     Zones,
     /// Latest lane and zone profile with statistics
     Profile,
+    /// The fault monitor's recent residuals per traverse (gauge and every bolt)
+    Fdd,
     /// Put zones in manual (zones are 1-based: 7, 3-9 or 1,4-6), optionally with a setpoint
     Manual {
         zones: String,
@@ -154,6 +156,7 @@ fn run(cli: &Cli, path: &std::path::Path, timeout: Duration) -> Result<(), Failu
         Cmd::Zones => out(&ask(&mut c, json!({"cmd": "zones"}))?, zones_table),
         Cmd::Profile => out(&ask(&mut c, json!({"cmd": "profile"}))?, profile_table),
         Cmd::Alarms => out(&ask(&mut c, json!({"cmd": "alarms"}))?, alarms_table),
+        Cmd::Fdd => out(&ask(&mut c, json!({"cmd": "fdd"}))?, fdd_table),
         Cmd::Ack { alarm, zone } => out(
             &ask(
                 &mut c,
@@ -511,6 +514,50 @@ fn alarms_table(v: &Value) -> String {
             text(&a["active"]),
             text(&a["acknowledged"]),
             text(&a["first_raised_cycle"])
+        ));
+        if a.get("residual").is_some() {
+            s.push_str(&format!(
+                "    residual {} (centre {}, limit {}, ratio {})\n",
+                text(&a["residual"]),
+                text(&a["threshold"]["centre"]),
+                text(&a["threshold"]["limit"]),
+                text(&a["ratio"])
+            ));
+        }
+    }
+    s
+}
+
+/// One line per evaluated traverse: the diagnosis, the gauge's ratio and the largest bolt's.
+fn fdd_table(v: &Value) -> String {
+    let list = v["evaluations"].as_array().cloned().unwrap_or_default();
+    if list.is_empty() {
+        return "no evaluations yet\n".into();
+    }
+    let mut s = format!(
+        "{:>9} {:>6} {:<22} {:>11} {:>16}\n",
+        "traverse", "ready", "diagnosis", "gauge ratio", "largest bolt"
+    );
+    for e in list {
+        let diagnosis = match e["diagnosis"].as_object() {
+            None => "-".to_string(),
+            Some(d) if d["zone"].is_null() => text(&d["alarm"]),
+            Some(d) => format!("{} zone {}", text(&d["alarm"]), text(&d["zone"])),
+        };
+        let (zone, ratio) = e["bolts"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .enumerate()
+            .map(|(z, b)| (z + 1, b["ratio"].as_f64().unwrap_or(0.0)))
+            .fold((0, 0.0), |best, x| if x.1 > best.1 { x } else { best });
+        s.push_str(&format!(
+            "{:>9} {:>6} {:<22} {:>11.3} {:>10.3} (zone {zone})\n",
+            text(&e["traverse"]),
+            text(&e["ready"]),
+            diagnosis,
+            e["gauge"]["ratio"].as_f64().unwrap_or(0.0),
+            ratio
         ));
     }
     s

@@ -2,6 +2,7 @@
 //! recording, arguments).
 
 pub mod demo;
+pub mod fdd;
 pub mod ident;
 
 use std::path::PathBuf;
@@ -88,6 +89,9 @@ enum Cmd {
     Demo(demo::DemoArgs),
     /// System identification: bump tests and PRBS experiments on the running line, N4SID.
     Ident(ident::IdentArgs),
+    /// Fault detection and diagnosis: design the monitor's residual generators, evaluate a
+    /// recording against a design.
+    Fdd(fdd::FddArgs),
     /// Add or replace a web HMI user; the password is read from standard input (one line).
     HmiUser {
         /// The users file (`hmi.users_file`); created if absent.
@@ -412,6 +416,7 @@ pub fn main() -> ExitCode {
         }
         Cmd::Demo(args) => demo::run(args),
         Cmd::Ident(args) => return ident::run(args),
+        Cmd::Fdd(args) => return fdd::run(args),
         Cmd::HmiUser {
             users_file,
             name,

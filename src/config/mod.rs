@@ -2,8 +2,10 @@
 //! [`RuntimeConfig`] is what the runtime runs on, every value range-checked.
 
 mod error;
+pub mod fdd;
 mod model_file;
 mod sections;
+pub use fdd::{FaultResponse, FddConfig, load_design};
 pub use model_file::load_state_space;
 use sections::{can, control, gauge, hmi, lanemap, line, rt, scheduler, socket, tasks, writer};
 pub mod hmi;
@@ -132,6 +134,7 @@ pub struct RuntimeConfig {
     pub control: ControlConfig,
     pub socket: Option<socket::SocketConfig>,
     pub hmi: Option<hmi::HmiConfig>,
+    pub fdd: FddConfig,
 }
 
 impl RuntimeConfig {
@@ -167,7 +170,11 @@ impl RuntimeConfig {
             }
         }
         let source = model_file::apply(path, text, &mut raw)?;
-        validate(path, raw).map_err(|e| model_file::attribute(e, path, source.as_ref()))
+        let raw_fdd = std::mem::take(&mut raw.fdd);
+        let mut cfg =
+            validate(path, raw).map_err(|e| model_file::attribute(e, path, source.as_ref()))?;
+        cfg.fdd = fdd::validate(raw_fdd, path, cfg.zones, cfg.lanes)?;
+        Ok(cfg)
     }
 }
 
@@ -226,5 +233,7 @@ fn validate(path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldErr
         control,
         socket,
         hmi,
+        // Set by `from_toml`: its errors name the design file.
+        fdd: FddConfig::default(),
     })
 }

@@ -28,6 +28,9 @@ pub struct RawRuntime {
     pub socket: Option<super::socket::RawSocket>,
     /// The web HMI; absent or `enabled = false` = no HMI.
     pub hmi: Option<super::hmi::RawHmi>,
+    /// The fault monitor; absent or without `design_file` = no monitor.
+    #[serde(default)]
+    pub fdd: super::fdd::RawFdd,
 }
 
 #[derive(Debug, Deserialize)]

@@ -6,7 +6,7 @@ use filmcd_core::zone::{ZoneFacts, ZoneMode, ZoneState};
 
 use super::backend::Snapshot;
 use crate::alarm::{self, AlarmModel, At, Context, Inputs, Transition};
-use crate::shm::ZONE_MANUAL;
+use crate::shm::{FDD_BOLT, ZONE_MANUAL};
 
 pub struct AlarmLog {
     pub model: AlarmModel,
@@ -55,12 +55,19 @@ impl AlarmLog {
                 } else {
                     ZoneMode::Auto
                 };
+                // Without exclusion: a zone the monitor excluded keeps its fault alarm in view.
                 self.zone_states[z] = ZoneState::derive(ZoneFacts {
                     available,
                     mode,
                     ..ZoneFacts::default()
                 });
             }
+        }
+        if let Some(f) = s.fdd.as_deref()
+            && f.diagnosis == FDD_BOLT
+            && let Some(b) = self.zone_bits.get_mut(f.diagnosed_zone as usize)
+        {
+            *b |= alarm::ACTUATOR_FAULT.bit;
         }
         let start_up = s.writer.as_ref().is_none_or(|w| w.started == 0)
             || s.setpoints.as_ref().is_some_and(|p| p.initialised == 0);
@@ -77,6 +84,7 @@ impl AlarmLog {
                 // the line stops, which is what gauge-stale reports.
                 line_stopped: bits & alarm::GAUGE_STALE.bit != 0,
                 start_up,
+                open_loop: !self.zone_states.contains(&ZoneState::Auto),
                 zone_states: &self.zone_states,
             },
         };
@@ -139,6 +147,40 @@ mod tests {
         assert_eq!(seen[0].0, None, "can-bus-error, line-wide");
         assert_eq!(seen[1].1, State::ReturnedUnacknowledged, "zone 3 cleared");
         assert_eq!(seen.len(), 2);
+    }
+
+    fn fdd_diagnosing(zone: u32, evaluations: u64) -> Box<crate::shm::FddStatus> {
+        let mut f: Box<crate::shm::FddStatus> = Box::default();
+        f.zones = 4;
+        f.evaluations = evaluations;
+        f.ready = 1;
+        f.diagnosis = FDD_BOLT;
+        f.diagnosed_zone = zone;
+        f
+    }
+
+    #[test]
+    fn actuator_fault_is_raised_in_the_diagnosed_zone_and_suppressed_while_it_is_manual() {
+        let mut log = AlarmLog::new(4);
+        let mut seen = Vec::new();
+        let mut s = snap(1);
+        s.setpoints = Some(Box::default());
+        s.setpoints.as_mut().unwrap().initialised = 1;
+        s.fdd = Some(fdd_diagnosing(2, 1));
+        log.observe(&s, 100, |t| seen.push((t.def.name, t.zone, t.to)));
+        assert_eq!(seen, [("actuator-fault", Some(2), State::Unacknowledged)]);
+        // Zone 1 (0-based) in manual: its fault is recorded, not annunciated.
+        let mut s = snap(2);
+        s.setpoints = Some(Box::default());
+        s.setpoints.as_mut().unwrap().initialised = 1;
+        s.writer.as_mut().unwrap().mode[1] = ZONE_MANUAL;
+        s.fdd = Some(fdd_diagnosing(1, 2));
+        seen.clear();
+        log.observe(&s, 200, |t| seen.push((t.def.name, t.zone, t.to)));
+        assert!(
+            seen.contains(&("actuator-fault", Some(1), State::Suppressed)),
+            "{seen:?}"
+        );
     }
 
     #[test]

@@ -3,7 +3,9 @@
 //! real one over iceoryx2.
 
 use crate::ipc::{Ipc, IpcError, Pub, Sub};
-use crate::shm::{Command, GaugeBatch, LaneProfile, Setpoints, Stats, WriterStatus, topic};
+use crate::shm::{
+    Command, FddStatus, GaugeBatch, LaneProfile, Setpoints, Stats, WriterStatus, topic,
+};
 
 /// The newest payload of each topic, `None` until the first arrives.
 #[derive(Debug, Default, Clone)]
@@ -14,6 +16,8 @@ pub struct Snapshot {
     pub stats: Option<Box<Stats>>,
     /// For its counters only (`stats`); its alarms reach the socket through the lane profile.
     pub gauge: Option<Box<GaugeBatch>>,
+    /// The fault monitor's latest evaluation (a runtime with `[fdd] design_file`).
+    pub fdd: Option<Box<FddStatus>>,
 }
 
 impl Snapshot {
@@ -23,6 +27,7 @@ impl Snapshot {
             | self.setpoints.as_ref().map_or(0, |s| s.stamp.alarms)
             | self.profile.as_ref().map_or(0, |p| p.stamp.alarms)
             | self.stats.as_ref().map_or(0, |s| s.stamp.alarms)
+            | self.fdd.as_ref().map_or(0, |f| f.stamp.alarms)
     }
 
     /// The newest cycle any payload names.
@@ -62,6 +67,7 @@ pub struct IpcBackend {
     profile: Sub<LaneProfile>,
     stats: Sub<Stats>,
     gauge: Sub<GaugeBatch>,
+    fdd: Sub<FddStatus>,
     commands: Pub<Command>,
     snap: Snapshot,
     scratch_writer: Box<WriterStatus>,
@@ -69,6 +75,7 @@ pub struct IpcBackend {
     scratch_profile: Box<LaneProfile>,
     scratch_stats: Box<Stats>,
     scratch_gauge: Box<GaugeBatch>,
+    scratch_fdd: Box<FddStatus>,
 }
 
 impl IpcBackend {
@@ -80,6 +87,7 @@ impl IpcBackend {
             profile: ipc.subscriber(topic::LANE_PROFILE)?,
             stats: ipc.subscriber(topic::STATS)?,
             gauge: ipc.subscriber(topic::GAUGE_BATCH)?,
+            fdd: ipc.subscriber(topic::FDD)?,
             commands: ipc.publisher(topic::COMMANDS)?,
             _ipc: ipc,
             snap: Snapshot::default(),
@@ -88,6 +96,7 @@ impl IpcBackend {
             scratch_profile: Box::default(),
             scratch_stats: Box::default(),
             scratch_gauge: Box::default(),
+            scratch_fdd: Box::default(),
         })
     }
 }
@@ -125,6 +134,7 @@ impl Backend for IpcBackend {
         )?;
         pull(&self.stats, &mut self.scratch_stats, &mut self.snap.stats)?;
         pull(&self.gauge, &mut self.scratch_gauge, &mut self.snap.gauge)?;
+        pull(&self.fdd, &mut self.scratch_fdd, &mut self.snap.fdd)?;
         Ok(())
     }
 

@@ -144,7 +144,7 @@ pub(super) async fn serve<B: Backend + 'static>(mut server: GatewayServer, ctx: 
             Call::Snapshot { reply } => {
                 let line = ctx.line.borrow();
                 let snap = Box::new(line.snapshot().clone());
-                let _ = reply.send((snap, views::alarms(&line.alarms)));
+                let _ = reply.send((snap, views::alarms(&line.alarms, line.snapshot())));
             }
         }
     }

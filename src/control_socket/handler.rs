@@ -104,7 +104,20 @@ pub async fn handle<B: Backend>(
         Request::Profile => views::profile(line.borrow().snapshot()).ok_or_else(|| {
             ProtoError::new(ErrorCode::Unavailable, "no lane profile published yet")
         }),
-        Request::Alarms => Ok(views::alarms(&line.borrow().alarms)),
+        Request::Alarms => {
+            let l = line.borrow();
+            Ok(views::alarms(&l.alarms, l.snapshot()))
+        }
+        Request::Fdd => {
+            let l = line.borrow();
+            if l.snapshot().fdd.is_none() {
+                return Err(ProtoError::new(
+                    ErrorCode::Unavailable,
+                    "no fault monitor running ([fdd] design_file not set)",
+                ));
+            }
+            Ok(views::fdd(&l.fdd_history))
+        }
         Request::Subscribe => Ok(json!({"subscribed": ["traverse", "alarm"]})),
         Request::AckAlarm(a) => {
             alarm_change(ctx, &audit, "ack-alarm", |l| alarm_requests::ack(l, a))

@@ -14,9 +14,26 @@ use crate::alarm::{At, State, Transition};
 use crate::clock::Clock;
 use crate::config::writer::SetpointLimits;
 use crate::persist::{self, PersistedAlarm, PersistedShelve, PersistedState};
-use crate::shm::{WriterStatus, ZONE_MANUAL};
+use crate::identity::{AuditRecord, Identity, Role};
+use crate::shm::{FDD_BOLT, FDD_GAUGE, ShmResidual, WriterStatus, ZONE_MANUAL};
 use filmcd_core::control::ControllerKind;
-use filmcd_core::zone::ZoneMode;
+use filmcd_core::zone::{ZoneMode, ZoneState};
+
+/// Evaluations of the fault monitor the socket keeps for the `fdd` request.
+pub const FDD_HISTORY: usize = 64;
+
+/// One evaluation of the fault monitor as the `fdd` request returns it.
+#[derive(Debug, Clone)]
+pub struct FddEvaluation {
+    pub evaluations: u64,
+    pub traverse: u64,
+    pub cycle: u64,
+    pub ready: bool,
+    /// `Some(None)`: the gauge; `Some(Some(zone))`: that zone's bolt (0-based).
+    pub diagnosis: Option<Option<u32>>,
+    pub gauge: ShmResidual,
+    pub bolts: Vec<ShmResidual>,
+}
 
 /// How often a change of the sent setpoints alone is written (modes and alarms go at once).
 const SENT_PERSIST_EVERY: Duration = Duration::from_secs(1);
@@ -36,6 +53,10 @@ pub struct Line<B: Backend> {
     last_cycle: u64,
     last_advance: Option<Instant>,
     backend_failing: bool,
+    /// Each zone's state last seen in `WriterStatus`, to audit the fault monitor's exclusions.
+    zone_states: Vec<u8>,
+    /// The fault monitor's recent evaluations, newest last (the `fdd` request).
+    pub fdd_history: std::collections::VecDeque<FddEvaluation>,
     /// Subscribers' stream: one JSON line per event.
     pub events: broadcast::Sender<Arc<str>>,
     /// Bumped after every poll, so waiters see new payloads without polling themselves.
@@ -85,6 +106,8 @@ impl<B: Backend> Line<B> {
             last_cycle: 0,
             last_advance: None,
             backend_failing: false,
+            zone_states: vec![0; zones],
+            fdd_history: std::collections::VecDeque::with_capacity(FDD_HISTORY),
             events: broadcast::channel(256).0,
             polled: watch::channel(0).0,
         }
@@ -165,6 +188,8 @@ impl<B: Backend> Line<B> {
             let ev = views::traverse_event(snap);
             self.emit(&ev);
         }
+        self.audit_exclusions();
+        self.keep_fdd();
         if let Some(p) = &mut self.persister {
             p.observe(
                 &self.line_id,
@@ -174,6 +199,65 @@ impl<B: Backend> Line<B> {
             );
         }
         self.polled.send_modify(|n| *n += 1);
+    }
+
+    /// A zone the fault monitor excluded (or an operator returned) is audited as a change by
+    /// the monitor.
+    fn audit_exclusions(&mut self) {
+        let Some(w) = self.backend.snapshot().writer.as_deref() else {
+            return;
+        };
+        let excluded = ZoneState::Excluded.code();
+        let n = (w.zones as usize).min(self.zone_states.len());
+        for z in 0..n {
+            let (was, now) = (self.zone_states[z], w.state[z]);
+            if was != now && (was == excluded || now == excluded) && was != 0 {
+                let name = |c: u8| ZoneState::from_code(c).map_or("none", |s| s.name());
+                AuditRecord {
+                    who: &Identity::Service("fdd-monitor"),
+                    role: Role::Operator,
+                    change: "zone-exclusion",
+                    what: &format!("zone {}", z + 1),
+                    old: name(was),
+                    new: name(now),
+                    outcome: "applied",
+                }
+                .log();
+            }
+            self.zone_states[z] = now;
+        }
+    }
+
+    /// Keeps the monitor's newest evaluations for the `fdd` request.
+    fn keep_fdd(&mut self) {
+        let Some(f) = self.backend.snapshot().fdd.as_deref() else {
+            return;
+        };
+        if self
+            .fdd_history
+            .back()
+            .is_some_and(|e| e.evaluations == f.evaluations)
+            || f.evaluations == 0
+        {
+            return;
+        }
+        if self.fdd_history.len() == FDD_HISTORY {
+            self.fdd_history.pop_front();
+        }
+        let n = (f.zones as usize).min(f.bolts.len());
+        self.fdd_history.push_back(FddEvaluation {
+            evaluations: f.evaluations,
+            traverse: f.traverse,
+            cycle: f.stamp.cycle,
+            ready: f.ready == 1,
+            diagnosis: match f.diagnosis {
+                FDD_GAUGE => Some(None),
+                FDD_BOLT => Some(Some(f.diagnosed_zone)),
+                _ => None,
+            },
+            gauge: f.gauge,
+            bolts: f.bolts[..n].to_vec(),
+        });
     }
 
     pub fn emit(&self, v: &serde_json::Value) {

@@ -219,6 +219,8 @@ pub enum Request {
     ShelveAlarm(ShelveAlarm),
     UnshelveAlarm(UnshelveAlarm),
     Profile,
+    /// The fault monitor's recent residuals.
+    Fdd,
     Subscribe,
 }
 
@@ -307,6 +309,7 @@ fn request(cmd: &str, args: Value) -> Result<Request, ProtoError> {
         "resume" => no_args(cmd, &args, Request::Resume),
         "alarms" => no_args(cmd, &args, Request::Alarms),
         "profile" => no_args(cmd, &args, Request::Profile),
+        "fdd" => no_args(cmd, &args, Request::Fdd),
         "subscribe" => no_args(cmd, &args, Request::Subscribe),
         "set-zone-mode" => typed(cmd, args).map(Request::SetZoneMode),
         "set-zone-setpoint" => typed(cmd, args).map(Request::SetZoneSetpoint),

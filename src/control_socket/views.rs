@@ -170,9 +170,59 @@ fn instance(i: &Instance) -> Value {
 }
 
 /// Every instance that is not normal, in definition then zone order.
-pub fn alarms(log: &AlarmLog) -> Value {
-    let list: Vec<Value> = log.model.logged().map(instance).collect();
+pub fn alarms(log: &AlarmLog, snap: &Snapshot) -> Value {
+    let list: Vec<Value> = log
+        .model
+        .logged()
+        .map(|i| {
+            let mut v = instance(i);
+            fault_values(&mut v, i, snap);
+            v
+        })
+        .collect();
     json!({ "alarms": list })
+}
+
+/// A fault monitor alarm carries its generator's latest residual and threshold.
+fn fault_values(v: &mut Value, i: &Instance, snap: &Snapshot) {
+    let Some(f) = snap.fdd.as_deref() else {
+        return;
+    };
+    let r = match (i.def.name, i.zone) {
+        ("gauge-fault", None) => f.gauge,
+        ("actuator-fault", Some(z)) => match f.bolts.get(z as usize) {
+            Some(r) => *r,
+            None => return,
+        },
+        _ => return,
+    };
+    v["residual"] = json!(r.value);
+    v["threshold"] = json!({"centre": r.centre, "limit": r.limit});
+    v["ratio"] = json!(r.ratio);
+}
+
+/// The fault monitor's recent evaluations (oldest first): per traverse the diagnosis and every
+/// generator's residual, threshold and ratio.
+pub fn fdd(history: &std::collections::VecDeque<super::line::FddEvaluation>) -> Value {
+    let res = |r: &crate::shm::ShmResidual| {
+        json!({"residual": r.value, "centre": r.centre, "limit": r.limit, "ratio": r.ratio})
+    };
+    let list: Vec<Value> = history
+        .iter()
+        .map(|e| {
+            let diagnosis = match e.diagnosis {
+                None => Value::Null,
+                Some(None) => json!({"alarm": "gauge-fault", "zone": Value::Null}),
+                Some(Some(z)) => json!({"alarm": "actuator-fault", "zone": z + 1}),
+            };
+            json!({
+                "evaluation": e.evaluations, "traverse": e.traverse, "cycle": e.cycle,
+                "ready": e.ready, "diagnosis": diagnosis, "gauge": res(&e.gauge),
+                "bolts": e.bolts.iter().map(res).collect::<Vec<_>>(),
+            })
+        })
+        .collect();
+    json!({ "evaluations": list })
 }
 
 /// The subscribers' event for one alarm transition; `state` names what happened (raised,

@@ -202,7 +202,7 @@ fn build<C: Clock>(
             // The QP's wall-time limit would make a result depend on the machine's load.
             imc.time_limit_ms = WAIT_LIMIT.as_secs_f64() * 1e3;
         }
-        let link = SolverLink::start(c.model.clone(), c.industrial, imc)
+        let link = SolverLink::start(c.model.clone(), c.industrial, imc, cfg.fdd.design.clone())
             .map_err(|e| RuntimeError::Build(e.to_string()))?;
         health = Some(link.health());
         let settings = ControlSettings {
@@ -214,6 +214,11 @@ fn build<C: Clock>(
             wait_for_worker: (replay || lockstep.is_some()).then_some(WAIT_LIMIT),
             // Where every result must arrive, a failed worker ends the run.
             stop_on_failure: (replay || lockstep.is_some()).then(|| sched.stop_handle()),
+            fdd: cfg.fdd.design.clone(),
+        };
+        let fdd_out = match &cfg.fdd.design {
+            Some(_) => Some(ipc.publisher(topic::FDD)?),
+            None => None,
         };
         let t = ControlTask::new(
             settings,
@@ -221,6 +226,7 @@ fn build<C: Clock>(
             ipc.subscriber(topic::WRITER_STATUS)?,
             ipc.publisher(topic::SETPOINTS)?,
             link,
+            fdd_out,
         );
         sched.add(Box::new(t), cfg.task(TaskId::Control).clone());
     }
@@ -262,6 +268,12 @@ fn build<C: Clock>(
                 ..opts.start.zones.clone()
             },
         );
+        let t = match (&cfg.fdd.design, cfg.fdd.response) {
+            (Some(_), crate::config::FaultResponse::Exclude) => {
+                t.exclude_on_fault(ipc.subscriber(topic::FDD)?)
+            }
+            _ => t,
+        };
         sched.add(Box::new(t), cfg.task(TaskId::BoltWriter).clone());
     }
     Ok((sched, health))
@@ -474,4 +486,86 @@ pub fn replay(
         samples_dumped: samples,
         records_lost_in_recording: lost,
     })
+}
+
+/// One traverse as the control task posted it: the lane profile and the setpoints that stand
+/// for u(k) with it (the writer's status of the cycle before the profile arrived, manual zones
+/// at their manual value), the input of the fault monitor (`core::fdd`).
+pub struct ReplayedTraverse<'a> {
+    /// The gauge's traverse id.
+    pub traverse: u64,
+    /// The cycle the traverse completed in.
+    pub cycle: u64,
+    /// Profiles completed since start (consecutive traverses differ by one).
+    pub profiles: u64,
+    pub valid: bool,
+    /// The writer had taken its start values (the control task posts nothing before).
+    pub writer_started: bool,
+    pub lane_pct: &'a [f64],
+    pub applied_pct: &'a [f64],
+}
+
+/// Replays a recording through every task, unpaced, and hands every completed traverse to
+/// `on` (offline fault-monitor design and evaluation: `filmcd fdd`). The runtime's own fault
+/// monitor is not run. Returns the cycles replayed.
+pub fn replay_traverses(
+    cfg: &RuntimeConfig,
+    recording: &std::path::Path,
+    mut on: impl FnMut(&ReplayedTraverse),
+) -> Result<u64, RuntimeError> {
+    let player = Player::load(recording)?;
+    let cycles: Vec<u64> = player.cycles().iter().map(|(c, _)| *c).collect();
+    let shared: SharedPlayer = Arc::new(Mutex::new(player));
+    let mut cfg = cfg.clone();
+    cfg.line_id = format!("{}-fdd{}", cfg.line_id, std::process::id());
+    cfg.fdd = crate::config::FddConfig::default();
+    let ipc = Ipc::open(&cfg.line_id, "replay")?;
+    let profile_in = ipc.subscriber::<crate::shm::LaneProfile>(topic::LANE_PROFILE)?;
+    let writer_in = ipc.subscriber::<crate::shm::WriterStatus>(topic::WRITER_STATUS)?;
+    let mut inputs = Inputs::Replay(shared);
+    let (mut sched, health) = build(
+        &cfg,
+        &RunOptions::default(),
+        &ipc,
+        &mut inputs,
+        VirtualClock::new(0),
+        None,
+    )?;
+    let (zones, lanes) = (cfg.zones, cfg.lanes);
+    let mut profile = Box::<crate::shm::LaneProfile>::default();
+    let mut writer = Box::<crate::shm::WriterStatus>::default();
+    let mut before = Box::<crate::shm::WriterStatus>::default();
+    let mut applied = vec![0.0; zones];
+    let mut last_profiles = 0;
+    let mut err = None;
+    sched.run_cycles(cycles.iter().copied(), |cycle| {
+        let res = (|| -> Result<(), IpcError> {
+            profile_in.latest(&mut profile)?;
+            if profile.profiles > last_profiles {
+                last_profiles = profile.profiles;
+                crate::tasks::control::applied_setpoints(&before, zones, &mut applied);
+                on(&ReplayedTraverse {
+                    traverse: profile.traverse,
+                    cycle,
+                    profiles: profile.profiles,
+                    valid: profile.valid != 0,
+                    writer_started: before.started != 0,
+                    lane_pct: &profile.lane_pct[..lanes],
+                    applied_pct: &applied,
+                });
+            }
+            if writer_in.latest(&mut writer)? > 0 {
+                *before = *writer;
+            }
+            Ok(())
+        })();
+        if let (Err(e), None) = (res, &err) {
+            err = Some(e);
+        }
+    });
+    if let Some(e) = err {
+        return Err(e.into());
+    }
+    worker_failed(&health)?;
+    Ok(cycles.len() as u64)
 }

@@ -15,7 +15,10 @@ use crate::alarm;
 use crate::ids::TaskId;
 use crate::ipc::{Pub, Sub};
 use crate::scheduler::{CycleContext, Task};
-use crate::shm::{Command, LaneProfile, Setpoints, Stamp, WriterStatus};
+use crate::shm::{
+    Command, FDD_BOLT, FDD_GAUGE, FDD_NONE, FddStatus, LaneProfile, Setpoints, Stamp, WriterStatus,
+};
+use filmcd_core::fdd::{FddDesign, Target};
 use crate::tasks::solver::{Job, SolverLink};
 use filmcd_core::control::ControllerKind;
 
@@ -30,6 +33,8 @@ pub struct ControlSettings {
     pub wait_for_worker: Option<std::time::Duration>,
     /// Set to end the run when the worker fails (replay, lockstep: the scheduler's stop).
     pub stop_on_failure: Option<Arc<AtomicBool>>,
+    /// The fault monitor's design (evaluated on the worker with each step), if any.
+    pub fdd: Option<Arc<FddDesign>>,
 }
 
 pub struct ControlTask {
@@ -51,6 +56,22 @@ pub struct ControlTask {
     /// Latched from a worker failure until a good step of the restarted worker.
     controller_failed: bool,
     failures_seen: u64,
+    /// The fault monitor's output, with a design.
+    fdd_out: Option<Pub<FddStatus>>,
+    fdd_msg: Box<FddStatus>,
+}
+
+/// The setpoints that stand for the model's u(k) with a traverse: what the writer sends, or an
+/// operator's manual value for a manual zone (the controllers' `applied_pct` and the fault
+/// monitor's input alike). A zone the writer has not reported yet reads as held at its sent value.
+pub fn applied_setpoints(writer: &WriterStatus, zones: usize, out: &mut [f64]) {
+    for (z, o) in out.iter_mut().enumerate().take(zones) {
+        *o = if ZoneState::from_code(writer.state[z]) == Some(ZoneState::Manual) {
+            writer.manual_pct[z]
+        } else {
+            writer.sent_pct[z]
+        };
+    }
 }
 
 impl ControlTask {
@@ -60,10 +81,13 @@ impl ControlTask {
         writer_in: Sub<WriterStatus>,
         out: Pub<Setpoints>,
         link: SolverLink,
+        fdd_out: Option<Pub<FddStatus>>,
     ) -> Self {
         let mut msg = Box::<Setpoints>::default();
         msg.zones = s.zones as u32;
         msg.controller = s.controller as u8;
+        let fdd_msg = fdd_status(s.fdd.as_deref(), s.zones);
+        let fdd_out = fdd_out.filter(|_| s.fdd.is_some());
         Self {
             s,
             profile_in,
@@ -81,6 +105,8 @@ impl ControlTask {
             alarms: 0,
             controller_failed: false,
             failures_seen: 0,
+            fdd_out,
+            fdd_msg,
         }
     }
 
@@ -134,12 +160,8 @@ impl ControlTask {
         }
         for z in 0..n {
             job.roles[z] = self.role(z);
-            job.applied_pct[z] = if job.roles[z] == ZoneState::Manual {
-                self.writer.manual_pct[z]
-            } else {
-                self.writer.sent_pct[z]
-            };
         }
+        applied_setpoints(&self.writer, n, &mut job.applied_pct);
     }
 
     fn post(&mut self, cycle: u64, reset_only: bool) {
@@ -153,6 +175,7 @@ impl ControlTask {
         job.reset = self.reset_next;
         job.reset_only = reset_only;
         job.status = None;
+        job.profiles = self.profile.profiles;
         self.reset_next = false;
         self.pending = Some((self.seq, cycle + self.s.due_cycles));
         self.link.post(job);
@@ -202,7 +225,43 @@ impl ControlTask {
         }
     }
 
+    /// The monitor's evaluation of the job's traverse into the published status.
+    fn take_fdd(&mut self, job: &Job) {
+        let f = &job.fdd;
+        if !f.evaluated || self.fdd_out.is_none() {
+            return;
+        }
+        let m = &mut *self.fdd_msg;
+        m.evaluations += 1;
+        m.traverse = self.profile.traverse;
+        m.profiles = job.profiles;
+        m.window_traverses = f.window_traverses;
+        m.ready = f.ready as u8;
+        (m.diagnosis, m.diagnosed_zone) = match f.isolated {
+            None => (FDD_NONE, 0),
+            Some(Target::Gauge) => (FDD_GAUGE, 0),
+            Some(Target::Bolt(z)) => (FDD_BOLT, z as u32),
+        };
+        let gens = self.s.fdd.as_deref().map_or(&[][..], |d| d.generators());
+        for ((g, &v), &q) in gens.iter().zip(&f.values).zip(&f.ratios) {
+            let Some(slot) = (match g.target {
+                Target::Gauge => Some(&mut m.gauge),
+                Target::Bolt(z) => m.bolts.get_mut(z),
+            }) else {
+                continue;
+            };
+            slot.value = v;
+            slot.ratio = q;
+        }
+        m.stamp.alarms = if m.diagnosis == FDD_GAUGE {
+            alarm::GAUGE_FAULT.bit
+        } else {
+            0
+        };
+    }
+
     fn take_result(&mut self, job: &Job) {
+        self.take_fdd(job);
         let n = self.s.zones;
         match job.status {
             Some(StepStatus::Updated)
@@ -226,6 +285,24 @@ impl ControlTask {
             }
         }
     }
+}
+
+/// The fault monitor's status before its first evaluation: every generator's threshold set.
+fn fdd_status(design: Option<&FddDesign>, zones: usize) -> Box<FddStatus> {
+    let mut m = Box::<FddStatus>::default();
+    m.zones = zones as u32;
+    for g in design.map_or(&[][..], |d| d.generators()) {
+        let slot = match g.target {
+            Target::Gauge => &mut m.gauge,
+            Target::Bolt(z) if z < zones => &mut m.bolts[z],
+            Target::Bolt(_) => continue,
+        };
+        if let Some(t) = g.threshold {
+            slot.centre = t.centre;
+            slot.limit = t.limit;
+        }
+    }
+    m
 }
 
 impl Task for ControlTask {
@@ -273,5 +350,9 @@ impl Task for ControlTask {
         };
         // A lost sample is seen by the writer as a missed heartbeat; nothing else to do here.
         let _ = self.out.publish(&self.msg);
+        if let Some(out) = &self.fdd_out {
+            self.fdd_msg.stamp.cycle = cx.cycle;
+            let _ = out.publish(&self.fdd_msg);
+        }
     }
 }

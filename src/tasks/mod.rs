@@ -2,6 +2,7 @@
 
 pub mod busrec;
 pub mod control;
+pub mod fdd;
 pub mod ingest;
 pub mod lanemap;
 pub mod solver;

@@ -10,7 +10,7 @@ use crate::can::writer::BoltWriter;
 use crate::ids::TaskId;
 use crate::ipc::{Pub, Sub};
 use crate::scheduler::{CycleContext, Task};
-use crate::shm::{Command, Setpoints, Stamp, WriterStatus};
+use crate::shm::{Command, FDD_BOLT, FddStatus, Setpoints, Stamp, WriterStatus};
 use crate::tasks::busrec::CycleAware;
 use filmcd_core::zone::{ZoneLayout, ZoneMode, ZoneState};
 
@@ -43,6 +43,12 @@ pub struct WriterTask {
     last_control: Option<u64>,
     first_cycle: Option<u64>,
     operator_hold: bool,
+    /// The fault monitor's status, when a zone fault excludes the zone (`[fdd] response`).
+    fdd_in: Option<Sub<FddStatus>>,
+    fdd: Box<FddStatus>,
+    last_evaluation: u64,
+    /// Zones excluded by the fault monitor, until an operator puts them back in auto.
+    excluded: Vec<bool>,
 }
 
 impl WriterTask {
@@ -80,6 +86,46 @@ impl WriterTask {
             last_control: None,
             first_cycle: None,
             operator_hold: start.hold,
+            fdd_in: None,
+            fdd: Box::default(),
+            last_evaluation: 0,
+            excluded: vec![false; zones],
+        }
+    }
+
+    /// An `actuator-fault` excludes its zone from control: the zone state becomes `excluded`,
+    /// the controller holds it at its last good value (bumpless), until an operator's `auto`
+    /// request for the zone returns it.
+    pub fn exclude_on_fault(mut self, fdd: Sub<FddStatus>) -> Self {
+        self.fdd_in = Some(fdd);
+        self
+    }
+
+    /// Takes a new evaluation of the fault monitor: the bolt it names, if in auto, is excluded.
+    fn take_fault(&mut self, cycle: u64) {
+        let Some(sub) = &self.fdd_in else {
+            return;
+        };
+        if sub.latest(&mut self.fdd).unwrap_or(0) == 0
+            || self.fdd.evaluations == self.last_evaluation
+        {
+            return;
+        }
+        self.last_evaluation = self.fdd.evaluations;
+        let z = self.fdd.diagnosed_zone as usize;
+        if self.fdd.diagnosis != FDD_BOLT || z >= self.zones || self.excluded[z] {
+            return;
+        }
+        let r = self.writer.report();
+        let facts = self.layout.facts(z, r.zone_available[z], ZoneMode::Auto);
+        if self.manual[z].is_none() && ZoneState::derive(facts) == ZoneState::Auto {
+            self.excluded[z] = true;
+            tracing::warn!(
+                zone = z + 1,
+                cycle,
+                held_pct = r.sent_pct[z],
+                "actuator fault: zone excluded from control, held at its last sent setpoint"
+            );
         }
     }
 
@@ -107,7 +153,11 @@ impl WriterTask {
                     }
                 }
             }
-            Command::SET_AUTO => self.manual[a..=b].fill(None),
+            Command::SET_AUTO => {
+                self.manual[a..=b].fill(None);
+                // The operator returns a zone the fault monitor excluded.
+                self.excluded[a..=b].fill(false);
+            }
             Command::SET_MANUAL_SETPOINT => {
                 if !self.writer.limits().contains(c.value) {
                     return Command::REFUSED_VALUE;
@@ -142,7 +192,8 @@ impl WriterTask {
             m.mode[z] = mode.code();
             m.manual_pct[z] = self.manual[z].unwrap_or(0.0);
             m.available[z] = r.zone_available[z] as u8;
-            let facts = self.layout.facts(z, r.zone_available[z], mode);
+            let mut facts = self.layout.facts(z, r.zone_available[z], mode);
+            facts.excluded = self.excluded[z];
             m.state[z] = ZoneState::derive(facts).code();
         }
         let c = &r.counters;
@@ -189,6 +240,7 @@ impl Task for WriterTask {
             self.msg.last_command_cycle = cx.cycle;
             self.msg.last_command_status = status;
         }
+        self.take_fault(cx.cycle);
         if self.input.latest(&mut self.setpoints).unwrap_or(0) > 0 {
             self.last_control = Some(cx.cycle);
         }

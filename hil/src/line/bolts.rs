@@ -15,6 +15,10 @@ pub(crate) struct DieBolts {
     /// Last output each zone actually applied (what a stuck bolt keeps).
     last_applied: Vec<f64>,
     stuck: Vec<bool>,
+    /// Dead elements: the heater reports and applies its output, but the film does not see it
+    /// (a failed element or a mechanical fault): the zone acts as if at the reference output.
+    dead: Vec<bool>,
+    reference_pct: f64,
     /// Input of the delay this step: applied outputs (stuck zones held) and mass flow.
     input: Vec<f64>,
     time_constant_s: f64,
@@ -38,6 +42,8 @@ impl DieBolts {
             lagged: vec![reference_pct; zones],
             last_applied: vec![reference_pct; zones],
             stuck: vec![false; zones],
+            dead: vec![false; zones],
+            reference_pct,
             input,
             time_constant_s,
             mass_flow_at_gauge: 1.0,
@@ -59,6 +65,24 @@ impl DieBolts {
         self.stuck.iter_mut().for_each(|s| *s = false);
         stuck_zones.iter().for_each(|&z| self.stuck[z] = true);
         Ok(())
+    }
+
+    /// Makes exactly these zones' elements dead; nothing changes when one is out of range.
+    pub(crate) fn set_dead(&mut self, dead_zones: &[usize]) -> Result<(), InputError> {
+        self.check_stuck(dead_zones)?;
+        self.dead.iter_mut().for_each(|d| *d = false);
+        dead_zones.iter().for_each(|&z| self.dead[z] = true);
+        Ok(())
+    }
+
+    /// The output zone `z` has on the film now: its lagged output, or the reference for a dead
+    /// element (at once: the element's heat is gone).
+    pub(crate) fn effective(&self, z: usize) -> f64 {
+        if self.dead[z] {
+            self.reference_pct
+        } else {
+            self.lagged[z]
+        }
     }
 
     /// Takes the heater outputs applied from now (one per zone; a stuck zone keeps its last) and
@@ -129,5 +153,11 @@ mod tests {
         assert_eq!(l[1], 50.0, "stuck zone moved");
         assert!((l[2] - (50.0 - moved)).abs() < 1e-9, "{l:?}");
         assert_eq!(b.mass_flow_at_gauge(), 1.2);
+        // A dead element: the output is still applied and lagged, the film sees the reference.
+        b.set_dead(&[0]).unwrap();
+        assert!((b.lagged()[0] - (50.0 + moved)).abs() < 1e-9);
+        assert_eq!(b.effective(0), 50.0);
+        assert_eq!(b.effective(2), b.lagged()[2]);
+        assert!(b.set_dead(&[3]).is_err());
     }
 }

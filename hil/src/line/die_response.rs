@@ -106,6 +106,8 @@ pub struct DieResponseLine {
     mass_flow: f64,
     speed: f64,
     cd_pct: Vec<f64>,
+    /// CD disturbance steps of the scenario (`cd-step`), % per lane.
+    cd_step_pct: Vec<f64>,
     md: MdVariation,
     /// Cached y + d_cd per lane, %, refreshed after every step.
     shape_pct: Vec<f64>,
@@ -128,6 +130,7 @@ impl DieResponseLine {
             mass_flow: 1.0,
             speed: 1.0,
             cd_pct,
+            cd_step_pct: vec![0.0; lanes],
             md,
             shape_pct: vec![0.0; lanes],
             profile_um: vec![0.0; lanes],
@@ -166,10 +169,10 @@ impl DieResponseLine {
             let row = &self.kp_gr[m * zones..(m + 1) * zones];
             let y: f64 = row
                 .iter()
-                .zip(self.bolts.lagged())
-                .map(|(g, x)| g * (x - self.p.reference_pct))
+                .enumerate()
+                .map(|(n, g)| g * (self.bolts.effective(n) - self.p.reference_pct))
                 .sum();
-            *shape = y + self.cd_pct[m];
+            *shape = y + self.cd_pct[m] + self.cd_step_pct[m];
             *prof = mean * (1.0 + *shape / 100.0);
         }
     }
@@ -246,6 +249,32 @@ impl LineModel for DieResponseLine {
         self.mass_flow = mass_flow;
         // Speed acts at the fast-nip rolls, close enough to the gauge to take effect at once.
         self.speed = speed;
+        self.refresh_profile();
+        Ok(())
+    }
+
+    fn set_dead_elements(&mut self, dead_zones: &[usize]) -> Result<(), InputError> {
+        self.bolts.set_dead(dead_zones)?;
+        self.refresh_profile();
+        Ok(())
+    }
+
+    fn set_cd_steps(&mut self, steps: &[(usize, f64)]) -> Result<(), InputError> {
+        let zones = self.p.spatial.zones;
+        if let Some(&(zone, _)) = steps.iter().find(|(z, _)| *z >= zones) {
+            return Err(InputError::ZoneOutOfRange { zone, zones });
+        }
+        self.cd_step_pct.fill(0.0);
+        for &(zone, amplitude) in steps {
+            let column = |m: usize| self.kp_gr[m * zones + zone];
+            let lanes = self.cd_step_pct.len();
+            let peak = (0..lanes).map(column).fold(0.0, f64::max);
+            if peak > 0.0 {
+                for m in 0..lanes {
+                    self.cd_step_pct[m] += amplitude * column(m) / peak;
+                }
+            }
+        }
         self.refresh_profile();
         Ok(())
     }

@@ -47,6 +47,8 @@ pub enum InputError {
     BadMultiplier { name: &'static str, value: f64 },
     #[error("stuck zone index {zone} is out of range (the line has {zones} zones)")]
     ZoneOutOfRange { zone: usize, zones: usize },
+    #[error("{what} is not modelled by this line")]
+    Unsupported { what: &'static str },
 }
 
 /// The interface the plant drives every cycle, whichever model is configured.
@@ -89,13 +91,35 @@ pub trait LineModel: SheetProfile + Send {
         speed: f64,
         stuck_zones: &[usize],
     ) -> Result<(), InputError>;
+    /// Zones whose heater element is dead: it reports and applies its output, the film does
+    /// not see it. Lines without it refuse any. Does not allocate.
+    fn set_dead_elements(&mut self, dead_zones: &[usize]) -> Result<(), InputError> {
+        if dead_zones.is_empty() {
+            Ok(())
+        } else {
+            Err(InputError::Unsupported {
+                what: "dead-element",
+            })
+        }
+    }
+    /// CD disturbance steps (zone, peak %) in force, each shaped like the zone's response.
+    /// Lines without it refuse any step. Does not allocate.
+    fn set_cd_steps(&mut self, steps: &[(usize, f64)]) -> Result<(), InputError> {
+        if steps.is_empty() {
+            Ok(())
+        } else {
+            Err(InputError::Unsupported { what: "cd-step" })
+        }
+    }
     /// Convenience: apply what a scenario says applies now to the line (not the gauge/CAN parts).
     fn apply_scenario(&mut self, state: &ScenarioState) -> Result<(), InputError> {
         self.set_disturbances(
             state.mass_flow_multiplier,
             state.speed_multiplier,
             &state.stuck_zones,
-        )
+        )?;
+        self.set_dead_elements(&state.dead_zones)?;
+        self.set_cd_steps(&state.cd_steps)
     }
 }
 

@@ -2,6 +2,7 @@
 //! open loop for a few traverses, closes the loop, and reports the CD 2σ against the best the
 //! actuators can reach.
 
+mod alarms;
 mod pace;
 mod setpoints;
 mod summary;
@@ -15,7 +16,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use clap::Args;
 use filmcd::ipc::Ipc;
-use filmcd::shm::{Command, LaneProfile, Setpoints, Stats, WriterStatus, topic};
+use filmcd::shm::{Command, FddStatus, LaneProfile, Setpoints, Stats, WriterStatus, topic};
 
 use pace::Pace;
 pub use summary::Summary;
@@ -76,6 +77,16 @@ pub struct DemoArgs {
     /// fresh password, printed at start).
     #[arg(long)]
     pub hmi_users: Option<PathBuf>,
+    /// Record the runtime's inputs here (`filmcd run --record`; for `filmcd fdd design
+    /// --record` with the work folder's line.toml).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Run the fault monitor with this design file (`[fdd] design_file`).
+    #[arg(long)]
+    pub fdd_design: Option<PathBuf>,
+    /// What an actuator fault does: alarm only, or exclude the zone (`[fdd] response`).
+    #[arg(long, default_value = "alarm", value_parser = ["alarm", "exclude"])]
+    pub fdd_response: String,
 }
 
 fn free_port(udp: bool) -> anyhow::Result<u16> {
@@ -264,6 +275,11 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     )?;
     set(&mut rt, &["socket", "persist_path"], "".into())?;
     let hmi = hmi_setup(&a, &work, &mut rt)?;
+    if let Some(d) = &a.fdd_design {
+        let d = std::fs::canonicalize(d).with_context(|| format!("--fdd-design {}", d.display()))?;
+        set(&mut rt, &["fdd", "design_file"], d.display().to_string().into())?;
+    }
+    set(&mut rt, &["fdd", "response"], a.fdd_response.clone().into())?;
     if first_principles_plant(&a) {
         overlay_fp_model(
             &mut rt,
@@ -373,6 +389,9 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     };
     let mut runtime_cmd = Proc::new(std::env::current_exe()?);
     runtime_cmd.args(["run", "--config"]).arg(&rt_path);
+    if let Some(r) = &a.record {
+        runtime_cmd.arg("--record").arg(r);
+    }
     if let Some(p) = &tick_path {
         runtime_cmd.arg("--lockstep").arg(p);
     }
@@ -390,6 +409,9 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let writer = ipc.subscriber::<WriterStatus>(topic::WRITER_STATUS)?;
     let stats_sub = ipc.subscriber::<Stats>(topic::STATS)?;
     let setpoints = ipc.subscriber::<Setpoints>(topic::SETPOINTS)?;
+    let fdd = ipc.subscriber::<FddStatus>(topic::FDD)?;
+    let mut fdd_status = Box::<FddStatus>::default();
+    let mut alarms = alarms::DemoAlarms::new(a.zones);
     let (mut lp, mut ws, mut stats, mut sp) = (
         Box::<LaneProfile>::default(),
         Box::<WriterStatus>::default(),
@@ -446,18 +468,29 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         }
         profiles.latest(&mut lp)?;
         stats_sub.latest(&mut stats)?;
+        let new_setpoints = setpoints.latest(&mut sp)? > 0;
+        let new_writer = writer.latest(&mut ws)? > 0;
         // What the runtime sent once the loop is closed: every control step's targets (a step
         // takes at least one traverse, far longer than this poll) and the writer's values.
         if closed_at.is_some() {
             let now = pace.now_s();
-            if setpoints.latest(&mut sp)? > 0 && sp.initialised != 0 && sp.steps != last_steps {
+            if new_setpoints && sp.initialised != 0 && sp.steps != last_steps {
                 last_steps = sp.steps;
                 s.setpoints.on_step(now, &sp.target_pct[..n]);
             }
-            if writer.latest(&mut ws)? > 0 {
+            if new_writer {
                 s.setpoints.on_sent(&ws.sent_pct[..n]);
             }
         }
+        let snap = &mut alarms.snap;
+        snap.profile = Some(lp.clone());
+        snap.writer = Some(ws.clone());
+        snap.setpoints = Some(sp.clone());
+        snap.stats = Some(stats.clone());
+        if fdd.latest(&mut fdd_status)? > 0 {
+            snap.fdd = Some(fdd_status.clone());
+        }
+        alarms.observe(pace.now_s());
         if lp.profiles > last_profiles {
             last_profiles = lp.profiles;
             let closed = closed_at.is_some();
@@ -488,6 +521,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     drop(runtime);
     let mut summary = s.finish(&truth, closed_at, &stats)?;
     summary.hmi_url = Some(hmi.url.clone());
+    summary.alarms = alarms.runs;
     if a.json {
         println!("{}", serde_json::to_string(&summary)?);
     } else {

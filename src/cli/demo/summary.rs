@@ -41,6 +41,8 @@ pub struct Summary {
     pub optimum_model: &'static str,
     /// Where the run's web HMI was served.
     pub hmi_url: Option<String>,
+    /// Every alarm raised in the run (name, zone, process times raised and cleared).
+    pub alarms: Vec<super::alarms::AlarmRun>,
     #[serde(flatten)]
     pub setpoint_figures: Option<SetpointFigures>,
     #[serde(skip)]
@@ -130,6 +132,7 @@ impl Summary {
             operating_mean_pct: cfg.control.imc.operating_mean_pct,
             optimum_model: "",
             hmi_url: None,
+            alarms: Vec::new(),
             setpoint_figures: None,
             open_traverses: 0,
             setpoints: SetpointLog::default(),
@@ -300,6 +303,14 @@ impl Summary {
         }
         println!("overruns              {}", self.overruns);
         println!("start latency p99     {:.1} µs", self.start_latency_p99_us);
+        for r in &self.alarms {
+            let zone = r.zone.map_or(String::new(), |z| format!(" zone {z}"));
+            let cleared = r.cleared_s.map_or("active at the end".into(), |t| format!("cleared {t:.0} s"));
+            println!(
+                "alarm                 {}{zone}: raised {:.0} s ({}), {cleared}",
+                r.name, r.raised_s, r.raised_as
+            );
+        }
     }
 }
 

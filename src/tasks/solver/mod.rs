@@ -14,6 +14,7 @@ use std::thread::{JoinHandle, Thread};
 use filmcd_core::control::{
     ControlModel, ControllerKind, ImcTuning, IndustrialTuning, StepStatus, ZoneState,
 };
+use filmcd_core::fdd::{FddDesign, Target};
 
 use worker::Recipe;
 pub use worker::{BACKOFF_MAX, BACKOFF_MIN, Fault, Health};
@@ -33,10 +34,30 @@ pub struct Job {
     pub out_pct: Vec<f64>,
     /// `None` on a job the worker gave back unfinished (it panicked).
     pub status: Option<StepStatus>,
+    /// The lane map's count of this traverse (the fault monitor's window holds consecutive
+    /// ones only).
+    pub profiles: u64,
+    /// The fault monitor's result for this traverse (with a design; not on `reset_only`).
+    pub fdd: FddOut,
+}
+
+/// The fault monitor's result for one traverse, sized once from the design.
+#[derive(Debug, Clone, Default)]
+pub struct FddOut {
+    /// The monitor took this traverse (false: no design, a reset-only job, refused values).
+    pub evaluated: bool,
+    /// The window is full: the residuals are meaningful.
+    pub ready: bool,
+    pub window_traverses: u64,
+    /// §6.4: the target of the exceeding generator with the largest ratio.
+    pub isolated: Option<Target>,
+    /// r(k) and |r − centre| / limit per generator, in the design's order.
+    pub values: Vec<f64>,
+    pub ratios: Vec<f64>,
 }
 
 impl Job {
-    fn new(zones: usize, lanes: usize) -> Box<Self> {
+    fn new(zones: usize, lanes: usize, generators: usize) -> Box<Self> {
         Box::new(Self {
             seq: 0,
             controller: ControllerKind::Imc,
@@ -48,6 +69,12 @@ impl Job {
             roles: vec![ZoneState::Auto; zones],
             out_pct: vec![0.0; zones],
             status: None,
+            profiles: 0,
+            fdd: FddOut {
+                values: vec![0.0; generators],
+                ratios: vec![0.0; generators],
+                ..FddOut::default()
+            },
         })
     }
 }
@@ -78,25 +105,31 @@ const POOL: usize = 4;
 impl SolverLink {
     /// Starts the worker; a test build takes a fault to inject from the environment
     /// ([`Fault::from_env`]).
+    /// `fdd`: the fault monitor's design, evaluated on every stepped traverse beside the
+    /// controller (ARCHITECTURE.md: why on this worker).
     pub fn start(
         model: ControlModel,
         industrial: IndustrialTuning,
         imc: ImcTuning,
+        fdd: Option<Arc<FddDesign>>,
     ) -> Result<Self, WorkerError> {
-        Self::start_with(model, industrial, imc, Fault::from_env())
+        Self::start_with(model, industrial, imc, fdd, Fault::from_env())
     }
 
     pub fn start_with(
         model: ControlModel,
         industrial: IndustrialTuning,
         imc: ImcTuning,
+        fdd: Option<Arc<FddDesign>>,
         fault: Fault,
     ) -> Result<Self, WorkerError> {
         let (zones, lanes) = (model.zones, model.lanes);
+        let generators = fdd.as_ref().map_or(0, |d| d.generators().len());
         let recipe = Recipe {
             model,
             industrial,
             imc,
+            fdd,
         };
         // Built here first, so a bad model or tuning fails the start, not the thread.
         let first = recipe.build()?;
@@ -105,7 +138,7 @@ impl SolverLink {
         let (jobs, jobs_rx) = rtrb::RingBuffer::<Box<Job>>::new(POOL);
         let (results_tx, results) = rtrb::RingBuffer::new(POOL);
         for _ in 0..POOL {
-            let _ = free_tx.push(Job::new(zones, lanes));
+            let _ = free_tx.push(Job::new(zones, lanes, generators));
         }
         let ends = worker::Ends {
             free_tx,
@@ -193,7 +226,7 @@ mod tests {
             gamma: 0.05,
             mu: 0.02,
         };
-        SolverLink::start_with(ControlModel::thesis_49(0.5, 2), ind, imc, fault).unwrap()
+        SolverLink::start_with(ControlModel::thesis_49(0.5, 2), ind, imc, None, fault).unwrap()
     }
 
     /// Posts one industrial step from 50 % everywhere and waits for its result.

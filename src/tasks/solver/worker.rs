@@ -15,7 +15,10 @@ use filmcd_core::control::{
     IndustrialTuning, StepStatus,
 };
 
-use super::{Job, WorkerError};
+use super::{FddOut, Job, WorkerError};
+use crate::tasks::fdd::TraverseMonitor;
+use filmcd_core::fdd::FddDesign;
+use std::sync::Arc;
 
 /// What the worker tells the cycle side; read with plain atomic loads (no lock, no allocation).
 #[derive(Debug, Default)]
@@ -78,6 +81,8 @@ impl Fault {
 pub(super) struct Controllers {
     ind: Industrial,
     imc: Imc,
+    /// The fault monitor; rebuilt with the controllers (its window starts afresh).
+    fdd: Option<TraverseMonitor>,
 }
 
 #[derive(Clone)]
@@ -85,6 +90,7 @@ pub(super) struct Recipe {
     pub model: ControlModel,
     pub industrial: IndustrialTuning,
     pub imc: ImcTuning,
+    pub fdd: Option<Arc<FddDesign>>,
 }
 
 impl Recipe {
@@ -94,6 +100,7 @@ impl Recipe {
                 .map_err(|e| WorkerError::Industrial(e.to_string()))?,
             imc: Imc::new(self.model.clone(), self.imc)
                 .map_err(|e| WorkerError::Imc(e.to_string()))?,
+            fdd: self.fdd.as_deref().map(TraverseMonitor::new),
         })
     }
 }
@@ -174,6 +181,22 @@ fn wait(ends: &Ends, backoff: &mut Duration) -> bool {
     ends.jobs_rx.is_abandoned()
 }
 
+/// The fault monitor on the job's traverse: the lane profile and the setpoints applied with it.
+fn monitor_step(m: &mut TraverseMonitor, job: &mut Job) {
+    let out: &mut FddOut = &mut job.fdd;
+    let Some(r) = m.take(job.profiles, &job.lane_pct, &job.applied_pct) else {
+        return;
+    };
+    out.evaluated = true;
+    out.ready = r.ready;
+    out.window_traverses = r.traverses;
+    out.isolated = r.isolated;
+    for ((v, q), g) in out.values.iter_mut().zip(&mut out.ratios).zip(&r.generators) {
+        *v = g.value;
+        *q = g.ratio;
+    }
+}
+
 fn serve(
     ends: &mut Ends,
     c: &mut Controllers,
@@ -193,6 +216,12 @@ fn serve(
             continue;
         };
         let job = ends.current.insert(job);
+        job.fdd.evaluated = false;
+        if !job.reset_only
+            && let Some(m) = &mut c.fdd
+        {
+            monitor_step(m, job);
+        }
         let ctl: &mut dyn CdController = match job.controller {
             ControllerKind::Industrial => &mut c.ind,
             ControllerKind::Imc => &mut c.imc,

@@ -1,0 +1,134 @@
+//! `[fdd]`: the runtime's fault monitor (docs/fdd.md): the design file it runs and what a zone
+//! fault does. Without `design_file` the runtime runs no monitor.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use filmcd_core::fdd::{FddDesign, FddFile};
+use serde::Deserialize;
+
+use super::{ConfigError, FieldError, parse_toml};
+
+/// What an `actuator-fault` does besides the alarm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FaultResponse {
+    /// Alarm only: the controller keeps driving the zone.
+    #[default]
+    Alarm,
+    /// Exclude the zone from control (zone state `excluded`, held at its last good value) until
+    /// an operator puts it back in auto.
+    Exclude,
+}
+
+#[derive(Debug, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct RawFdd {
+    #[serde(default)]
+    pub design_file: Option<String>,
+    #[serde(default = "d_response")]
+    pub response: String,
+}
+
+fn d_response() -> String {
+    "alarm".into()
+}
+
+/// The validated section: the design already loaded and checked against the line.
+#[derive(Debug, Clone, Default)]
+pub struct FddConfig {
+    pub design_file: Option<PathBuf>,
+    pub design: Option<Arc<FddDesign>>,
+    pub response: FaultResponse,
+}
+
+impl PartialEq for FddConfig {
+    fn eq(&self, o: &Self) -> bool {
+        self.design_file == o.design_file && self.response == o.response
+    }
+}
+
+/// Validates `[fdd]`; the design file is read relative to the config file's folder and must be
+/// for this line's lanes and zones. Errors in the design file name that file and its key.
+pub(super) fn validate(
+    raw: RawFdd,
+    config: &Path,
+    zones: usize,
+    lanes: usize,
+) -> Result<FddConfig, ConfigError> {
+    let response = match raw.response.as_str() {
+        "alarm" => FaultResponse::Alarm,
+        "exclude" => FaultResponse::Exclude,
+        other => {
+            return Err(FieldError::new(
+                "fdd.response",
+                format!("must be \"alarm\" or \"exclude\", got {other:?}"),
+            )
+            .in_file(config));
+        }
+    };
+    let Some(name) = raw.design_file else {
+        return Ok(FddConfig {
+            response,
+            ..FddConfig::default()
+        });
+    };
+    if name.trim().is_empty() {
+        return Err(FieldError::new(
+            "fdd.design_file",
+            "must name a file; leave the key out for no fault monitor",
+        )
+        .in_file(config));
+    }
+    let file = if Path::new(&name).is_absolute() {
+        PathBuf::from(&name)
+    } else {
+        config.parent().unwrap_or(Path::new(".")).join(&name)
+    };
+    let design = load_design(&file)?;
+    if design.lanes() != lanes || design.zones() != zones {
+        return Err(ConfigError {
+            file: file.clone(),
+            key: "lanes".into(),
+            reason: format!(
+                "the design is for {} lanes × {} zones, but line.lanes/line.zones are {lanes} × {zones}",
+                design.lanes(),
+                design.zones()
+            ),
+        });
+    }
+    if design.generators().iter().any(|g| g.threshold.is_none()) {
+        return Err(ConfigError {
+            file: file.clone(),
+            key: "generators.centre".into(),
+            reason: "every generator needs a threshold: design with `filmcd fdd design --record` \
+                     on a fault-free recording"
+                .into(),
+        });
+    }
+    Ok(FddConfig {
+        design_file: Some(file),
+        design: Some(Arc::new(design)),
+        response,
+    })
+}
+
+/// Reads and validates a design file (`filmcd fdd design --out`): the one loader for it.
+pub fn load_design(file: &Path) -> Result<FddDesign, ConfigError> {
+    let text = std::fs::read_to_string(file).map_err(|e| ConfigError {
+        file: file.to_path_buf(),
+        key: String::new(),
+        reason: format!("cannot read: {e}"),
+    })?;
+    let raw: FddFile = parse_toml(file, &text)?;
+    FddDesign::from_file(raw).map_err(|e| {
+        let (key, reason) = match e {
+            filmcd_core::fdd::FddFileError::Invalid { key, reason } => (key, reason),
+            other => ("version".into(), other.to_string()),
+        };
+        ConfigError {
+            file: file.to_path_buf(),
+            key,
+            reason,
+        }
+    })
+}

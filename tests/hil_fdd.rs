@@ -1,0 +1,202 @@
+//! The fault monitor in the running product (thesis ch. 6), plant and runtime as separate
+//! processes in lockstep (`filmcd demo --lockstep`):
+//!
+//! 1. a fault-free run is recorded (`filmcd demo --record`);
+//! 2. `filmcd fdd design --config <its line.toml> --record <its recording>` designs the
+//!    generators on the controllers' model and sets the thresholds from that run;
+//! 3. a run with another disturbance seed: die bolt `STUCK_BOLT` stuck from `ONSET_S`, and a CD
+//!    disturbance step shaped like that bolt's response from `STEP_S`, so the loop asks it to
+//!    move. The demo's `alarms` (the runtime's own alarm model) must hold an `actuator-fault`
+//!    naming that zone after the step and no fault alarm before the onset;
+//! 4. the same with bolt `DEAD_BOLT`'s element dead from `ONSET_S` (it reports normally, the
+//!    film no longer sees it): `actuator-fault` naming that zone;
+//! 5. `filmcd fdd evaluate` on the fault-free recording finds the runtime's own traverses.
+//!
+//! Figures (traverses from the step to the alarm) are printed for BENCHMARKS.md.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// The shipped line, whose controllers' model (α, d per 21.4 s traverse) the design is made on.
+const ZONES: usize = 49;
+/// Process seconds per traverse at 49 zones: (4900 + 2·100) mm / 250 mm/s + 1 s dwell.
+const TRAVERSE_S: f64 = 21.4;
+const STUCK_BOLT: u32 = 25;
+const ONSET_S: f64 = 1500.0;
+const STEP_S: f64 = 1600.0;
+/// The fault-free run: over 200 closed-loop traverses for the thresholds.
+const CLEAN_S: f64 = 5500.0;
+const FAULTY_S: f64 = 2400.0;
+const DEAD_BOLT: u32 = 20;
+const FAULT_ALARMS: [&str; 2] = ["actuator-fault", "gauge-fault"];
+
+fn demo(work: &Path, seed: u64, duration_s: f64, extra: &[&str]) -> serde_json::Value {
+    let repo = common::repo();
+    let out = Command::new(common::filmcd_bin())
+        .current_dir(&repo)
+        .args(["demo", "--lockstep", "--json", "--time-scale", "100"])
+        .args(["--zones", &ZONES.to_string(), "--seed", &seed.to_string()])
+        .args(["--duration", &duration_s.to_string()])
+        .arg("--config-dir")
+        .arg(repo.join("runtime-config"))
+        .arg("--work-dir")
+        .arg(work)
+        .args(extra)
+        .output()
+        .expect("start filmcd demo");
+    assert!(
+        out.status.success(),
+        "demo failed ({}); stderr:\n{}\nwork dir {}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr),
+        work.display()
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = stdout.lines().last().unwrap_or_default();
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("summary not JSON ({e}): {line}"))
+}
+
+fn filmcd(args: &[&str]) -> String {
+    let out = Command::new(common::filmcd_bin())
+        .current_dir(common::repo())
+        .args(args)
+        .output()
+        .expect("start filmcd");
+    assert!(
+        out.status.success(),
+        "filmcd {args:?} failed ({}):\n{}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn alarms(v: &serde_json::Value) -> Vec<(String, Option<u64>, f64)> {
+    v["alarms"]
+        .as_array()
+        .expect("alarms in the summary")
+        .iter()
+        .map(|a| {
+            (
+                a["name"].as_str().unwrap_or_default().to_string(),
+                a["zone"].as_u64(),
+                a["raised_s"].as_f64().unwrap_or(f64::NAN),
+            )
+        })
+        .collect()
+}
+
+/// Runs `scenario` with the monitor on (disturbance seed 2): no fault alarm before the onset,
+/// and the first one after it is `actuator-fault` naming `bolt`. Returns when it was raised.
+fn first_fault(work: &Path, scenario: &Path, design: &Path, bolt: u32) -> f64 {
+    let v = demo(
+        work,
+        2,
+        FAULTY_S,
+        &["--scenario", s(scenario), "--fdd-design", s(design)],
+    );
+    let all = alarms(&v);
+    eprintln!("alarms of {}: {all:?}", scenario.display());
+    let faults: Vec<_> = all
+        .iter()
+        .filter(|(n, _, _)| FAULT_ALARMS.contains(&n.as_str()))
+        .collect();
+    let before: Vec<_> = faults.iter().filter(|(_, _, t)| *t < ONSET_S).collect();
+    assert!(before.is_empty(), "fault alarms before the onset: {before:?}");
+    let first = faults
+        .iter()
+        .find(|(_, _, t)| *t >= ONSET_S)
+        .unwrap_or_else(|| panic!("no fault alarm after the onset: {all:?}"));
+    assert_eq!(
+        (first.0.as_str(), first.1),
+        ("actuator-fault", Some(u64::from(bolt))),
+        "the first fault alarm after the onset names bolt {bolt}: {faults:?}"
+    );
+    first.2
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+#[test]
+fn a_stuck_bolt_asked_to_move_raises_actuator_fault_naming_its_zone() {
+    let root: PathBuf = std::env::temp_dir().join(common::unique("hilfdd"));
+    std::fs::create_dir_all(&root).unwrap();
+    let (clean, faulty) = (root.join("clean"), root.join("faulty"));
+    let rec = root.join("clean.rec");
+    let design = root.join("design.toml");
+
+    // 1. Fault-free, recorded.
+    let v = demo(&clean, 1, CLEAN_S, &["--record", s(&rec)]);
+    let clean_faults: Vec<_> = alarms(&v)
+        .into_iter()
+        .filter(|(n, _, _)| FAULT_ALARMS.contains(&n.as_str()))
+        .collect();
+    assert!(clean_faults.is_empty(), "no monitor yet, no fault alarm: {clean_faults:?}");
+
+    // 2. The design, thresholds from that run.
+    let cfg = clean.join("line.toml");
+    let printed = filmcd(&[
+        "fdd", "design", "--config", s(&cfg), "--record", s(&rec), "--out", s(&design),
+        "--traverse-s", &TRAVERSE_S.to_string(),
+    ]);
+    eprintln!("{printed}");
+    assert!(printed.contains("thresholds from"), "{printed}");
+    assert_eq!(
+        printed.lines().filter(|l| l.starts_with("bolt ")).count(),
+        ZONES,
+        "one generator per bolt: {printed}"
+    );
+
+    // 3. Another disturbance seed, bolt stuck, then asked to move.
+    let scenario = root.join("stuck.toml");
+    std::fs::write(
+        &scenario,
+        format!(
+            "name = \"stuck-then-step\"\nseed = 3\n\
+             [[event]]\nkind = \"stuck-bolt\"\nstart_s = {ONSET_S}\nbolt = {STUCK_BOLT}\n\
+             [[event]]\nkind = \"cd-step\"\nstart_s = {STEP_S}\nbolt = {STUCK_BOLT}\namplitude_pct = 1.0\n"
+        ),
+    )
+    .unwrap();
+    let t = first_fault(&faulty, &scenario, &design, STUCK_BOLT);
+    eprintln!(
+        "FIGURE stuck bolt {STUCK_BOLT}: actuator-fault at {t:.1} s, {:.1} traverses after the step at {STEP_S} s (onset {ONSET_S} s)",
+        (t - STEP_S) / TRAVERSE_S
+    );
+
+    // 4. A dead element: the profile changes at once.
+    let scenario = root.join("dead.toml");
+    std::fs::write(
+        &scenario,
+        format!(
+            "name = \"dead-element\"\nseed = 3\n\
+             [[event]]\nkind = \"dead-element\"\nstart_s = {ONSET_S}\nbolt = {DEAD_BOLT}\n"
+        ),
+    )
+    .unwrap();
+    let t = first_fault(&root.join("dead"), &scenario, &design, DEAD_BOLT);
+    eprintln!(
+        "FIGURE dead element {DEAD_BOLT}: actuator-fault at {t:.1} s, {:.1} traverses after the onset at {ONSET_S} s",
+        (t - ONSET_S) / TRAVERSE_S
+    );
+
+    // 5. Offline evaluation of the recording through the same design.
+    let csv = root.join("residuals.csv");
+    let printed = filmcd(&[
+        "fdd", "evaluate", "--config", s(&cfg), "--record", s(&rec), "--design", s(&design),
+        "--csv", s(&csv),
+    ]);
+    eprintln!("{printed}");
+    let rows = std::fs::read_to_string(&csv).unwrap();
+    assert!(
+        rows.lines().count() > 200,
+        "a residual row per traverse: {} rows",
+        rows.lines().count()
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
