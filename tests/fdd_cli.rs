@@ -75,20 +75,38 @@ fn design_on_an_n4sid_model_prints_j1_j2_and_the_bounds_per_generator() {
     std::fs::write(&data, record(300)).unwrap();
     let model = dir.join("model.toml");
     stdout(&filmcd(&[
-        "ident", "n4sid", "--data", s(&data), "--out", s(&model), "--block-rows", "3",
+        "ident",
+        "n4sid",
+        "--data",
+        s(&data),
+        "--out",
+        s(&model),
+        "--block-rows",
+        "3",
     ]));
     let out = dir.join("design.toml");
     let printed = stdout(&filmcd(&[
-        "fdd", "design", "--model", s(&model), "--out", s(&out),
+        "fdd",
+        "design",
+        "--model",
+        s(&model),
+        "--out",
+        s(&out),
     ]));
     let r = rows(&printed);
     let names: Vec<&str> = r.iter().map(|(n, _)| n.as_str()).collect();
     assert_eq!(names, ["gauge", "bolt 1", "bolt 2"], "{printed}");
     for (name, [j1, j2, eps1, eps2, delta]) in &r {
-        assert!(*j1 >= 0.0 && *j2 < 0.0 && *eps1 > 0.0 && *eps2 < 0.0, "{name}: {printed}");
+        assert!(
+            *j1 >= 0.0 && *j2 < 0.0 && *eps1 > 0.0 && *eps2 < 0.0,
+            "{name}: {printed}"
+        );
         // Δ = max(J1/ε1, ε2/J2) (Eq. 6.26–6.28 with φ₂ = ε₂/J₂).
         let want = (j1 / eps1).max(eps2 / j2);
-        assert!((delta - want).abs() <= 1e-3 * want.max(1.0), "{name}: Δ {delta} vs {want}");
+        assert!(
+            (delta - want).abs() <= 1e-3 * want.max(1.0),
+            "{name}: Δ {delta} vs {want}"
+        );
     }
     let d = filmcd::config::load_design(&out).expect("the written design loads");
     assert_eq!((d.lanes(), d.zones()), (2, 2));
@@ -97,17 +115,25 @@ fn design_on_an_n4sid_model_prints_j1_j2_and_the_bounds_per_generator() {
 
 #[test]
 fn design_on_the_controllers_model_covers_every_bolt_and_the_runtime_refuses_it_without_thresholds()
- {
+{
     let dir = WorkDir::new("fddcfg");
     let repo = common::repo();
     let cfg = repo.join("runtime-config/line.toml");
     let out = dir.join("design.toml");
     let printed = stdout(&filmcd(&[
-        "fdd", "design", "--config", s(&cfg), "--out", s(&out),
+        "fdd",
+        "design",
+        "--config",
+        s(&cfg),
+        "--out",
+        s(&out),
     ]));
     let r = rows(&printed);
     assert_eq!(r.len(), 50, "gauge and 49 bolts: {printed}");
-    assert!(r.iter().all(|(_, [.., delta])| delta.is_finite()), "{printed}");
+    assert!(
+        r.iter().all(|(_, [.., delta])| delta.is_finite()),
+        "{printed}"
+    );
 
     // A line config using it: refused, naming the design file and the key.
     let text = std::fs::read_to_string(&cfg).unwrap();
@@ -123,7 +149,10 @@ fn design_on_the_controllers_model_covers_every_bolt_and_the_runtime_refuses_it_
     let o = filmcd(&["check-config", s(&line)]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(err.contains(s(&out)) && err.contains("generators.centre"), "{err}");
+    assert!(
+        err.contains(s(&out)) && err.contains("generators.centre"),
+        "{err}"
+    );
 
     // A design for another size of line.
     let small = text.replace("zones = 49\nlanes = 245", "zones = 10\nlanes = 50");

@@ -8,6 +8,7 @@
 //!    disturbance step shaped like that bolt's response from `STEP_S`, so the loop asks it to
 //!    move. The demo's `alarms` (the runtime's own alarm model) must hold an `actuator-fault`
 //!    naming that zone after the step and no fault alarm before the onset;
+//!    With `--fdd-response exclude` the zone is excluded and the exclusion audited;
 //! 4. the same with bolt `DEAD_BOLT`'s element dead from `ONSET_S` (it reports normally, the
 //!    film no longer sees it): `actuator-fault` naming that zone;
 //! 5. `filmcd fdd evaluate` on the fault-free recording finds the runtime's own traverses.
@@ -91,13 +92,10 @@ fn alarms(v: &serde_json::Value) -> Vec<(String, Option<u64>, f64)> {
 
 /// Runs `scenario` with the monitor on (disturbance seed 2): no fault alarm before the onset,
 /// and the first one after it is `actuator-fault` naming `bolt`. Returns when it was raised.
-fn first_fault(work: &Path, scenario: &Path, design: &Path, bolt: u32) -> f64 {
-    let v = demo(
-        work,
-        2,
-        FAULTY_S,
-        &["--scenario", s(scenario), "--fdd-design", s(design)],
-    );
+fn first_fault(work: &Path, scenario: &Path, design: &Path, bolt: u32, extra: &[&str]) -> f64 {
+    let mut args = vec!["--scenario", s(scenario), "--fdd-design", s(design)];
+    args.extend_from_slice(extra);
+    let v = demo(work, 2, FAULTY_S, &args);
     let all = alarms(&v);
     eprintln!("alarms of {}: {all:?}", scenario.display());
     let faults: Vec<_> = all
@@ -105,7 +103,10 @@ fn first_fault(work: &Path, scenario: &Path, design: &Path, bolt: u32) -> f64 {
         .filter(|(n, _, _)| FAULT_ALARMS.contains(&n.as_str()))
         .collect();
     let before: Vec<_> = faults.iter().filter(|(_, _, t)| *t < ONSET_S).collect();
-    assert!(before.is_empty(), "fault alarms before the onset: {before:?}");
+    assert!(
+        before.is_empty(),
+        "fault alarms before the onset: {before:?}"
+    );
     let first = faults
         .iter()
         .find(|(_, _, t)| *t >= ONSET_S)
@@ -136,13 +137,24 @@ fn a_stuck_bolt_asked_to_move_raises_actuator_fault_naming_its_zone() {
         .into_iter()
         .filter(|(n, _, _)| FAULT_ALARMS.contains(&n.as_str()))
         .collect();
-    assert!(clean_faults.is_empty(), "no monitor yet, no fault alarm: {clean_faults:?}");
+    assert!(
+        clean_faults.is_empty(),
+        "no monitor yet, no fault alarm: {clean_faults:?}"
+    );
 
     // 2. The design, thresholds from that run.
     let cfg = clean.join("line.toml");
     let printed = filmcd(&[
-        "fdd", "design", "--config", s(&cfg), "--record", s(&rec), "--out", s(&design),
-        "--traverse-s", &TRAVERSE_S.to_string(),
+        "fdd",
+        "design",
+        "--config",
+        s(&cfg),
+        "--record",
+        s(&rec),
+        "--out",
+        s(&design),
+        "--traverse-s",
+        &TRAVERSE_S.to_string(),
     ]);
     eprintln!("{printed}");
     assert!(printed.contains("thresholds from"), "{printed}");
@@ -163,7 +175,29 @@ fn a_stuck_bolt_asked_to_move_raises_actuator_fault_naming_its_zone() {
         ),
     )
     .unwrap();
-    let t = first_fault(&faulty, &scenario, &design, STUCK_BOLT);
+    let t = first_fault(
+        &faulty,
+        &scenario,
+        &design,
+        STUCK_BOLT,
+        &["--fdd-response", "exclude"],
+    );
+    // With `response = "exclude"` the writer excluded the zone, and the socket audited it.
+    let log = std::fs::read_to_string(faulty.join("runtime.err")).unwrap();
+    let excluded = log
+        .lines()
+        .find(|l| l.contains("zone excluded from control"))
+        .unwrap_or_else(|| panic!("no exclusion in the runtime's log: {}", faulty.display()));
+    assert!(
+        excluded.contains(&format!("zone={STUCK_BOLT}")),
+        "{excluded}"
+    );
+    assert!(
+        log.lines().any(|l| l.contains("zone-exclusion")
+            && l.contains(&format!("zone {STUCK_BOLT}"))
+            && l.contains("excluded")),
+        "no audit record of the exclusion"
+    );
     eprintln!(
         "FIGURE stuck bolt {STUCK_BOLT}: actuator-fault at {t:.1} s, {:.1} traverses after the step at {STEP_S} s (onset {ONSET_S} s)",
         (t - STEP_S) / TRAVERSE_S
@@ -179,7 +213,7 @@ fn a_stuck_bolt_asked_to_move_raises_actuator_fault_naming_its_zone() {
         ),
     )
     .unwrap();
-    let t = first_fault(&root.join("dead"), &scenario, &design, DEAD_BOLT);
+    let t = first_fault(&root.join("dead"), &scenario, &design, DEAD_BOLT, &[]);
     eprintln!(
         "FIGURE dead element {DEAD_BOLT}: actuator-fault at {t:.1} s, {:.1} traverses after the onset at {ONSET_S} s",
         (t - ONSET_S) / TRAVERSE_S
@@ -188,8 +222,16 @@ fn a_stuck_bolt_asked_to_move_raises_actuator_fault_naming_its_zone() {
     // 5. Offline evaluation of the recording through the same design.
     let csv = root.join("residuals.csv");
     let printed = filmcd(&[
-        "fdd", "evaluate", "--config", s(&cfg), "--record", s(&rec), "--design", s(&design),
-        "--csv", s(&csv),
+        "fdd",
+        "evaluate",
+        "--config",
+        s(&cfg),
+        "--record",
+        s(&rec),
+        "--design",
+        s(&design),
+        "--csv",
+        s(&csv),
     ]);
     eprintln!("{printed}");
     let rows = std::fs::read_to_string(&csv).unwrap();

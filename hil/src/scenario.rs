@@ -347,8 +347,7 @@ fn validate_event(e: &RawEvent) -> Result<Event, KeyReason> {
                 ));
             }
             let amplitude_pct = required(e.amplitude_pct, "amplitude_pct", &e.kind)?;
-            if !(amplitude_pct.is_finite() && amplitude_pct != 0.0 && amplitude_pct.abs() <= 20.0)
-            {
+            if !(amplitude_pct.is_finite() && amplitude_pct != 0.0 && amplitude_pct.abs() <= 20.0) {
                 return Err((
                     "amplitude_pct",
                     format!("must be a non-zero number in [-20, 20], got {amplitude_pct}"),

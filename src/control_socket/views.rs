@@ -204,9 +204,7 @@ fn fault_values(v: &mut Value, i: &Instance, snap: &Snapshot) {
 /// The fault monitor's recent evaluations (oldest first): per traverse the diagnosis and every
 /// generator's residual, threshold and ratio.
 pub fn fdd(history: &std::collections::VecDeque<super::line::FddEvaluation>) -> Value {
-    let res = |r: &crate::shm::ShmResidual| {
-        json!({"residual": r.value, "centre": r.centre, "limit": r.limit, "ratio": r.ratio})
-    };
+    let res = |r: &crate::shm::ShmResidual| json!({"residual": r.value, "centre": r.centre, "limit": r.limit, "ratio": r.ratio});
     let list: Vec<Value> = history
         .iter()
         .map(|e| {

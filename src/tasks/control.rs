@@ -18,9 +18,9 @@ use crate::scheduler::{CycleContext, Task};
 use crate::shm::{
     Command, FDD_BOLT, FDD_GAUGE, FDD_NONE, FddStatus, LaneProfile, Setpoints, Stamp, WriterStatus,
 };
-use filmcd_core::fdd::{FddDesign, Target};
 use crate::tasks::solver::{Job, SolverLink};
 use filmcd_core::control::ControllerKind;
+use filmcd_core::fdd::{FddDesign, Target};
 
 pub struct ControlSettings {
     pub zones: usize,

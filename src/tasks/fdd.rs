@@ -20,7 +20,12 @@ impl TraverseMonitor {
 
     /// Takes the traverse numbered `profiles` (the lane map's count): residuals when it could
     /// be evaluated, `None` when its values were refused (the window restarts).
-    pub fn take(&mut self, profiles: u64, lane_pct: &[f64], applied_pct: &[f64]) -> Option<&Residuals> {
+    pub fn take(
+        &mut self,
+        profiles: u64,
+        lane_pct: &[f64],
+        applied_pct: &[f64],
+    ) -> Option<&Residuals> {
         if self.last_profiles.is_none_or(|p| p + 1 != profiles) {
             self.monitor.reset();
         }

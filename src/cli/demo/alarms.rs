@@ -2,9 +2,9 @@
 //! alarm log ([`AlarmLog`]) the payloads it reads after each step, so a scenario's outcome is
 //! in `filmcd demo --json` without a socket client.
 
+use filmcd::alarm::{Cause, State, Transition};
 use filmcd::control_socket::alarms::AlarmLog;
 use filmcd::control_socket::backend::Snapshot;
-use filmcd::alarm::{Cause, State, Transition};
 use serde::Serialize;
 
 /// One raise of one alarm instance, in process seconds.
@@ -54,14 +54,14 @@ impl DemoAlarms {
                     raised_as: t.to.name(),
                 });
             } else if t.cause == Cause::Cleared {
-                    if let Some(r) = self
-                        .runs
-                        .iter_mut()
-                        .rev()
-                        .find(|r| r.name == t.def.name && r.zone == zone && r.cleared_s.is_none())
-                    {
-                        r.cleared_s = Some(now_s);
-                    }
+                if let Some(r) = self
+                    .runs
+                    .iter_mut()
+                    .rev()
+                    .find(|r| r.name == t.def.name && r.zone == zone && r.cleared_s.is_none())
+                {
+                    r.cleared_s = Some(now_s);
+                }
             }
         }
     }

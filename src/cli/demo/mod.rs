@@ -276,8 +276,13 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     set(&mut rt, &["socket", "persist_path"], "".into())?;
     let hmi = hmi_setup(&a, &work, &mut rt)?;
     if let Some(d) = &a.fdd_design {
-        let d = std::fs::canonicalize(d).with_context(|| format!("--fdd-design {}", d.display()))?;
-        set(&mut rt, &["fdd", "design_file"], d.display().to_string().into())?;
+        let d =
+            std::fs::canonicalize(d).with_context(|| format!("--fdd-design {}", d.display()))?;
+        set(
+            &mut rt,
+            &["fdd", "design_file"],
+            d.display().to_string().into(),
+        )?;
     }
     set(&mut rt, &["fdd", "response"], a.fdd_response.clone().into())?;
     if first_principles_plant(&a) {

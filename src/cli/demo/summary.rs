@@ -305,7 +305,9 @@ impl Summary {
         println!("start latency p99     {:.1} µs", self.start_latency_p99_us);
         for r in &self.alarms {
             let zone = r.zone.map_or(String::new(), |z| format!(" zone {z}"));
-            let cleared = r.cleared_s.map_or("active at the end".into(), |t| format!("cleared {t:.0} s"));
+            let cleared = r
+                .cleared_s
+                .map_or("active at the end".into(), |t| format!("cleared {t:.0} s"));
             println!(
                 "alarm                 {}{zone}: raised {:.0} s ({}), {cleared}",
                 r.name, r.raised_s, r.raised_as

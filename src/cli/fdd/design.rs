@@ -80,7 +80,10 @@ pub fn run(a: DesignArgs) -> Result<(), Failure> {
                 .map_err(|e| input(format!("{}: control.model: {e}", cfg.file.display())))?;
             let d = design_modal(&modal, &Target::all(cfg.zones), &settings)
                 .map_err(|e| input(format!("{}: control.model: {e}", cfg.file.display())))?;
-            (d, format!("--config {} (control.model)", cfg.file.display()))
+            (
+                d,
+                format!("--config {} (control.model)", cfg.file.display()),
+            )
         }
         (None, None) => return Err(input("give --model or --config".into())),
     };
@@ -95,7 +98,9 @@ pub fn run(a: DesignArgs) -> Result<(), Failure> {
     let mut provenance = format!("# filmcd fdd design {source}");
     if let Some(rec) = &a.record {
         let Some(cfg) = &cfg else {
-            return Err(input("--record: give the --config it was recorded with".into()));
+            return Err(input(
+                "--record: give the --config it was recorded with".into(),
+            ));
         };
         if (cfg.lanes, cfg.zones) != (design.lanes(), design.zones()) {
             return Err(input(format!(
@@ -119,8 +124,8 @@ pub fn run(a: DesignArgs) -> Result<(), Failure> {
             per_hours: a.per_hours,
         };
         let series = residuals(&design, &traverses);
-        let thresholds =
-            calibrate(&design, &series, &spec).map_err(|e| input(format!("{}: {e}", rec.display())))?;
+        let thresholds = calibrate(&design, &series, &spec)
+            .map_err(|e| input(format!("{}: {e}", rec.display())))?;
         design
             .set_thresholds(&thresholds)
             .map_err(|e| Failure::Run(e.into()))?;

@@ -28,7 +28,8 @@ pub struct EvaluateArgs {
 
 pub fn run(a: EvaluateArgs) -> Result<(), Failure> {
     let cfg = load_config(&a.config)?;
-    let design = filmcd::config::load_design(&a.design).map_err(|e| Failure::Input(e.to_string()))?;
+    let design =
+        filmcd::config::load_design(&a.design).map_err(|e| Failure::Input(e.to_string()))?;
     if (design.lanes(), design.zones()) != (cfg.lanes, cfg.zones) {
         return Err(Failure::Input(format!(
             "{}: the design is for {} lanes × {} zones, the line has {} × {}",

@@ -191,7 +191,12 @@ fn monitor_step(m: &mut TraverseMonitor, job: &mut Job) {
     out.ready = r.ready;
     out.window_traverses = r.traverses;
     out.isolated = r.isolated;
-    for ((v, q), g) in out.values.iter_mut().zip(&mut out.ratios).zip(&r.generators) {
+    for ((v, q), g) in out
+        .values
+        .iter_mut()
+        .zip(&mut out.ratios)
+        .zip(&r.generators)
+    {
         *v = g.value;
         *q = g.ratio;
     }
