@@ -55,10 +55,14 @@ impl AlarmLog {
                 } else {
                     ZoneMode::Auto
                 };
-                // Without exclusion: a zone the monitor excluded keeps its fault alarm in view.
+                // Configuration (edge, disabled) from the writer's state; without exclusion, so a
+                // zone the monitor excluded keeps its fault alarm in view.
+                let state = ZoneState::from_code(w.state[z]);
                 self.zone_states[z] = ZoneState::derive(ZoneFacts {
                     available,
                     mode,
+                    edge: state == Some(ZoneState::Edge),
+                    disabled: state == Some(ZoneState::Disabled),
                     ..ZoneFacts::default()
                 });
             }

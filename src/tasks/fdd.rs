@@ -1,20 +1,46 @@
 //! The fault monitor's traverse rule, one for the runtime (on the controller worker) and for
-//! `filmcd fdd` offline: the parity window holds consecutive traverses only, so a traverse that
-//! was not taken (invalid, skipped, refused) starts the window afresh, and residuals are ready
-//! again s + 1 traverses later. Allocation-free after construction.
+//! `filmcd fdd` offline.
+//!
+//! - **Differences**: the monitor takes Δy(k) = y(k) − y(k−1) and Δu(k) = u(k) − u(k−1), not
+//!   y and u. The model (Eq. 5.1) has no term for the line's CD disturbance, which is nearly
+//!   constant from traverse to traverse: in y it gives every residual an offset that depends on
+//!   the disturbance (and so on the line's state), in Δy it cancels. The model is linear, so
+//!   the same generators apply to the differences: the residual becomes r(k) − r(k−1).
+//! - **Window**: the parity window holds consecutive traverses only, so a traverse that was not
+//!   taken (invalid, skipped, refused) starts it afresh; residuals are ready again s + 2
+//!   traverses later (one more for the first difference).
+//!
+//! Allocation-free after construction.
 
 use filmcd_core::fdd::{FddDesign, FddMonitor, Residuals, Target};
 
 pub struct TraverseMonitor {
     monitor: FddMonitor,
     last_profiles: Option<u64>,
+    /// The previous traverse's profile and setpoints (valid when `have_previous`).
+    y_prev: Vec<f64>,
+    u_prev: Vec<f64>,
+    have_previous: bool,
+    /// Δy + y₀ and Δu + u₀: the monitor takes its offsets off again.
+    dy: Vec<f64>,
+    du: Vec<f64>,
+    y0: Vec<f64>,
+    u0: Vec<f64>,
 }
 
 impl TraverseMonitor {
     pub fn new(design: &FddDesign) -> Self {
+        let (lanes, zones) = (design.lanes(), design.zones());
         Self {
             monitor: FddMonitor::new(design),
             last_profiles: None,
+            y_prev: vec![0.0; lanes],
+            u_prev: vec![0.0; zones],
+            have_previous: false,
+            dy: vec![0.0; lanes],
+            du: vec![0.0; zones],
+            y0: design.output_offset().to_vec(),
+            u0: design.input_offset().to_vec(),
         }
     }
 
@@ -26,17 +52,43 @@ impl TraverseMonitor {
         lane_pct: &[f64],
         applied_pct: &[f64],
     ) -> Option<&Residuals> {
+        if lane_pct.len() != self.y_prev.len()
+            || applied_pct.len() != self.u_prev.len()
+            || !lane_pct.iter().chain(applied_pct).all(|v| v.is_finite())
+        {
+            self.refuse();
+            return None;
+        }
         if self.last_profiles.is_none_or(|p| p + 1 != profiles) {
             self.monitor.reset();
+            self.have_previous = false;
         }
         self.last_profiles = Some(profiles);
-        match self.monitor.step(lane_pct, applied_pct) {
-            Ok(r) => Some(r),
-            Err(_) => {
-                self.last_profiles = None;
-                None
-            }
+        let first = !self.have_previous;
+        for i in 0..lane_pct.len() {
+            self.dy[i] = lane_pct[i] - self.y_prev[i] + self.y0[i];
+            self.y_prev[i] = lane_pct[i];
         }
+        for i in 0..applied_pct.len() {
+            self.du[i] = applied_pct[i] - self.u_prev[i] + self.u0[i];
+            self.u_prev[i] = applied_pct[i];
+        }
+        self.have_previous = true;
+        if first {
+            // Nothing to difference against yet: the window starts with the next traverse.
+            return Some(self.monitor.residuals());
+        }
+        if self.monitor.step(&self.dy, &self.du).is_err() {
+            self.refuse();
+            return None;
+        }
+        Some(self.monitor.residuals())
+    }
+
+    /// The window restarts with the next traverse.
+    fn refuse(&mut self) {
+        self.last_profiles = None;
+        self.have_previous = false;
     }
 }
 

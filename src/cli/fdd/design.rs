@@ -76,7 +76,7 @@ pub fn run(a: DesignArgs) -> Result<(), Failure> {
             (d, format!("--model {}", path.display()))
         }
         (None, Some(cfg)) => {
-            let modal = ModalModel::realise(&cfg.control.model, REALISED_MODES)
+            let modal = realised(cfg)
                 .map_err(|e| input(format!("{}: control.model: {e}", cfg.file.display())))?;
             let d = design_modal(&modal, &Target::all(cfg.zones), &settings)
                 .map_err(|e| input(format!("{}: control.model: {e}", cfg.file.display())))?;
@@ -124,8 +124,15 @@ pub fn run(a: DesignArgs) -> Result<(), Failure> {
             per_hours: a.per_hours,
         };
         let series = residuals(&design, &traverses);
-        let thresholds = calibrate(&design, &series, &spec)
+        let mut thresholds = calibrate(&design, &series, &spec)
             .map_err(|e| input(format!("{}: {e}", rec.display())))?;
+        let guarded = guard_tails(&mut thresholds, &series);
+        if guarded > 0 {
+            println!(
+                "{guarded} generator(s) had fault-free residuals beyond the Gaussian limit: their limit is \
+                 {TAIL_GUARD} × the largest fault-free |r - centre| instead"
+            );
+        }
         design
             .set_thresholds(&thresholds)
             .map_err(|e| Failure::Run(e.into()))?;
@@ -155,6 +162,23 @@ pub fn run(a: DesignArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+/// The controllers' model in modal form about the operating point: Eq. 5.1 is a model of the
+/// deviations from the automatic zones' operating mean (the IMC's `operating_mean_pct`), so
+/// that is u₀. About zero, a uniform 50 % would read as a large input the film never shows,
+/// and each residual's centre would move with the setpoints.
+fn realised(
+    cfg: &filmcd::config::RuntimeConfig,
+) -> Result<ModalModel, filmcd_core::model::ModalError> {
+    let m = ModalModel::realise(&cfg.control.model, REALISED_MODES)?;
+    let u0 = nalgebra::DVector::from_element(cfg.zones, cfg.control.imc.operating_mean_pct);
+    ModalModel::new(
+        m.basis().clone(),
+        m.modes().to_vec(),
+        u0,
+        m.output_offset().clone(),
+    )
+}
+
 /// Each generator's fault-free residuals over the recorded traverses, by the runtime's rule.
 fn residuals(design: &FddDesign, traverses: &[Traverse]) -> Vec<Vec<f64>> {
     let mut m = TraverseMonitor::new(design);
@@ -169,6 +193,26 @@ fn residuals(design: &FddDesign, traverses: &[Traverse]) -> Vec<Vec<f64>> {
         }
     }
     series
+}
+
+/// A limit is never below this × the largest deviation of the fault-free record.
+const TAIL_GUARD: f64 = 1.2;
+
+/// The tail guard: where the record has heavier tails than the Gaussian model (`calibrate`)
+/// assumes — the lane map's MD/CD separation and the plant's continuous dynamics leave
+/// occasional large residuals that are not faults — a limit the record itself crosses would
+/// alarm on fault-free operation. Such a limit is raised to `TAIL_GUARD` × the largest
+/// fault-free deviation. Returns how many were raised.
+fn guard_tails(thresholds: &mut [filmcd_core::fdd::Threshold], series: &[Vec<f64>]) -> usize {
+    let mut raised = 0;
+    for (t, r) in thresholds.iter_mut().zip(series) {
+        let worst = r.iter().map(|v| (v - t.centre).abs()).fold(0.0, f64::max);
+        if worst * TAIL_GUARD > t.limit {
+            t.limit = worst * TAIL_GUARD;
+            raised += 1;
+        }
+    }
+    raised
 }
 
 /// The median line time between consecutive traverses, s.
