@@ -12,7 +12,7 @@
 //!
 //! Allocation-free after construction.
 
-use filmcd_core::fdd::{FddDesign, FddMonitor, Residuals, Target};
+use filmcd_core::fdd::{FddDesign, FddMonitor, Residuals};
 
 pub struct TraverseMonitor {
     monitor: FddMonitor,
@@ -65,14 +65,8 @@ impl TraverseMonitor {
         }
         self.last_profiles = Some(profiles);
         let first = !self.have_previous;
-        for i in 0..lane_pct.len() {
-            self.dy[i] = lane_pct[i] - self.y_prev[i] + self.y0[i];
-            self.y_prev[i] = lane_pct[i];
-        }
-        for i in 0..applied_pct.len() {
-            self.du[i] = applied_pct[i] - self.u_prev[i] + self.u0[i];
-            self.u_prev[i] = applied_pct[i];
-        }
+        difference(lane_pct, &mut self.y_prev, &self.y0, &mut self.dy);
+        difference(applied_pct, &mut self.u_prev, &self.u0, &mut self.du);
         self.have_previous = true;
         if first {
             // Nothing to difference against yet: the window starts with the next traverse.
@@ -92,10 +86,10 @@ impl TraverseMonitor {
     }
 }
 
-/// The fault a set of residuals names (§6.4): `Some(None)` the gauge, `Some(Some(zone))` a bolt.
-pub fn diagnosis(r: &Residuals) -> Option<Option<usize>> {
-    match r.isolated? {
-        Target::Gauge => Some(None),
-        Target::Bolt(z) => Some(Some(z)),
+/// out = now − previous + offset, and previous = now.
+fn difference(now: &[f64], previous: &mut [f64], offset: &[f64], out: &mut [f64]) {
+    for (((o, p), &x), &x0) in out.iter_mut().zip(previous.iter_mut()).zip(now).zip(offset) {
+        *o = x - *p + x0;
+        *p = x;
     }
 }

@@ -270,8 +270,8 @@ impl LineModel for DieResponseLine {
             let lanes = self.cd_step_pct.len();
             let peak = (0..lanes).map(column).fold(0.0, f64::max);
             if peak > 0.0 {
-                for m in 0..lanes {
-                    self.cd_step_pct[m] += amplitude * column(m) / peak;
+                for (m, v) in self.cd_step_pct.iter_mut().enumerate() {
+                    *v += amplitude * self.kp_gr[m * zones + zone] / peak;
                 }
             }
         }
