@@ -2,6 +2,7 @@
 //! recording, arguments).
 
 pub mod demo;
+pub mod fdd;
 pub mod ident;
 
 use std::path::PathBuf;
@@ -103,6 +104,9 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Fault detection and diagnosis: design the monitor's residual generators, evaluate a
+    /// recording against a design.
+    Fdd(fdd::FddArgs),
     /// Add or replace a web HMI user; the password is read from standard input (one line).
     HmiUser {
         /// The users file (`hmi.users_file`); created if absent.
@@ -485,6 +489,7 @@ pub fn main() -> ExitCode {
             return export(&db, from.as_deref(), to.as_deref(), &out);
         }
         Cmd::Ident(args) => return ident::run(args),
+        Cmd::Fdd(args) => return fdd::run(args),
         Cmd::HmiUser {
             users_file,
             name,

@@ -30,6 +30,9 @@ pub struct RawRuntime {
     pub hmi: Option<super::hmi::RawHmi>,
     /// The embedded historian; absent or `enabled = false` = no history.
     pub historian: Option<super::historian::RawHistorian>,
+    /// The fault monitor; absent or without `design_file` = no monitor.
+    #[serde(default)]
+    pub fdd: super::fdd::RawFdd,
 }
 
 #[derive(Debug, Deserialize)]

@@ -52,6 +52,8 @@ pub struct Summary {
     /// The run's historian database, and the traverses it kept.
     pub history_db: Option<String>,
     pub history_traverses: Option<u64>,
+    /// Every alarm raised in the run (name, zone, process times raised and cleared).
+    pub alarms: Vec<super::alarms::AlarmRun>,
     #[serde(flatten)]
     pub setpoint_figures: Option<SetpointFigures>,
     #[serde(skip)]
@@ -167,6 +169,7 @@ impl Summary {
             plant_timing: None,
             history_db: None,
             history_traverses: None,
+            alarms: Vec::new(),
             setpoint_figures: None,
             open_traverses: 0,
             setpoints: SetpointLog::default(),
@@ -403,6 +406,16 @@ impl Summary {
                 Some(n) => println!("history               {db} ({n} traverses)"),
                 None => println!("history               {db} (unreadable)"),
             }
+        }
+        for r in &self.alarms {
+            let zone = r.zone.map_or(String::new(), |z| format!(" zone {z}"));
+            let cleared = r
+                .cleared_s
+                .map_or("active at the end".into(), |t| format!("cleared {t:.0} s"));
+            println!(
+                "alarm                 {}{zone}: raised {:.0} s ({}), {cleared}",
+                r.name, r.raised_s, r.raised_as
+            );
         }
     }
 }
