@@ -355,14 +355,17 @@ mod tests {
     #[test]
     fn payloads_have_no_implicit_padding() {
         use core::mem::size_of;
+        const STAMP: usize = 24;
+        assert_eq!(size_of::<Stamp>(), STAMP);
         assert_eq!(
             size_of::<WriterStatus>(),
-            16 + 6 * 8 + 4 + 4 + 2 + 6 + MAX_ZONES * (8 * 3 + 3)
+            STAMP + 6 * 8 + 4 + 4 + 2 + 6 + MAX_ZONES * (8 * 3 + 3)
         );
-        assert_eq!(size_of::<Setpoints>(), 16 + 8 + 4 + 4 + MAX_ZONES * 8);
+        assert_eq!(size_of::<Setpoints>(), STAMP + 8 + 4 + 4 + MAX_ZONES * 8);
         assert_eq!(
             size_of::<LaneProfile>(),
-            16 + 8
+            STAMP
+                + 8
                 + 8
                 + 8
                 + 4
@@ -376,11 +379,11 @@ mod tests {
         assert_eq!(size_of::<ShmGaugeSample>(), 32);
         assert_eq!(
             size_of::<FddStatus>(),
-            16 + 4 * 8 + 4 + 4 + 8 + 32 + MAX_ZONES * 32
+            STAMP + 4 * 8 + 4 + 4 + 8 + 32 + MAX_ZONES * 32
         );
         assert_eq!(
             size_of::<GaugeBatch>(),
-            16 + 8 + 56 + MAX_GAUGE_SAMPLES * 32
+            STAMP + 8 + 56 + MAX_GAUGE_SAMPLES * 32
         );
     }
 
