@@ -167,17 +167,22 @@ fn replay_of_a_10000_cycle_recording_is_bit_identical_to_the_live_run() {
     );
     // The run did something: traverses mapped, commands applied, the controller switched.
     let last_ws = r.iter().rev().find(|(k, _)| k.0 == 3).unwrap().1;
-    let last_id = u64::from_le_bytes(last_ws[48..56].try_into().unwrap());
+    let last_id = field_u64(last_ws, std::mem::offset_of!(WriterStatus, last_command_id));
     assert_eq!(last_id, 4, "all four operator commands reached the writer");
     let last_lp = r.iter().rev().find(|(k, _)| k.0 == 1).unwrap().1;
-    let profiles = u64::from_le_bytes(last_lp[24..32].try_into().unwrap());
+    let profiles = field_u64(last_lp, std::mem::offset_of!(LaneProfile, profiles));
     assert!(profiles >= 10, "only {profiles} traverses mapped");
     // The traverse's UTC is the live run's wall clock (after 2020-01-01), replayed from the
     // recording: the replay's own virtual clock starts at the epoch.
-    let utc = u64::from_le_bytes(last_lp[32..40].try_into().unwrap());
+    let utc = field_u64(last_lp, std::mem::offset_of!(LaneProfile, completed_utc_ns));
     assert!(
         utc > 1_577_836_800_000_000_000,
         "traverse UTC {utc} not the live clock's"
     );
     assert!(matched > 0);
+}
+
+/// A u64 field of a dumped payload, at its offset in the shared-memory layout.
+fn field_u64(sample: &[u8], offset: usize) -> u64 {
+    u64::from_le_bytes(sample[offset..offset + 8].try_into().unwrap())
 }

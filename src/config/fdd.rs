@@ -20,7 +20,7 @@ pub enum FaultResponse {
     Exclude,
 }
 
-#[derive(Debug, Deserialize, Default)]
+#[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawFdd {
     #[serde(default)]
@@ -31,6 +31,17 @@ pub struct RawFdd {
 
 fn d_response() -> String {
     "alarm".into()
+}
+
+/// A line.toml without `[fdd]` reads as the section with every key left out (the derived
+/// `Default` would leave `response` empty, which no file can say).
+impl Default for RawFdd {
+    fn default() -> Self {
+        Self {
+            design_file: None,
+            response: d_response(),
+        }
+    }
 }
 
 /// The validated section: the design already loaded and checked against the line.

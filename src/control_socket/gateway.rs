@@ -22,6 +22,9 @@ use crate::identity::{Identity, Role};
 /// Calls waiting for the socket thread at most; more are refused `busy`.
 const QUEUE: usize = 64;
 
+// A call is moved once into a queue of at most `QUEUE`: boxing the request would cost an
+// allocation per call to save a few kB of queue.
+#[allow(clippy::large_enum_variant)]
 enum Call {
     Request {
         who: Identity,

@@ -16,25 +16,14 @@ use crate::config::writer::SetpointLimits;
 use crate::historian::{AlarmRow, AuditRow, Link, Row};
 use crate::identity::{AuditRecord, Identity, Role};
 use crate::persist::{self, PersistedAlarm, PersistedShelve, PersistedState};
-use crate::shm::{FDD_BOLT, FDD_GAUGE, ShmResidual, WriterStatus, ZONE_MANUAL};
+use crate::shm::{FDD_BOLT, FDD_GAUGE, WriterStatus, ZONE_MANUAL};
 use filmcd_core::control::ControllerKind;
 use filmcd_core::zone::{ZoneMode, ZoneState};
 
 /// Evaluations of the fault monitor the socket keeps for the `fdd` request.
 pub const FDD_HISTORY: usize = 64;
 
-/// One evaluation of the fault monitor as the `fdd` request returns it.
-#[derive(Debug, Clone)]
-pub struct FddEvaluation {
-    pub evaluations: u64,
-    pub traverse: u64,
-    pub cycle: u64,
-    pub ready: bool,
-    /// `Some(None)`: the gauge; `Some(Some(zone))`: that zone's bolt (0-based).
-    pub diagnosis: Option<Option<u32>>,
-    pub gauge: ShmResidual,
-    pub bolts: Vec<ShmResidual>,
-}
+pub use super::views::FddEvaluation;
 
 /// Events each subscriber may be behind before it misses some (told as `lagged`): at a traverse
 /// a second and a burst of zone alarms, minutes of events.

@@ -127,6 +127,9 @@ where
 }
 
 /// [`spawn_with_backend`] with the wall clock given (the live one reads CLOCK_REALTIME).
+// Every argument is one of the socket's own inputs; the two public wrappers above give the
+// usual sets of them.
+#[allow(clippy::too_many_arguments)]
 pub fn spawn_with_clock<B, F>(
     cfg: SocketConfig,
     line_id: String,

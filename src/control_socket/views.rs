@@ -204,7 +204,20 @@ fn fault_values(v: &mut Value, i: &Instance, snap: &Snapshot) {
 
 /// The fault monitor's recent evaluations (oldest first): per traverse the diagnosis and every
 /// generator's residual, threshold and ratio.
-pub fn fdd(history: &std::collections::VecDeque<super::line::FddEvaluation>) -> Value {
+/// One evaluation of the fault monitor as the `fdd` request returns it.
+#[derive(Debug, Clone)]
+pub struct FddEvaluation {
+    pub evaluations: u64,
+    pub traverse: u64,
+    pub cycle: u64,
+    pub ready: bool,
+    /// `Some(None)`: the gauge; `Some(Some(zone))`: that zone's bolt (0-based).
+    pub diagnosis: Option<Option<u32>>,
+    pub gauge: crate::shm::ShmResidual,
+    pub bolts: Vec<crate::shm::ShmResidual>,
+}
+
+pub fn fdd(history: &std::collections::VecDeque<FddEvaluation>) -> Value {
     let res = |r: &crate::shm::ShmResidual| json!({"residual": r.value, "centre": r.centre, "limit": r.limit, "ratio": r.ratio});
     let list: Vec<Value> = history
         .iter()

@@ -89,6 +89,13 @@ impl LineLink {
             }
             std::thread::sleep(REPUBLISH);
         }
+        // Heater nodes boot pre-operational and become available once the writer has started
+        // them and heard their heartbeat: give them until the traverse timeout.
+        let all_available = |ws: &WriterStatus, n: usize| ws.available[..n].iter().all(|&a| a != 0);
+        while !all_available(&link.ws, link.zones) && t0.elapsed() <= traverse_timeout {
+            std::thread::sleep(REPUBLISH);
+            link.writer.latest(&mut link.ws).map_err(run)?;
+        }
         for z in 0..link.zones {
             if link.ws.mode[z] != ZONE_AUTO {
                 return Err(Failure::Input(format!(
