@@ -10,7 +10,6 @@
 //! `cargo bench --bench hmi_viewers -- [--runs N] [--seconds S] [--viewers V] [--json]`
 
 #[path = "../tests/common/mod.rs"]
-#[allow(dead_code)]
 mod common;
 #[path = "../tests/hmi_common/mod.rs"]
 mod hmi_common;

@@ -53,15 +53,14 @@ impl DemoAlarms {
                     cleared_s: None,
                     raised_as: t.to.name(),
                 });
-            } else if t.cause == Cause::Cleared {
-                if let Some(r) = self
+            } else if t.cause == Cause::Cleared
+                && let Some(r) = self
                     .runs
                     .iter_mut()
                     .rev()
                     .find(|r| r.name == t.def.name && r.zone == zone && r.cleared_s.is_none())
-                {
-                    r.cleared_s = Some(now_s);
-                }
+            {
+                r.cleared_s = Some(now_s);
             }
         }
     }
