@@ -401,6 +401,14 @@ mod tests {
         wait_clients(&hub, 2);
         garbage.write_all(&[0, 0, 1, 0x23, 0x0F, 0, 0, 0]).unwrap(); // len 15: fatal
         wait_clients(&hub, 1);
+        // The bad handshake may be read after the garbage client is gone: wait for both
+        // refusals rather than race the hub's threads on a loaded machine.
+        let t0 = std::time::Instant::now();
+        while hub.stats().protocol_errors.load(Ordering::Relaxed) < 2
+            && t0.elapsed() < Duration::from_secs(10)
+        {
+            std::thread::sleep(Duration::from_millis(5));
+        }
         assert!(hub.stats().protocol_errors.load(Ordering::Relaxed) >= 2);
         let f = CanFrame::new_standard(0x181, &[0; 6]).unwrap();
         hub.send(&f);
