@@ -180,11 +180,8 @@ pub fn migrate(c: &mut Connection, path: &Path) -> Result<(), HistorianError> {
 mod tests {
     use super::*;
 
-    fn tmp(name: &str) -> std::path::PathBuf {
-        let d = std::env::temp_dir().join(format!("filmcd-schema-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        d.join("h.sqlite")
+    fn tmp(name: &str) -> crate::historian::TestDb {
+        crate::historian::TestDb::new(&format!("schema-{name}"))
     }
 
     #[test]

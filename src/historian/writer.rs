@@ -255,11 +255,8 @@ mod tests {
     use super::*;
     use crate::shm::{LaneProfile, WriterStatus};
 
-    fn tmp(name: &str) -> std::path::PathBuf {
-        let d = std::env::temp_dir().join(format!("filmcd-hwriter-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        d.join("h.sqlite")
+    fn tmp(name: &str) -> crate::historian::TestDb {
+        crate::historian::TestDb::new(&format!("hwriter-{name}"))
     }
 
     pub fn row(seq: u64, utc_ns: u64, lanes: u32) -> Row {
