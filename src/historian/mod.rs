@@ -282,6 +282,39 @@ pub fn append(
     Store::open(path, line_id, run_id)?.write(rows)
 }
 
+/// A database file in a folder of its own that a unit test removes when it ends.
+#[cfg(test)]
+pub(crate) struct TestDb {
+    dir: std::path::PathBuf,
+    file: std::path::PathBuf,
+}
+
+#[cfg(test)]
+impl TestDb {
+    pub(crate) fn new(tag: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("filmcd-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("h.sqlite");
+        Self { dir, file }
+    }
+}
+
+#[cfg(test)]
+impl std::ops::Deref for TestDb {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.file
+    }
+}
+
+#[cfg(test)]
+impl Drop for TestDb {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -313,38 +346,5 @@ mod tests {
         drop(rx);
         assert!(!j.offer(row()), "a writer gone drops too");
         assert_eq!(j.health().dropped.load(Ordering::Relaxed), 2);
-    }
-}
-
-/// A database file in a folder of its own that a unit test removes when it ends.
-#[cfg(test)]
-pub(crate) struct TestDb {
-    dir: std::path::PathBuf,
-    file: std::path::PathBuf,
-}
-
-#[cfg(test)]
-impl TestDb {
-    pub(crate) fn new(tag: &str) -> Self {
-        let dir = std::env::temp_dir().join(format!("filmcd-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        let file = dir.join("h.sqlite");
-        Self { dir, file }
-    }
-}
-
-#[cfg(test)]
-impl std::ops::Deref for TestDb {
-    type Target = std::path::Path;
-    fn deref(&self) -> &std::path::Path {
-        &self.file
-    }
-}
-
-#[cfg(test)]
-impl Drop for TestDb {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.dir);
     }
 }
