@@ -1,6 +1,7 @@
 //! `filmcd demo` without `--work-dir` leaves nothing behind: its temporary folder (and anything
 //! else it put under the temp dir) is gone after a completed run, and so is every shared-memory
-//! file its runtime had mapped. The summary reports the plant's timing against wall time.
+//! file its runtime had mapped. The summary reports the plant's timing against wall time and
+//! no alarm (the run is fault-free).
 
 mod common;
 
@@ -29,10 +30,17 @@ fn children(ppid: u32) -> Vec<u32> {
     v
 }
 
-/// Shared-memory and iceoryx2 files process `pid` has mapped or open: the demo's own, told
-/// apart from those of anything else running on the host.
+/// Where iceoryx2 keeps one folder and a few files per node, named after the node's id.
+const NODES: &str = "/tmp/iceoryx2/nodes";
+
+/// Shared-memory and iceoryx2 service files process `pid` has mapped or open: the demo's own,
+/// told apart from those of anything else running on the host. Node files are left out: a
+/// process opens those of other, dead nodes too while cleaning up after them (see
+/// [`nodes_of`]).
 fn shm_files_of(pid: u32, into: &mut BTreeSet<PathBuf>) {
-    let ours = |p: &str| p.starts_with("/dev/shm/") || p.starts_with("/tmp/iceoryx2/");
+    let ours = |p: &str| {
+        (p.starts_with("/dev/shm/") || p.starts_with("/tmp/iceoryx2/")) && !p.starts_with(NODES)
+    };
     if let Ok(maps) = std::fs::read_to_string(format!("/proc/{pid}/maps")) {
         for l in maps.lines() {
             if let Some(p) = l.split_whitespace().nth(5).filter(|p| ours(p)) {
@@ -51,8 +59,27 @@ fn shm_files_of(pid: u32, into: &mut BTreeSet<PathBuf>) {
     }
 }
 
+/// Node folders and files under [`NODES`] whose node belongs to one of `pids`. A node id is
+/// iceoryx2's `UniqueSystemId`, whose 128 bits are (from the low end) seconds, nanoseconds,
+/// pid and a counter.
+fn nodes_of(pids: &BTreeSet<u32>) -> Vec<PathBuf> {
+    let Ok(dir) = std::fs::read_dir(NODES) else {
+        return Vec::new();
+    };
+    dir.flatten()
+        .filter(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let id = name.trim_start_matches("iox2_");
+            let id = id.split('.').next().unwrap_or_default();
+            id.parse::<u128>()
+                .is_ok_and(|v| pids.contains(&(((v >> 64) & 0xffff_ffff) as u32)))
+        })
+        .map(|e| e.path())
+        .collect()
+}
+
 #[test]
-fn a_completed_demo_removes_its_temp_folder_and_shared_memory() {
+fn a_completed_fault_free_demo_raises_no_alarm_and_leaves_nothing_behind() {
     common::plant_bin();
     let tmp = std::env::temp_dir().join(common::unique("litter"));
     std::fs::create_dir_all(&tmp).unwrap();
@@ -68,11 +95,13 @@ fn a_completed_demo_removes_its_temp_folder_and_shared_memory() {
         .unwrap();
     let demo_dir = tmp.join(format!("filmcd-demo-{}", demo.id()));
     let mut shm = BTreeSet::new();
+    let mut pids = BTreeSet::from([demo.id()]);
     let mut saw_folder = false;
     let status = common::wait_for(Duration::from_secs(120), || {
         saw_folder |= demo_dir.exists();
         for kid in children(demo.id()) {
             shm_files_of(kid, &mut shm);
+            pids.insert(kid);
         }
         std::thread::sleep(Duration::from_millis(100));
         demo.try_wait().unwrap()
@@ -98,10 +127,26 @@ fn a_completed_demo_removes_its_temp_folder_and_shared_memory() {
     assert!(left.is_empty(), "left under the temp dir: {left:?}");
     let _ = std::fs::remove_dir(&tmp);
     // The runtime's nodes remove their services' files when they end.
-    let kept: Vec<_> = shm.iter().filter(|p| p.exists()).collect();
-    assert!(kept.is_empty(), "shared-memory files left: {kept:?}");
+    assert!(
+        pids.len() >= 3,
+        "saw the demo's plant and runtime: {pids:?}"
+    );
+    let mut kept: Vec<_> = shm.iter().filter(|p| p.is_file()).cloned().collect();
+    kept.extend(nodes_of(&pids));
+    assert!(
+        kept.is_empty(),
+        "shared-memory files left: {kept:?}; demo stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let summary: serde_json::Value =
         serde_json::from_str(stdout.lines().last().unwrap_or_default()).unwrap();
+    // Open loop (every zone in manual) is the operator's choice, not a failure: a fault-free
+    // run ends with an empty alarm log.
+    assert_eq!(
+        summary["alarms"],
+        serde_json::json!([]),
+        "alarms of a fault-free demo"
+    );
     let t = &summary["plant_timing"];
     assert!(t["ticks"].as_u64() > Some(0), "{summary}");
     eprintln!("plant timing: {t}");

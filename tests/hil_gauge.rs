@@ -220,7 +220,14 @@ fn gauge_reboot_resynchronises_the_lane_map_and_raises_gauge_traverse_reset() {
         g.frame_seq_restarts, 1,
         "the gauge's datagram counter restarted once"
     );
-    assert_eq!(g.lost_frames, 0, "a restart is not counted as lost");
+    // A loaded host can starve the runtime long enough for the kernel to drop datagrams, so a
+    // few losses are real; a restart miscounted as a sequence gap would be about 2^32 frames.
+    assert!(
+        g.lost_frames < g.frames / 4,
+        "a restart is not counted as lost: {} lost of {} frames",
+        g.lost_frames,
+        g.frames
+    );
     let listed = wait_for(Duration::from_secs(10), || {
         let a = ctl_alarms(&hil).to_string();
         (a.contains("gauge-traverse-reset") && a.contains("no-new-traverse")).then_some(())

@@ -162,6 +162,25 @@ mod tests {
         assert_eq!(seen.len(), 2);
     }
 
+    #[test]
+    fn a_condition_overtaken_between_two_polls_still_reaches_the_log() {
+        let mut log = AlarmLog::new(4);
+        let mut seen = Vec::new();
+        let mut s = snap(1);
+        // The newest payloads are clear; one they overtook carried no-new-traverse.
+        s.passing_alarms = alarm::NO_NEW_TRAVERSE.bit;
+        log.observe(&s, 100, |t| seen.push((t.def.name, t.to)));
+        s = snap(2);
+        log.observe(&s, 200, |t| seen.push((t.def.name, t.to)));
+        assert_eq!(
+            seen,
+            [
+                ("no-new-traverse", State::Unacknowledged),
+                ("no-new-traverse", State::ReturnedUnacknowledged)
+            ]
+        );
+    }
+
     fn fdd_diagnosing(zone: u32, evaluations: u64) -> Box<crate::shm::FddStatus> {
         let mut f: Box<crate::shm::FddStatus> = Box::default();
         f.zones = 4;

@@ -18,12 +18,17 @@ pub struct Snapshot {
     pub gauge: Option<Box<GaugeBatch>>,
     /// The fault monitor's latest evaluation (a runtime with `[fdd] design_file`).
     pub fdd: Option<Box<FddStatus>>,
+    /// Alarm bits of the payloads that arrived since the previous poll and were overtaken by a
+    /// newer one: a condition shorter than the poll interval still reaches the alarm log.
+    pub passing_alarms: u64,
 }
 
 impl Snapshot {
-    /// OR of the alarm bits of every payload seen.
+    /// OR of the alarm bits of the newest payloads and of those they overtook since the
+    /// previous poll.
     pub fn alarm_bits(&self) -> u64 {
-        self.writer.as_ref().map_or(0, |w| w.stamp.alarms)
+        self.passing_alarms
+            | self.writer.as_ref().map_or(0, |w| w.stamp.alarms)
             | self.setpoints.as_ref().map_or(0, |s| s.stamp.alarms)
             | self.profile.as_ref().map_or(0, |p| p.stamp.alarms)
             | self.stats.as_ref().map_or(0, |s| s.stamp.alarms)
@@ -129,40 +134,54 @@ impl IpcBackend {
     }
 }
 
+/// Drains `sub` into `slot`, keeping the newest sample; returns the OR of the alarm bits of
+/// every sample drained.
 fn pull<T: Copy + core::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
     sub: &Sub<T>,
     scratch: &mut T,
     slot: &mut Option<Box<T>>,
-) -> Result<(), IpcError> {
-    if sub.latest(scratch)? > 0 {
+    alarms: fn(&T) -> u64,
+) -> Result<u64, IpcError> {
+    let mut seen = 0;
+    let n = sub.each(|s| {
+        seen |= alarms(s);
+        *scratch = *s;
+    })?;
+    if n > 0 {
         match slot {
             Some(b) => **b = *scratch,
             None => *slot = Some(Box::new(*scratch)),
         }
     }
-    Ok(())
+    Ok(seen)
 }
 
 impl Backend for IpcBackend {
     fn poll(&mut self) -> Result<(), BackendError> {
-        pull(
+        let snap = &mut self.snap;
+        let seen = pull(
             &self.writer,
             &mut self.scratch_writer,
-            &mut self.snap.writer,
-        )?;
-        pull(
+            &mut snap.writer,
+            |p| p.stamp.alarms,
+        )? | pull(
             &self.setpoints,
             &mut self.scratch_setpoints,
-            &mut self.snap.setpoints,
-        )?;
-        pull(
+            &mut snap.setpoints,
+            |p| p.stamp.alarms,
+        )? | pull(
             &self.profile,
             &mut self.scratch_profile,
-            &mut self.snap.profile,
-        )?;
-        pull(&self.stats, &mut self.scratch_stats, &mut self.snap.stats)?;
-        pull(&self.gauge, &mut self.scratch_gauge, &mut self.snap.gauge)?;
-        pull(&self.fdd, &mut self.scratch_fdd, &mut self.snap.fdd)?;
+            &mut snap.profile,
+            |p| p.stamp.alarms,
+        )? | pull(&self.stats, &mut self.scratch_stats, &mut snap.stats, |p| {
+            p.stamp.alarms
+        })? | pull(&self.fdd, &mut self.scratch_fdd, &mut snap.fdd, |p| {
+            p.stamp.alarms
+        })?;
+        // The gauge's alarms reach the socket through the lane profile.
+        pull(&self.gauge, &mut self.scratch_gauge, &mut snap.gauge, |_| 0)?;
+        snap.passing_alarms = seen;
         Ok(())
     }
 

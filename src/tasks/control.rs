@@ -9,7 +9,7 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use filmcd_core::control::{StepStatus, ZoneState};
+use filmcd_core::control::{HoldReason, StepStatus, ZoneState};
 
 use crate::alarm;
 use crate::ids::TaskId;
@@ -282,6 +282,11 @@ impl ControlTask {
             }
             // Given back unfinished by a worker that panicked: `controller-failed` says so.
             None => self.msg.held = 1,
+            // Every zone in manual (open loop, as the operator chose): held, and no failure.
+            Some(StepStatus::Held(HoldReason::NoAutoZones)) => {
+                self.msg.held = 1;
+                self.alarms &= !alarm::SOLVER_FAILURE.bit;
+            }
             _ => {
                 self.msg.held = 1;
                 self.alarms |= alarm::SOLVER_FAILURE.bit;

@@ -135,14 +135,22 @@ impl Drop for Guard {
                 }
                 std::thread::sleep(Duration::from_millis(10));
             }
+            // Killed, it leaves its shared-memory and node files to the next iceoryx2 user's
+            // dead-node cleanup: say so rather than leave them silently.
+            eprintln!(
+                "filmcd demo: child {} did not end within {} s of SIGTERM; killed",
+                self.0.id(),
+                CHILD_GRACE.as_secs()
+            );
             let _ = self.0.kill();
             let _ = self.0.wait();
         }
     }
 }
 
-/// How long a child may take to end on SIGTERM before it is killed.
-const CHILD_GRACE: Duration = Duration::from_secs(3);
+/// How long a child may take to end on SIGTERM before it is killed (a runtime flushing its
+/// historian and state on a loaded 2-core host has been seen to need more than 3 s).
+const CHILD_GRACE: Duration = Duration::from_secs(10);
 
 /// Makes the child get SIGTERM when the demo dies, however it dies (even SIGKILL, which runs
 /// no destructor): the kernel's parent-death signal.
