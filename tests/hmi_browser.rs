@@ -100,13 +100,28 @@ async fn wait_js(c: &Client, script: &str, what: &str) -> Value {
     }
 }
 
+/// Clicks the element `css` selects. The page re-renders parts of itself from the live stream,
+/// so an element found may be replaced before the click lands: find it again then.
 async fn click(c: &Client, css: &str) {
-    c.find(Locator::Css(css))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    let mut tries = 0;
+    loop {
+        let found = c.find(Locator::Css(css)).await;
+        match found {
+            Ok(e) => match e.click().await {
+                Ok(_) => return,
+                Err(err) if tries < 20 && is_stale(&err) => {}
+                Err(err) => panic!("clicking {css}: {err}"),
+            },
+            Err(err) if tries < 20 && is_stale(&err) => {}
+            Err(err) => panic!("finding {css}: {err}"),
+        }
+        tries += 1;
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+fn is_stale(e: &fantoccini::error::CmdError) -> bool {
+    e.is_stale_element_reference()
 }
 
 async fn login(c: &Client, base: &str, user: &str, password: &str) {

@@ -406,6 +406,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
             .stderr(log("plant.err")?)
             .spawn()?,
     );
+    let plant_spawned = Instant::now();
     // Before the runtime starts, so it is held before its first cycle.
     let lockstep_pace = match &tick_path {
         Some(p) => Some(Pace::lockstep(p, a.time_scale)?),
@@ -514,7 +515,16 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         if fdd.latest(&mut fdd_status)? > 0 {
             snap.fdd = Some(fdd_status.clone());
         }
-        alarms.observe(pace.now_s());
+        // The plant closes its bus when its run ends, a moment before it exits: what the
+        // runtime reports from then on is the end of the demo, not an alarm of the line. On the
+        // wall clock the plant's time is reckoned from its spawn (an upper bound of it).
+        let plant_s = match &pace {
+            Pace::Wall { scale, .. } => plant_spawned.elapsed().as_secs_f64() * scale,
+            Pace::Lockstep { .. } => pace.now_s(),
+        };
+        if plant_s < a.duration {
+            alarms.observe(pace.now_s());
+        }
         if lp.profiles > last_profiles {
             last_profiles = lp.profiles;
             let closed = closed_at.is_some();
