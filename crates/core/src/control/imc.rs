@@ -10,6 +10,9 @@
 //! 4. the non-linear element: `u = argmin ‖kp Gr u + Gc d̂‖₂` (Eq. 5.8) under the constraints
 //!    (see [`super::qp`]), so the output itself satisfies them.
 //!
+//! After the step, the model's steady state for the new setpoints, `kp Gr u + d̂`, and its 2σ
+//! ([`CdController::predicted_two_sigma_pct`], see `super::steady_state`).
+//!
 //! The mean equality needs the automatic zones' mean to reach the operating mean; with a move
 //! limit Δ the mean target walks there by at most Δ/2 per traverse, so that a start or a zone
 //! returning to automatic away from the operating mean stays feasible.
@@ -22,6 +25,7 @@ use nalgebra::{DMatrix, DVector};
 use super::config::{ConfigError, ControlModel, ImcTuning};
 use super::lanes::step_weights;
 use super::qp::{CdQp, HELD_BAND_PCT, QpBuildError, QpData};
+use super::steady_state::SteadyState;
 use super::{
     CdController, ControlInput, HoldReason, StepStatus, ZoneState, check_input, hold, sane_pct,
 };
@@ -58,6 +62,7 @@ pub struct Imc {
     lo: Vec<f64>,
     hi: Vec<f64>,
     last: Vec<f64>,
+    steady: SteadyState,
 }
 
 impl Imc {
@@ -93,6 +98,7 @@ impl Imc {
             lo: vec![0.0; n],
             hi: vec![100.0; n],
             last: vec![50.0; n],
+            steady: SteadyState::new(n, m),
         };
         me.reset_to(&vec![50.0; n]);
         Ok(me)
@@ -198,6 +204,14 @@ impl Imc {
                 u[j].clamp(self.lo[j], self.hi[j])
             };
         }
+        // d̂ = y − ŷ with ŷ = kp Gr w of this traverse (`advance_model`).
+        self.steady.predict(
+            &self.kp_gr,
+            out,
+            |j| self.w[j],
+            input.lane_profile_pct,
+            input.lane_valid,
+        );
         Ok(())
     }
 }
@@ -209,8 +223,15 @@ impl CdController for Imc {
                 self.last.copy_from_slice(out_pct);
                 StepStatus::Updated
             }
-            Err(reason) => hold(input, &self.last, out_pct, reason),
+            Err(reason) => {
+                self.steady.clear();
+                hold(input, &self.last, out_pct, reason)
+            }
         }
+    }
+
+    fn predicted_two_sigma_pct(&self) -> Option<f64> {
+        self.steady.two_sigma_pct()
     }
 
     fn reset_to(&mut self, applied_pct: &[f64]) {
@@ -224,6 +245,7 @@ impl CdController for Imc {
             }
         }
         self.gc_primed.fill(false);
+        self.steady.clear();
         self.y_hat.gemv(1.0, &self.kp_gr, &self.w, 0.0);
     }
 }

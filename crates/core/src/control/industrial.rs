@@ -22,6 +22,11 @@
 //! and controlled lanes. A change of zone roles rebuilds K (an N×N factorisation, which
 //! allocates): that happens only on the traverse where the roles change. The change of the
 //! automatic zones is shifted to keep their mean constant (the line's fixed operating mean).
+//!
+//! The dead-time compensator carries the model the controller assumes: the profile shows
+//! `kp Gr p(t−d)/k + d`, since `K kp Gr ≈ k I`. So the steady state for the new setpoints is
+//! `kp Gr u(t) + d̂` with `d̂ = y − kp Gr p(t−d)/k` ([`CdController::predicted_two_sigma_pct`],
+//! see `super::steady_state`).
 
 // Loops over zones and lanes index several parallel buffers; a range reads clearer than zips.
 #![allow(clippy::needless_range_loop)]
@@ -30,6 +35,7 @@ use nalgebra::{DMatrix, DVector};
 
 use super::config::{ConfigError, ControlModel, IndustrialTuning};
 use super::lanes::{controlled_lanes, step_weights};
+use super::steady_state::SteadyState;
 use super::{
     CdController, ControlInput, HoldReason, StepStatus, ZoneState, check_input, hold, sane_pct,
 };
@@ -69,6 +75,9 @@ pub struct Industrial {
     e0: Vec<f64>,
     weights: Vec<f64>,
     last: Vec<f64>,
+    /// kp·Gr, for the steady-state prediction.
+    kp_gr: DMatrix<f64>,
+    steady: SteadyState,
 }
 
 impl Industrial {
@@ -83,9 +92,7 @@ impl Industrial {
         let (n, m, d) = (model.zones, model.lanes, model.delay);
         let gr = model.gr();
         let mut me = Self {
-            model,
             tuning,
-            gr,
             k_gain: DMatrix::zeros(n, m),
             roles: vec![ZoneState::Auto; n],
             roles_set: false,
@@ -102,6 +109,11 @@ impl Industrial {
             e0: vec![0.0; n],
             weights: vec![0.0; m],
             last: vec![50.0; n],
+            kp_gr: &gr * model.kp,
+            steady: SteadyState::new(n, m),
+            // Moved last: the fields above read them.
+            gr,
+            model,
         };
         let all_auto = vec![ZoneState::Auto; n];
         me.set_roles(&all_auto)
@@ -230,6 +242,14 @@ impl Industrial {
         for j in 0..n {
             self.e_prev[j] = self.e0[j] + c * out[j];
         }
+        let p_delayed = &self.p_hist[oldest * n..(oldest + 1) * n];
+        self.steady.predict(
+            &self.kp_gr,
+            out,
+            |j| p_delayed[j] / k,
+            input.lane_profile_pct,
+            input.lane_valid,
+        );
         Ok(())
     }
 }
@@ -269,8 +289,15 @@ impl CdController for Industrial {
                 self.last.copy_from_slice(out_pct);
                 StepStatus::Updated
             }
-            Err(reason) => hold(input, &self.last, out_pct, reason),
+            Err(reason) => {
+                self.steady.clear();
+                hold(input, &self.last, out_pct, reason)
+            }
         }
+    }
+
+    fn predicted_two_sigma_pct(&self) -> Option<f64> {
+        self.steady.two_sigma_pct()
     }
 
     fn reset_to(&mut self, applied_pct: &[f64]) {
@@ -279,5 +306,6 @@ impl CdController for Industrial {
         }
         // The histories are filled from the applied setpoints on the next step.
         self.primed = false;
+        self.steady.clear();
     }
 }

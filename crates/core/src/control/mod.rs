@@ -23,6 +23,7 @@ mod lanes;
 pub mod observer;
 mod optimal;
 mod qp;
+mod steady_state;
 
 /// The zone state the controllers are stepped with (held zones are not moved).
 pub use crate::zone::ZoneState;
@@ -116,6 +117,12 @@ pub trait CdController {
     /// model state are set as if the line had been at rest at `applied_pct`. Values that are not
     /// finite are read as 0 and the rest clamped to 0–100 %.
     fn reset_to(&mut self, applied_pct: &[f64]);
+
+    /// CD 2σ (%) of the profile the controller's model predicts at steady state for the
+    /// setpoints of the last step, over the lanes of the lane map's filtered 2σ (see
+    /// `steady_state`): the model's prediction, not a measurement. `None` before the first
+    /// step, after a held step or a reset, and where the controller's model gives none.
+    fn predicted_two_sigma_pct(&self) -> Option<f64>;
 }
 
 /// Checks the slice lengths and applied setpoints common to both controllers.

@@ -310,6 +310,12 @@ impl CdController for Observer {
         }
     }
 
+    /// Not predicted: the runtime does not run this controller, and its steady state would
+    /// need the modes' disturbance states besides G_ss.
+    fn predicted_two_sigma_pct(&self) -> Option<f64> {
+        None
+    }
+
     /// At rest at `applied_pct`: every mode's state at its steady state for those setpoints
     /// with no residual, x̃_k = (I − A_k)⁻¹ B_k ũ_k; G_c restarts from its next input.
     fn reset_to(&mut self, applied_pct: &[f64]) {
