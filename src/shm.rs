@@ -9,7 +9,7 @@ use filmcd_core::zone::ZoneMode;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bump whenever any payload below changes layout or meaning.
-pub const SHM_VERSION: u32 = 5;
+pub const SHM_VERSION: u32 = 6;
 
 /// Largest configured lane count (the 1500-lane real-life case fits).
 pub const MAX_LANES: usize = 1536;
@@ -119,7 +119,7 @@ pub struct LaneProfile {
 /// so the writer can tell a live control task from a lost one.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("filmcd.Setpoints.v1")]
+#[type_name("filmcd.Setpoints.v2")]
 pub struct Setpoints {
     pub stamp: Stamp,
     /// Count of controller steps taken (increases once per used traverse).
@@ -132,6 +132,11 @@ pub struct Setpoints {
     /// 1 once the controller has taken its start values from the writer (bumpless start).
     pub initialised: u8,
     pub _pad: u8,
+    /// CD 2σ (%) the controller's model predicts at steady state for `target_pct` (over the
+    /// lanes of `ShmProfileStats::filtered_2sigma_pct`): the model's prediction, not a
+    /// measurement. NaN when not known (before the first step, a held step, a controller
+    /// without a prediction).
+    pub predicted_2sigma_pct: f64,
     pub target_pct: [f64; MAX_ZONES],
 }
 
@@ -361,7 +366,7 @@ mod tests {
             size_of::<WriterStatus>(),
             STAMP + 6 * 8 + 4 + 4 + 2 + 6 + MAX_ZONES * (8 * 3 + 3)
         );
-        assert_eq!(size_of::<Setpoints>(), STAMP + 8 + 4 + 4 + MAX_ZONES * 8);
+        assert_eq!(size_of::<Setpoints>(), STAMP + 8 + 4 + 4 + 8 + MAX_ZONES * 8);
         assert_eq!(
             size_of::<LaneProfile>(),
             STAMP

@@ -266,6 +266,22 @@ fn hmi_screens_work_in_a_real_browser() {
         screen(&c, "contour").await;
         screenshot(&c, "contour").await;
         screen(&c, "trends").await;
+        // The third 2σ series: the controller model's prediction, named as such, with points.
+        let series = wait_js(
+            &c,
+            "const s = window.filmcd.trendSeries().find((x) => x.label.startsWith('predicted optimum (controller model)'));
+             return s && s.points > 0 ? window.filmcd.trendSeries() : null",
+            "the predicted optimum's points on the 2σ trend",
+        )
+        .await;
+        let labels: Vec<&str> = series
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|s| s["label"].as_str())
+            .collect();
+        assert_eq!(labels.len(), 4, "{series}");
+        assert!(labels[2].starts_with("predicted optimum (controller model)"), "{series}");
         screenshot(&c, "trends").await;
 
         screen(&c, "alarms").await;

@@ -275,6 +275,70 @@ fn metrics_pass_promtool_and_cover_tasks_zones_and_alarms() {
     );
 }
 
+/// (predicted, filtered) of the trend points that carry both.
+fn predicted_and_filtered(trend: &[Value]) -> Vec<(f64, f64)> {
+    trend
+        .iter()
+        .filter_map(|p| {
+            Some((
+                p["predicted_2sigma_pct"].as_f64()?,
+                p["filtered_2sigma_pct"].as_f64()?,
+            ))
+        })
+        .collect()
+}
+
+/// The trends carry the controller model's predicted steady-state 2σ beside the measured one.
+/// On the shipped line the controller's model is the plant's die response, so once the loop
+/// has settled the measured filtered 2σ is not far above what the model predicts for the
+/// targets, and not far below it either; a prediction in the wrong units or of the wrong
+/// profile leaves that band.
+#[test]
+fn the_trend_carries_the_controller_models_predicted_two_sigma_near_or_below_the_measured() {
+    let (hil, base, _plant, _rt) = bench("hmipredict");
+    let mut viewer = Http::new(&base);
+    viewer.login(VIEWER.0, VIEWER.1);
+    const SETTLED: usize = 10;
+    let trend = wait_for(Duration::from_secs(240), || {
+        let (_, h) = viewer.get_json("/api/history");
+        let t = h["trend"].as_array()?.clone();
+        (predicted_and_filtered(&t).len() >= 2 * SETTLED).then_some(t)
+    })
+    .unwrap_or_else(|| {
+        let (_, h) = viewer.get_json("/api/history");
+        panic!(
+            "no predicted 2σ in {SETTLED} trend points: {}\n{}",
+            h["trend"],
+            hil.read("runtime.err")
+        )
+    });
+    let pairs = predicted_and_filtered(&trend);
+    let last = &pairs[pairs.len() - SETTLED..];
+    let mean = |f: fn(&(f64, f64)) -> f64| last.iter().map(f).sum::<f64>() / SETTLED as f64;
+    let (predicted, filtered) = (mean(|p| p.0), mean(|p| p.1));
+    println!("settled: predicted 2σ {predicted:.4} %, filtered 2σ {filtered:.4} %, {last:?}");
+    // Settled on a model close to the plant, the measured 2σ sits near the prediction: not a
+    // fraction of it (a prediction in the wrong units), nor far below it.
+    assert!(predicted >= 0.5 * filtered, "{predicted} vs {filtered}: {last:?}");
+    assert!(
+        predicted <= filtered * 1.1 + 0.02,
+        "the model's prediction {predicted} % above the measured filtered {filtered} %: {last:?}"
+    );
+    // A quantity of its own, not a copy of the measured one.
+    assert!(
+        last.iter().any(|(p, f)| (p - f).abs() > 1e-6),
+        "{last:?}"
+    );
+    // The socket's status and the metrics carry it too.
+    let st = ctl(&hil, &["status"]);
+    assert!(st["predicted_2sigma_pct"].as_f64().is_some(), "{st}");
+    let text = viewer.get("/metrics").1;
+    assert!(
+        text.contains("filmcd_cd_predicted_two_sigma_ratio "),
+        "{text}"
+    );
+}
+
 fn which(tool: &str) -> bool {
     Proc::new("sh")
         .args(["-c", &format!("command -v {tool}")])

@@ -56,6 +56,8 @@ pub fn status(
         "controller": s.setpoints.as_ref().map_or(Value::Null, |p| controller_name(p.controller)),
         "controller_held": s.setpoints.as_ref().map(|p| p.held == 1),
         "controller_steps": s.setpoints.as_ref().map(|p| p.steps),
+        // The controller model's prediction (null when not known), never a measurement.
+        "predicted_2sigma_pct": s.setpoints.as_ref().map(|p| p.predicted_2sigma_pct),
         "cycle": s.cycle(),
         "ms_since_cycle_advanced": since_advance_ms,
         "last_traverse": s.profile.as_ref().map(|p| json!({
@@ -262,6 +264,7 @@ pub fn traverse_event(s: &Snapshot) -> Value {
         "filtered_2sigma_pct": p.stats.filtered_2sigma_pct, "range_pct": p.stats.range_pct,
         "controller": s.setpoints.as_ref().map_or(Value::Null, |x| controller_name(x.controller)),
         "held": s.setpoints.as_ref().map(|x| x.held == 1),
+        "predicted_2sigma_pct": s.setpoints.as_ref().map(|x| x.predicted_2sigma_pct),
         "alarms": alarm_names(s.alarm_bits()),
     })
 }

@@ -47,6 +47,9 @@ struct TrendPoint {
     traverse: u64,
     raw_2sigma_pct: f64,
     filtered_2sigma_pct: f64,
+    /// The controller model's predicted steady-state 2σ for the targets in force when the
+    /// traverse was seen (null when not known): a prediction, not a measurement.
+    predicted_2sigma_pct: f64,
     mean_um: f64,
     md_2sigma_pct: f64,
     cd_2sigma_pct: f64,
@@ -119,7 +122,7 @@ impl Feed {
         json!({"contour": contour, "trend": h.trend.iter().collect::<Vec<_>>()})
     }
 
-    fn record(&self, profile: &Value) {
+    fn record(&self, profile: &Value, status: &Value) {
         let profiles = profile.get("profiles").and_then(Value::as_u64).unwrap_or(0);
         let mut h = self.history.lock().unwrap_or_else(PoisonError::into_inner);
         if profiles == h.last_profiles {
@@ -144,6 +147,7 @@ impl Feed {
             traverse,
             raw_2sigma_pct: f(&st, "raw_2sigma_pct"),
             filtered_2sigma_pct: f(&st, "filtered_2sigma_pct"),
+            predicted_2sigma_pct: f(status, "predicted_2sigma_pct"),
             mean_um: f(&st, "mean_um"),
             md_2sigma_pct: f(&st, "md_2sigma_pct"),
             cd_2sigma_pct: f(&st, "cd_2sigma_pct"),
@@ -165,7 +169,7 @@ impl Feed {
         let profile = read(Request::Profile).await.unwrap_or(Value::Null);
         let alarms = read(Request::Alarms).await.unwrap_or(Value::Null);
         if !profile.is_null() {
-            self.record(&profile);
+            self.record(&profile, &status);
         }
         let seq = self.latest.borrow().seq + 1;
         let json = json!({

@@ -198,6 +198,18 @@ fn profile(reg: &mut Registry, s: &Snapshot, now_utc_ms: u64) {
         "CD 2-sigma of the latest traverse's lane profile, as a fraction of the mean",
         two_sigma,
     );
+    // A separate family from the measured kinds: the controller model's prediction, absent
+    // while it is not known (before the first step, a held step).
+    if let Some(sp) = s.setpoints.as_deref()
+        && sp.predicted_2sigma_pct.is_finite()
+    {
+        gauge(
+            reg,
+            "cd_predicted_two_sigma_ratio",
+            "CD 2-sigma the controller's model predicts at steady state for its current targets, as a fraction of the mean (a model prediction, not a measurement)",
+            sp.predicted_2sigma_pct / 100.0,
+        );
+    }
     gauge(
         reg,
         "profile_mean_meters",

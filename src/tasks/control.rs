@@ -88,6 +88,7 @@ impl ControlTask {
         let mut msg = Box::<Setpoints>::default();
         msg.zones = s.zones as u32;
         msg.controller = s.controller as u8;
+        msg.predicted_2sigma_pct = f64::NAN;
         let fdd_msg = fdd_status(s.fdd.as_deref(), s.zones);
         let fdd_out = fdd_out.filter(|_| s.fdd.is_some());
         Self {
@@ -274,6 +275,7 @@ impl ControlTask {
                     .all(|v| v.is_finite() && (0.0..=100.0).contains(v)) =>
             {
                 self.msg.target_pct[..n].copy_from_slice(&job.out_pct);
+                self.msg.predicted_2sigma_pct = job.predicted_2sigma_pct;
                 self.msg.held = 0;
                 self.msg.steps += 1;
                 self.alarms &= !alarm::SOLVER_FAILURE.bit;
@@ -281,12 +283,18 @@ impl ControlTask {
                 self.controller_failed &= self.link.failures() != self.failures_seen;
             }
             // Given back unfinished by a worker that panicked: `controller-failed` says so.
-            None => self.msg.held = 1,
+            None => self.hold_targets(),
             _ => {
-                self.msg.held = 1;
+                self.hold_targets();
                 self.alarms |= alarm::SOLVER_FAILURE.bit;
             }
         }
+    }
+
+    /// The last good targets stay; what the model predicted for them is no longer known to hold.
+    fn hold_targets(&mut self) {
+        self.msg.held = 1;
+        self.msg.predicted_2sigma_pct = f64::NAN;
     }
 }
 
@@ -345,7 +353,7 @@ impl Task for ControlTask {
         let mut alarms = self.alarms;
         if self.controller_failed {
             alarms |= alarm::CONTROLLER_FAILED.bit;
-            self.msg.held = 1;
+            self.hold_targets();
         }
         if self.publish_watch.failing(cx.cycle, self.out.failures()) {
             alarms |= alarm::PUBLISH_FAILED.bit;

@@ -113,6 +113,8 @@ impl LineLink {
         link.last_profiles = link.lp.profiles;
         link.msg.zones = link.zones as u32;
         link.msg.initialised = 1;
+        // An experiment, not a controller: no model prediction.
+        link.msg.predicted_2sigma_pct = f64::NAN;
         let n = link.zones;
         link.msg.target_pct[..n].copy_from_slice(&link.ws.sent_pct[..n]);
         link.publish()?;

@@ -25,6 +25,9 @@ window.filmcd = {
   role: () => hmi.role,
   zoneState: (z) => (hmi.frame && hmi.frame.zones && hmi.frame.zones.zones[z - 1] ? hmi.frame.zones.zones[z - 1].state : null),
   traverses: () => hmi.contour.length,
+  // Each trend series' label and how many finite points it draws.
+  trendSeries: () => (hmi.trendPlot ? hmi.trendPlot.series.slice(1).map((s, i) => ({
+    label: s.label, points: hmi.trendPlot.data[i + 1].filter((v) => Number.isFinite(v)).length })) : []),
   zones: () => (hmi.frame && hmi.frame.zones && hmi.frame.zones.zones ? hmi.frame.zones.zones.length : 0),
 };
 
@@ -249,8 +252,10 @@ function drawTrends() {
       series: [{ label: 'traverse' },
         { label: 'raw 2σ %', stroke: '#9e9e9e' },
         { label: 'filtered 2σ %', stroke: '#1565c0', width: 2 },
+        // The controller's model, not the plant: drawn dashed so it does not read as a measurement.
+        { label: 'predicted optimum (controller model) 2σ %', stroke: '#c62828', dash: [6, 4] },
         { label: 'mean µm', stroke: '#2e7d32', scale: 'um' }],
-    }, [[], [], [], []], el);
+    }, [[], [], [], [], []], el);
     hmi.partitionPlot = new uPlot({
       width: width(el2), height: 220, scales: { x: { time: false } },
       axes: [{ label: 'traverse' }, { label: '2σ %' }],
@@ -258,7 +263,8 @@ function drawTrends() {
         { label: 'MD 2σ %', stroke: '#6a1b9a' }, { label: 'CD 2σ %', stroke: '#ef6c00' }, { label: 'residual 2σ %', stroke: '#00838f' }],
     }, [[], [], [], []], el2);
   }
-  hmi.trendPlot.setData([x, pts.map((p) => p.raw_2sigma_pct), pts.map((p) => p.filtered_2sigma_pct), pts.map((p) => p.mean_um)]);
+  hmi.trendPlot.setData([x, pts.map((p) => p.raw_2sigma_pct), pts.map((p) => p.filtered_2sigma_pct),
+    pts.map((p) => p.predicted_2sigma_pct), pts.map((p) => p.mean_um)]);
   hmi.partitionPlot.setData([x, pts.map((p) => p.md_2sigma_pct), pts.map((p) => p.cd_2sigma_pct), pts.map((p) => p.residual_2sigma_pct)]);
 }
 
@@ -339,6 +345,7 @@ function onFrame(f) {
     hmi.contour.push({ traverse: p.traverse, lane_pct: p.lane_pct });
     if (hmi.contour.length > hmi.contourLen) hmi.contour.shift();
     hmi.trend.push({ traverse: p.traverse, raw_2sigma_pct: p.stats.raw_2sigma_pct, filtered_2sigma_pct: p.stats.filtered_2sigma_pct,
+      predicted_2sigma_pct: f.status ? f.status.predicted_2sigma_pct : null,
       mean_um: p.stats.mean_um, md_2sigma_pct: p.stats.md_2sigma_pct, cd_2sigma_pct: p.stats.cd_2sigma_pct, residual_2sigma_pct: p.stats.residual_2sigma_pct });
     if (hmi.trend.length > 100000) hmi.trend.shift();
   }

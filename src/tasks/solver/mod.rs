@@ -34,6 +34,9 @@ pub struct Job {
     pub out_pct: Vec<f64>,
     /// `None` on a job the worker gave back unfinished (it panicked).
     pub status: Option<StepStatus>,
+    /// The stepped controller's predicted steady-state CD 2σ for `out_pct`, %; NaN when it
+    /// has none (held, reset only, no prediction).
+    pub predicted_2sigma_pct: f64,
     /// The lane map's count of this traverse (the fault monitor's window holds consecutive
     /// ones only).
     pub profiles: u64,
@@ -69,6 +72,7 @@ impl Job {
             roles: vec![ZoneState::Auto; zones],
             out_pct: vec![0.0; zones],
             status: None,
+            predicted_2sigma_pct: f64::NAN,
             profiles: 0,
             fdd: FddOut {
                 values: vec![0.0; generators],

@@ -234,6 +234,7 @@ fn serve(
         if job.reset {
             ctl.reset_to(&job.applied_pct);
         }
+        job.predicted_2sigma_pct = f64::NAN;
         job.status = if job.reset_only {
             job.out_pct.copy_from_slice(&job.applied_pct);
             Some(StepStatus::Updated)
@@ -252,6 +253,7 @@ fn serve(
             let mut out = std::mem::take(&mut job.out_pct);
             let s = ctl.step(&input, &mut out);
             job.out_pct = out;
+            job.predicted_2sigma_pct = ctl.predicted_two_sigma_pct().unwrap_or(f64::NAN);
             *backoff = BACKOFF_MIN;
             Some(s)
         };
