@@ -100,13 +100,19 @@ async fn wait_js(c: &Client, script: &str, what: &str) -> Value {
     }
 }
 
+/// Clicks the element `css` names. A frame may redraw its table between the find and the
+/// click (the alarm list is rebuilt on every frame), leaving the element stale: find it again.
 async fn click(c: &Client, css: &str) {
-    c.find(Locator::Css(css))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    for _ in 0..20 {
+        match c.find(Locator::Css(css)).await.unwrap().click().await {
+            Ok(()) => return,
+            Err(e) if e.is_stale_element_reference() => {
+                tokio::time::sleep(Duration::from_millis(50)).await
+            }
+            Err(e) => panic!("click {css}: {e}"),
+        }
+    }
+    panic!("click {css}: the element kept going stale");
 }
 
 async fn login(c: &Client, base: &str, user: &str, password: &str) {
