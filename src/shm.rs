@@ -366,7 +366,10 @@ mod tests {
             size_of::<WriterStatus>(),
             STAMP + 6 * 8 + 4 + 4 + 2 + 6 + MAX_ZONES * (8 * 3 + 3)
         );
-        assert_eq!(size_of::<Setpoints>(), STAMP + 8 + 4 + 4 + 8 + MAX_ZONES * 8);
+        assert_eq!(
+            size_of::<Setpoints>(),
+            STAMP + 8 + 4 + 4 + 8 + MAX_ZONES * 8
+        );
         assert_eq!(
             size_of::<LaneProfile>(),
             STAMP

@@ -319,16 +319,16 @@ fn the_trend_carries_the_controller_models_predicted_two_sigma_near_or_below_the
     println!("settled: predicted 2σ {predicted:.4} %, filtered 2σ {filtered:.4} %, {last:?}");
     // Settled on a model close to the plant, the measured 2σ sits near the prediction: not a
     // fraction of it (a prediction in the wrong units), nor far below it.
-    assert!(predicted >= 0.5 * filtered, "{predicted} vs {filtered}: {last:?}");
+    assert!(
+        predicted >= 0.5 * filtered,
+        "{predicted} vs {filtered}: {last:?}"
+    );
     assert!(
         predicted <= filtered * 1.1 + 0.02,
         "the model's prediction {predicted} % above the measured filtered {filtered} %: {last:?}"
     );
     // A quantity of its own, not a copy of the measured one.
-    assert!(
-        last.iter().any(|(p, f)| (p - f).abs() > 1e-6),
-        "{last:?}"
-    );
+    assert!(last.iter().any(|(p, f)| (p - f).abs() > 1e-6), "{last:?}");
     // The socket's status and the metrics carry it too.
     let st = ctl(&hil, &["status"]);
     assert!(st["predicted_2sigma_pct"].as_f64().is_some(), "{st}");

@@ -126,7 +126,11 @@ mod tests {
         let gr = m.gr();
         let y_ss: Vec<f64> = (0..m.lanes)
             .filter(|&l| valid[l])
-            .map(|l| y[l] + (0..m.zones).map(|j| m.kp * gr[(l, j)] * (u[j] - w[j])).sum::<f64>())
+            .map(|l| {
+                y[l] + (0..m.zones)
+                    .map(|j| m.kp * gr[(l, j)] * (u[j] - w[j]))
+                    .sum::<f64>()
+            })
             .collect();
         let n = y_ss.len() as f64;
         let mean = y_ss.iter().sum::<f64>() / n;
@@ -142,9 +146,15 @@ mod tests {
         let mut roles = vec![ZoneState::Auto; n];
         roles[0] = ZoneState::Edge;
         roles[n - 1] = ZoneState::Edge;
-        let u0: Vec<f64> = (0..n).map(|j| 50.0 + 0.5 * (j as f64 / 3.0).sin()).collect();
+        let u0: Vec<f64> = (0..n)
+            .map(|j| 50.0 + 0.5 * (j as f64 / 3.0).sin())
+            .collect();
         ctrl.reset_to(&u0);
-        assert_eq!(ctrl.predicted_two_sigma_pct(), None, "{name}: before a step");
+        assert_eq!(
+            ctrl.predicted_two_sigma_pct(),
+            None,
+            "{name}: before a step"
+        );
         let (y, valid) = profile(lanes);
         let mut applied = u0.clone();
         for step in 1..=2 {
@@ -194,7 +204,10 @@ mod tests {
         let (n, lanes, d) = (m.zones, m.lanes, m.delay);
         let kp_gr = m.gr() * m.kp;
         let (dist, valid) = profile(lanes);
-        let dist: Vec<f64> = dist.iter().map(|v| if v.is_finite() { *v } else { 0.0 }).collect();
+        let dist: Vec<f64> = dist
+            .iter()
+            .map(|v| if v.is_finite() { *v } else { 0.0 })
+            .collect();
         let roles = vec![ZoneState::Auto; n];
         for (ctrl, name) in [
             (&mut imc() as &mut dyn CdController, "imc"),
@@ -208,7 +221,11 @@ mod tests {
                 // w(t) = α w(t−1) + (1−α) u(t−d); y = kp Gr w + d.
                 let delayed = DVector::from_column_slice(&sent[d]);
                 w = &w * m.alpha + delayed * (1.0 - m.alpha);
-                let y: Vec<f64> = (&kp_gr * &w).iter().zip(&dist).map(|(a, b)| a + b).collect();
+                let y: Vec<f64> = (&kp_gr * &w)
+                    .iter()
+                    .zip(&dist)
+                    .map(|(a, b)| a + b)
+                    .collect();
                 let mut out = vec![0.0; n];
                 let input = ControlInput {
                     lane_profile_pct: &y,
@@ -223,7 +240,11 @@ mod tests {
             }
             let delayed = DVector::from_column_slice(&sent[d]);
             let w = &w * m.alpha + delayed * (1.0 - m.alpha);
-            let y: Vec<f64> = (&kp_gr * &w).iter().zip(&dist).map(|(a, b)| a + b).collect();
+            let y: Vec<f64> = (&kp_gr * &w)
+                .iter()
+                .zip(&dist)
+                .map(|(a, b)| a + b)
+                .collect();
             let measured = two_sigma_and_range(&y, &valid).0;
             let predicted = ctrl.predicted_two_sigma_pct().unwrap();
             assert!(
