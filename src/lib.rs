@@ -20,5 +20,6 @@ pub mod rt;
 pub mod runtime;
 pub mod scheduler;
 pub mod shm;
+pub mod sparkplug;
 pub mod stats;
 pub mod tasks;

@@ -418,6 +418,12 @@ const RULES: &[(&str, &str, Rule)] = &[
         Rule::Not(&["tasks", "runtime", "scheduler"]),
     ),
     ("filmcd (lib)", "runtime", Rule::Not(&["control_socket"])),
+    // It meets the cycle only through the control socket's gateway.
+    (
+        "filmcd (lib)",
+        "sparkplug",
+        Rule::Not(&["tasks", "runtime", "scheduler", "ipc", "historian", "hmi"]),
+    ),
     ("filmcd-core", "response", Rule::Only(&[])),
     ("filmcd-core", "zone", Rule::Only(&[])),
     ("filmcd-core", "wire", Rule::Only(&[])),

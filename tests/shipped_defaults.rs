@@ -128,3 +128,34 @@ fn plant_files_show_every_key_with_its_default() {
         );
     }
 }
+
+/// Sections shipped off (`enabled = false`) validate to nothing, so the check above cannot see
+/// their other keys: turned on, each shipped key must equal its default.
+#[test]
+fn sections_shipped_off_show_their_defaults_when_turned_on() {
+    let text = std::fs::read_to_string(repo().join("runtime-config/line.toml")).unwrap();
+    let mut table: toml::Table = toml::from_str(&text).unwrap();
+    let section = "sparkplug";
+    let shipped = table[section].as_table().unwrap().clone();
+    assert!(shipped.len() > 5, "{section}: only {} keys", shipped.len());
+    let load = |t: &toml::Table| {
+        let c = filmcd::config::RuntimeConfig::from_toml(
+            Path::new("line.toml"),
+            &toml::to_string(t).unwrap(),
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        format!("{:?}", c.sparkplug.expect("turned on"))
+    };
+    let mut on = shipped.clone();
+    on.insert("enabled".into(), true.into());
+    table.insert(section.into(), on.into());
+    let whole = load(&table);
+    let mut bare = toml::Table::new();
+    bare.insert("enabled".into(), true.into());
+    table.insert(section.into(), bare.into());
+    assert_eq!(
+        load(&table),
+        whole,
+        "[{section}]: a shipped value is not its default"
+    );
+}

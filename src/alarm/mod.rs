@@ -185,6 +185,14 @@ pub const GAUGE_FAULT: Definition = Definition {
     ..line(20, "gauge-fault", High)
 };
 
+/// The Sparkplug B publisher has not reached its MQTT broker for `sparkplug.disconnected_alarm_s`:
+/// the plant's collection misses this line's traverses (dropped and counted), the line runs on.
+pub const SPARKPLUG_DISCONNECTED: Definition = line(23, "sparkplug-disconnected", Low);
+
+/// Conditions the services around the cycle report to the control socket (not bits of a
+/// payload): the socket takes only these from them.
+pub const SERVICE_CONDITIONS: u64 = HISTORIAN_LAGGING.bit | SPARKPLUG_DISCONNECTED.bit;
+
 /// Alarms the control socket raises itself, once, at start (events of the start-up, not
 /// conditions of a payload); each stands until acknowledged.
 pub const START_EVENTS: u64 = STATE_RESTORED.bit | STATE_LOST.bit;
@@ -212,6 +220,7 @@ pub const ALL: &[Definition] = &[
     HISTORIAN_LAGGING,
     ACTUATOR_FAULT,
     GAUGE_FAULT,
+    SPARKPLUG_DISCONNECTED,
 ];
 
 /// Names of the alarms set in `bits`, in bit order, without allocating.

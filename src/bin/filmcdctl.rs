@@ -478,7 +478,7 @@ fn status_table(v: &Value) -> String {
 
 fn status_rows(v: &Value) -> Vec<(&'static str, String)> {
     let t = &v["last_traverse"];
-    vec![
+    let mut rows = vec![
         ("line", text(&v["line_id"])),
         ("state", text(&v["state"])),
         (
@@ -518,7 +518,26 @@ fn status_rows(v: &Value) -> Vec<(&'static str, String)> {
         ),
         ("alarms", text(&v["alarms"])),
         ("unacknowledged", text(&v["unacknowledged_alarms"])),
-    ]
+    ];
+    let sp = &v["services"]["sparkplug"];
+    if sp.is_object() {
+        rows.push((
+            "sparkplug",
+            format!(
+                "{} (bdSeq {}, {} published, {} dropped, {} reconnects)",
+                if sp["connected"] == true {
+                    "connected"
+                } else {
+                    "disconnected"
+                },
+                text(&sp["bd_seq"]),
+                text(&sp["published"]),
+                text(&sp["dropped"]),
+                text(&sp["reconnects"])
+            ),
+        ));
+    }
+    rows
 }
 
 const ZONE_COLUMNS: [&str; 7] = [

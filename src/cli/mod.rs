@@ -327,6 +327,7 @@ fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> a
     let mut historian = None;
     let mut socket = None;
     let mut hmi = None;
+    let mut sparkplug = None;
     let mut watchdog = None;
     if opts.only.is_none() {
         let start_events = restore(cfg, &mut opts);
@@ -349,6 +350,9 @@ fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> a
             tracing::info!(url = %h.url(), "hmi serving");
             hmi = Some(h);
         }
+        if let (Some(pc), Some(gw)) = (&cfg.sparkplug, socket.as_ref().and_then(|s| s.gateway())) {
+            sparkplug = Some(filmcd::sparkplug::spawn(pc, &cfg.line_id, gw)?);
+        }
         let (line, stop) = (cfg.line_id.clone(), stop.clone());
         watchdog = Some(std::thread::spawn(move || {
             filmcd::control_socket::notify::watchdog_thread(&line, &stop)
@@ -368,6 +372,8 @@ fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> a
         let _ = w.join();
     }
     drop(hmi);
+    // Before the socket: its DDEATH and NDEATH go out while the gateway still answers.
+    drop(sparkplug);
     drop(socket);
     // After the socket: its last alarm and audit rows are still written.
     drop(historian);

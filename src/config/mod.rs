@@ -8,12 +8,14 @@ mod sections;
 pub use fdd::{FaultResponse, FddConfig, load_design};
 pub use model_file::load_state_space;
 use sections::{
-    can, control, gauge, historian, hmi, lanemap, line, rt, scheduler, socket, tasks, writer,
+    can, control, gauge, historian, hmi, lanemap, line, rt, scheduler, socket, sparkplug, tasks,
+    writer,
 };
 pub mod historian;
 pub mod hmi;
 pub mod raw;
 pub mod socket;
+pub mod sparkplug;
 pub mod writer;
 
 pub use error::{ConfigError, FieldError, check};
@@ -138,6 +140,7 @@ pub struct RuntimeConfig {
     pub socket: Option<socket::SocketConfig>,
     pub hmi: Option<hmi::HmiConfig>,
     pub historian: Option<historian::HistorianConfig>,
+    pub sparkplug: Option<sparkplug::SparkplugConfig>,
     pub fdd: FddConfig,
 }
 
@@ -223,6 +226,7 @@ fn validate(path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldErr
     let socket = socket(raw.socket, &writer)?;
     let hmi = hmi(raw.hmi, socket.is_some())?;
     let historian = historian(raw.historian)?;
+    let sparkplug = sparkplug(raw.sparkplug, socket.is_some())?;
     Ok(RuntimeConfig {
         file: path.to_path_buf(),
         line_id,
@@ -239,6 +243,7 @@ fn validate(path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldErr
         socket,
         hmi,
         historian,
+        sparkplug,
         // Set by `from_toml`: its errors name the design file.
         fdd: FddConfig::default(),
     })

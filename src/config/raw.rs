@@ -30,6 +30,8 @@ pub struct RawRuntime {
     pub hmi: Option<super::hmi::RawHmi>,
     /// The embedded historian; absent or `enabled = false` = no history.
     pub historian: Option<super::historian::RawHistorian>,
+    /// Sparkplug B over MQTT; absent or `enabled = false` = not published.
+    pub sparkplug: Option<super::sparkplug::RawSparkplug>,
     /// The fault monitor; absent or without `design_file` = no monitor.
     #[serde(default)]
     pub fdd: super::fdd::RawFdd,

@@ -251,6 +251,22 @@ pub(super) fn historian(
     raw.map_or(Ok(None), super::historian::validate)
 }
 
+pub(super) fn sparkplug(
+    raw: Option<super::sparkplug::RawSparkplug>,
+    has_socket: bool,
+) -> Result<Option<super::sparkplug::SparkplugConfig>, FieldError> {
+    let sp = raw.map_or(Ok(None), super::sparkplug::validate)?;
+    // The publisher reads the line and its alarm model through the control socket's gateway.
+    if sp.is_some() && !has_socket {
+        return Err(FieldError::new(
+            "sparkplug.enabled",
+            "Sparkplug needs the [socket] section: it publishes the line and its alarms as the \
+             control socket's alarm model has them",
+        ));
+    }
+    Ok(sp)
+}
+
 /// Milliseconds → whole cycles (at least one).
 fn cycles(key: &str, ms: f64, period: Duration) -> Result<u64, FieldError> {
     let ms = check::in_range(key, ms, 0.0, 86_400_000.0)?;

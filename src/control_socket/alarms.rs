@@ -14,7 +14,8 @@ pub struct AlarmLog {
     zone_states: Vec<ZoneState>,
     /// Start-up events (`alarm::START_EVENTS`) standing until acknowledged.
     events: u64,
-    /// Conditions of the services around the cycle (`historian-lagging`), as last reported.
+    /// Conditions of the services around the cycle (`historian-lagging`,
+    /// `sparkplug-disconnected`), as last reported.
     external: u64,
 }
 
@@ -29,10 +30,10 @@ impl AlarmLog {
         }
     }
 
-    /// The conditions the services around the cycle report (bits of `alarm::HISTORIAN_LAGGING`;
-    /// others are ignored), taken at the next [`AlarmLog::observe`].
+    /// The conditions the services around the cycle report (bits of
+    /// `alarm::SERVICE_CONDITIONS`; others are ignored), taken at the next [`AlarmLog::observe`].
     pub fn set_external(&mut self, bits: u64) {
-        self.external = bits & alarm::HISTORIAN_LAGGING.bit;
+        self.external = bits & alarm::SERVICE_CONDITIONS;
     }
 
     /// Raises start-up events (bits of `alarm::START_EVENTS`; others are ignored).
@@ -205,7 +206,7 @@ mod tests {
         assert_eq!(
             seen,
             [("historian-lagging", State::Unacknowledged)],
-            "only the historian's bit is taken from outside"
+            "only the services' bits are taken from outside"
         );
         seen.clear();
         log.set_external(0);

@@ -36,6 +36,17 @@ enum Call {
     Snapshot {
         reply: oneshot::Sender<(Box<Snapshot>, Value)>,
     },
+    /// A service around the cycle reports its conditions and counters.
+    Report(ServiceReport),
+}
+
+/// What a service around the cycle (the Sparkplug publisher) tells the socket: conditions for
+/// the alarm model (bits of `alarm::SERVICE_CONDITIONS`) and counters shown in `status`.
+#[derive(Debug, Clone)]
+pub struct ServiceReport {
+    pub service: &'static str,
+    pub condition_bits: u64,
+    pub counters: Value,
 }
 
 /// A front end's handle on the control socket thread.
@@ -122,6 +133,12 @@ impl Gateway {
         }
     }
 
+    /// Hands the socket a service's conditions and counters, never waiting: a full queue drops
+    /// the report (the service reports again), false then.
+    pub fn report(&self, report: ServiceReport) -> bool {
+        self.calls.try_send(Call::Report(report)).is_ok()
+    }
+
     /// The socket's event stream (`traverse` and `alarm` events, one JSON line each).
     pub fn events(&self) -> broadcast::Receiver<Arc<str>> {
         self.events.subscribe()
@@ -148,6 +165,9 @@ pub(super) async fn serve<B: Backend + 'static>(mut server: GatewayServer, ctx: 
                 let line = ctx.line.borrow();
                 let snap = Box::new(line.snapshot().clone());
                 let _ = reply.send((snap, views::alarms(&line.alarms, line.snapshot())));
+            }
+            Call::Report(r) => {
+                ctx.line.borrow_mut().services.insert(r.service, r);
             }
         }
     }

@@ -95,13 +95,11 @@ pub async fn handle<B: Backend>(
         Request::Status => {
             let l = line.borrow();
             let since = l.since_advance().map(|d| d.as_millis() as u64);
-            Ok(views::status(
-                &l.line_id,
-                l.zones,
-                l.snapshot(),
-                &l.alarms,
-                since,
-            ))
+            let mut v = views::status(&l.line_id, l.zones, l.snapshot(), &l.alarms, since);
+            for (name, r) in &l.services {
+                v["services"][*name] = r.counters.clone();
+            }
+            Ok(v)
         }
         Request::Stats => {
             let mut v = views::stats(line.borrow().snapshot()).ok_or_else(|| {

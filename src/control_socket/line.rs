@@ -57,6 +57,8 @@ pub struct Line<B: Backend> {
     pub polled: watch::Sender<u64>,
     /// The historian's journal (alarm transitions, audit records) and its read side.
     pub historian: Option<Link>,
+    /// The latest report of each service around the cycle (through the gateway).
+    pub services: std::collections::BTreeMap<&'static str, super::gateway::ServiceReport>,
 }
 
 impl<B: Backend> Line<B> {
@@ -107,6 +109,7 @@ impl<B: Backend> Line<B> {
             events: broadcast::channel(EVENT_QUEUE).0,
             polled: watch::channel(0).0,
             historian: None,
+            services: Default::default(),
         }
     }
 
@@ -196,7 +199,11 @@ impl<B: Backend> Line<B> {
         let external = self
             .historian
             .as_ref()
-            .map_or(0, |h| h.journal.condition_bits());
+            .map_or(0, |h| h.journal.condition_bits())
+            | self
+                .services
+                .values()
+                .fold(0, |bits, r| bits | r.condition_bits);
         self.alarms.set_external(external);
         self.alarms.observe(snap, utc_ms, |t| changes.push(*t));
         for t in &changes {

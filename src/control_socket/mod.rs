@@ -29,7 +29,7 @@ use std::rc::Rc;
 use std::thread::JoinHandle;
 
 pub use backend::{Backend, BackendError, IpcBackend, Snapshot};
-pub use gateway::Gateway;
+pub use gateway::{Gateway, ServiceReport};
 
 use crate::clock::{Clock, MonotonicClock};
 use crate::config::socket::SocketConfig;

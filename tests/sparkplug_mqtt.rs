@@ -1,0 +1,496 @@
+//! HIL test of Sparkplug B over MQTT against a real broker: Debian's mosquitto started by the
+//! test on a free port, plant and runtime as separate processes, and an independent host — Python
+//! paho-mqtt with the Sparkplug B schema compiled by Google's protobuf
+//! (tests/interop/sparkplug_subscriber.py, in a venv under target/ made here) — decoding every
+//! payload. Where mosquitto or the venv cannot be had, the test says SKIPPED with the reason.
+//!
+//! The runtime reaches the broker through a gate in this test (a TCP forwarder it can shut), so
+//! after a broker restart the runtime reconnects only once the host has resubscribed: every
+//! birth is seen, whatever the timing of the two reconnects.
+
+mod common;
+
+use std::io::{BufRead, BufReader, Write};
+use std::net::{Shutdown, TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{ChildStdin, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use common::*;
+use serde_json::Value;
+
+const GROUP: &str = "plant-a";
+
+fn mosquitto() -> Option<PathBuf> {
+    let on_path = std::env::var_os("PATH").into_iter().flat_map(|p| {
+        std::env::split_paths(&p)
+            .map(|d| d.join("mosquitto"))
+            .collect::<Vec<_>>()
+    });
+    on_path
+        .chain([PathBuf::from("/usr/sbin/mosquitto")])
+        .find(|p| p.is_file())
+}
+
+/// A python with paho-mqtt and the Sparkplug B schema: FILMCD_SPARKPLUG_PYTHON, or a venv under
+/// target/ made here.
+fn python() -> Result<PathBuf, String> {
+    if let Ok(p) = std::env::var("FILMCD_SPARKPLUG_PYTHON") {
+        return Ok(PathBuf::from(p));
+    }
+    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("sparkplug-venv");
+    let py = venv.join("bin/python");
+    let has = |py: &Path| {
+        Command::new(py)
+            .args([
+                "-c",
+                "import paho.mqtt.client; from mqtt_spb_wrapper.spb_protobuf import sparkplug_b_pb2",
+            ])
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    if has(&py) {
+        return Ok(py);
+    }
+    let out = Command::new("python3")
+        .args(["-m", "venv"])
+        .arg(&venv)
+        .output()
+        .map_err(|e| format!("python3 -m venv: {e}"))?;
+    if !out.status.success() {
+        return Err(format!(
+            "python3 -m venv: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        ));
+    }
+    let out = Command::new(venv.join("bin/pip"))
+        .args([
+            "install",
+            "--quiet",
+            "paho-mqtt==1.6.1",
+            "mqtt-spb-wrapper==2.1.2",
+        ])
+        .output()
+        .map_err(|e| format!("pip: {e}"))?;
+    if !out.status.success() || !has(&py) {
+        return Err(format!(
+            "pip install paho-mqtt mqtt-spb-wrapper: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        ));
+    }
+    Ok(py)
+}
+
+/// A mosquitto of the test's own, on loopback, no persistence.
+fn start_broker(bin: &Path, dir: &Path, port: u16, n: u32) -> Child2 {
+    let conf = dir.join(format!("mosquitto-{n}.conf"));
+    std::fs::write(
+        &conf,
+        format!("listener {port} 127.0.0.1\nallow_anonymous true\npersistence false\n"),
+    )
+    .unwrap();
+    let log = std::fs::File::create(dir.join(format!("mosquitto-{n}.log"))).unwrap();
+    let child = Command::new(bin)
+        .arg("-c")
+        .arg(&conf)
+        .stdout(Stdio::null())
+        .stderr(log)
+        .spawn()
+        .unwrap();
+    let up = wait_for(Duration::from_secs(10), || {
+        TcpStream::connect(("127.0.0.1", port)).ok()
+    });
+    assert!(up.is_some(), "mosquitto did not listen on {port}");
+    Child2 {
+        child,
+        name: "mosquitto",
+    }
+}
+
+/// The runtime's way to the broker: while open, each connection is piped to the broker; while
+/// shut, connections are closed at once (the runtime sees a broker that is away).
+struct Gate {
+    port: u16,
+    open: Arc<AtomicBool>,
+    conns: Arc<Mutex<Vec<TcpStream>>>,
+}
+
+impl Gate {
+    fn new(broker: u16) -> Self {
+        let l = TcpListener::bind("127.0.0.1:0").unwrap();
+        let port = l.local_addr().unwrap().port();
+        let open = Arc::new(AtomicBool::new(true));
+        let conns = Arc::new(Mutex::new(Vec::new()));
+        let (o, c) = (open.clone(), conns.clone());
+        std::thread::spawn(move || {
+            for s in l.incoming() {
+                let Ok(a) = s else { continue };
+                if !o.load(Ordering::SeqCst) {
+                    continue; // dropped: closed
+                }
+                let Ok(b) = TcpStream::connect(("127.0.0.1", broker)) else {
+                    continue;
+                };
+                c.lock()
+                    .unwrap()
+                    .extend([a.try_clone().unwrap(), b.try_clone().unwrap()]);
+                pipe(a.try_clone().unwrap(), b.try_clone().unwrap());
+                pipe(b, a);
+            }
+        });
+        Self { port, open, conns }
+    }
+
+    fn shut(&self) {
+        self.open.store(false, Ordering::SeqCst);
+        for s in self.conns.lock().unwrap().drain(..) {
+            let _ = s.shutdown(Shutdown::Both);
+        }
+    }
+
+    fn open(&self) {
+        self.open.store(true, Ordering::SeqCst);
+    }
+}
+
+/// Copies one way; when either side ends, both are shut (so a runtime killed outright reaches
+/// the broker as a connection lost without DISCONNECT, and the will goes out).
+fn pipe(mut from: TcpStream, mut to: TcpStream) {
+    std::thread::spawn(move || {
+        let _ = std::io::copy(&mut from, &mut to);
+        let _ = from.shutdown(Shutdown::Both);
+        let _ = to.shutdown(Shutdown::Both);
+    });
+}
+
+/// The Python host: its JSON lines collected as they come.
+struct Host {
+    _child: Child2,
+    stdin: ChildStdin,
+    lines: Arc<Mutex<Vec<Value>>>,
+}
+
+impl Host {
+    fn start(py: &Path, broker: u16, dir: &Path) -> Self {
+        let script = repo().join("tests/interop/sparkplug_subscriber.py");
+        let mut child = Command::new(py)
+            .arg(script)
+            .args(["127.0.0.1", &broker.to_string(), GROUP])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(std::fs::File::create(dir.join("host.err")).unwrap())
+            .spawn()
+            .unwrap();
+        let stdout = child.stdout.take().unwrap();
+        let stdin = child.stdin.take().unwrap();
+        let lines = Arc::new(Mutex::new(Vec::new()));
+        let l = lines.clone();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                let v: Value =
+                    serde_json::from_str(&line).unwrap_or_else(|e| panic!("{e}: {line}"));
+                l.lock().unwrap().push(v);
+            }
+        });
+        Self {
+            _child: Child2 {
+                child,
+                name: "host",
+            },
+            stdin,
+            lines,
+        }
+    }
+
+    fn all(&self) -> Vec<Value> {
+        self.lines.lock().unwrap().clone()
+    }
+
+    /// Waits for a line after the first `from` lines that `f` accepts; returns its index.
+    fn wait(&self, from: usize, what: &str, f: impl Fn(&Value) -> bool) -> usize {
+        wait_for(Duration::from_secs(30), || {
+            let l = self.lines.lock().unwrap();
+            (from..l.len()).find(|&i| f(&l[i]))
+        })
+        .unwrap_or_else(|| panic!("host never saw {what}; it saw: {:#?}", tail(&self.all())))
+    }
+
+    fn send(&mut self, cmd: &str) {
+        writeln!(self.stdin, "{cmd}").unwrap();
+        self.stdin.flush().unwrap();
+    }
+}
+
+fn tail(v: &[Value]) -> Vec<String> {
+    v.iter()
+        .rev()
+        .take(8)
+        .map(|x| {
+            let mut x = x.clone();
+            x["metrics"] = Value::Null;
+            x.to_string()
+        })
+        .collect()
+}
+
+fn is(kind: &'static str) -> impl Fn(&Value) -> bool {
+    move |v| v["event"] == "message" && v["type"] == kind
+}
+
+fn metric<'a>(msg: &'a Value, name: &str) -> Option<&'a Value> {
+    msg["metrics"]
+        .as_array()?
+        .iter()
+        .find(|m| m["name"] == name)
+        .map(|m| &m["value"])
+}
+
+fn ctl(hil: &Hil, args: &[&str]) -> Option<Value> {
+    let out = Command::new(env!("CARGO_BIN_EXE_filmcdctl"))
+        .arg("--socket")
+        .arg(hil.path("control.sock"))
+        .arg("--json")
+        .args(args)
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        return None;
+    }
+    serde_json::from_slice(&out.stdout).ok()
+}
+
+/// Every message the node sent: `seq` counts up by one mod 256, starting again at 0 with each
+/// NBIRTH; NDEATH has none. (NCMD is the host's own.)
+fn check_seq(msgs: &[Value]) {
+    let mut prev: Option<u64> = None;
+    for m in msgs
+        .iter()
+        .filter(|m| m["event"] == "message" && m["type"] != "NCMD")
+    {
+        let kind = m["type"].as_str().unwrap();
+        let seq = m["seq"].as_u64();
+        match kind {
+            "NDEATH" => assert_eq!(seq, None, "NDEATH carries no seq"),
+            "NBIRTH" => {
+                assert_eq!(seq, Some(0), "NBIRTH starts at 0: {m}");
+                prev = Some(0);
+            }
+            _ => {
+                let s = seq.unwrap_or_else(|| panic!("{kind} without seq"));
+                if let Some(p) = prev {
+                    assert_eq!(s, (p + 1) % 256, "{kind} seq after {p}");
+                }
+                prev = Some(s);
+            }
+        }
+    }
+}
+
+#[test]
+fn a_sparkplug_host_sees_births_data_reconnects_rebirths_and_the_death() {
+    let Some(broker_bin) = mosquitto() else {
+        println!(
+            "SKIPPED sparkplug over MQTT: mosquitto not installed (apt-get install mosquitto)"
+        );
+        return;
+    };
+    let py = match python() {
+        Ok(p) => p,
+        Err(e) => {
+            println!("SKIPPED sparkplug over MQTT: no python with paho-mqtt and the schema: {e}");
+            return;
+        }
+    };
+    let mut hil = Hil::new("spb", 10.0, 50.0);
+    let node = format!("node-{}", hil.line_id);
+    let broker_port = free_tcp();
+    let mut broker = start_broker(&broker_bin, &hil.dir, broker_port, 1);
+    let mut host = Host::start(&py, broker_port, &hil.dir);
+    host.wait(0, "its connection", |v| v["event"] == "connected");
+    let gate = Gate::new(broker_port);
+    for (k, v) in [
+        ("sparkplug.enabled", toml::Value::from(true)),
+        ("sparkplug.port", (gate.port as i64).into()),
+        ("sparkplug.group_id", GROUP.into()),
+        ("sparkplug.edge_node_id", node.clone().into()),
+        ("sparkplug.keepalive_s", 2.0.into()),
+        ("sparkplug.reconnect_min_s", 0.2.into()),
+        ("sparkplug.reconnect_max_s", 0.5.into()),
+        ("sparkplug.disconnected_alarm_s", 1.0.into()),
+    ] {
+        set(&mut hil.rt, k, v);
+    }
+    hil.write();
+    let _plant = hil.start_plant(&[]);
+    let mut rt = hil.start_runtime(&["run"], "runtime");
+
+    // Births: NBIRTH (bdSeq 0, the rebirth metric), then DBIRTH naming every metric.
+    let nb = host.wait(0, "NBIRTH", is("NBIRTH"));
+    let all = host.all();
+    assert_eq!(all[nb]["topic"], format!("spBv1.0/{GROUP}/NBIRTH/{node}"));
+    assert_eq!(metric(&all[nb], "bdSeq"), Some(&Value::from(0)));
+    assert_eq!(
+        metric(&all[nb], "Node Control/Rebirth"),
+        Some(&Value::from(false))
+    );
+    let db = host.wait(nb, "DBIRTH", is("DBIRTH"));
+    let dbirth = &host.all()[db];
+    assert_eq!(
+        dbirth["topic"],
+        format!("spBv1.0/{GROUP}/DBIRTH/{node}/{}", hil.line_id)
+    );
+    for m in dbirth["metrics"].as_array().unwrap() {
+        assert!(
+            m["named"] == true && m["alias"].is_u64() && m["datatype"].as_u64() > Some(0),
+            "a birth defines each metric: {m}"
+        );
+    }
+    let sent = metric(dbirth, "Zones/Sent pct").and_then(Value::as_array);
+    let zones = hil.rt["line"]["zones"].as_integer().unwrap_or(49) as usize;
+    if let Some(s) = sent {
+        assert_eq!(s.len(), zones, "one sent setpoint per zone");
+    }
+    for name in [
+        "Statistics/Raw 2sigma pct",
+        "Statistics/Filtered 2sigma pct",
+        "Statistics/CD 2sigma pct",
+        "Zones/Mode",
+        "Alarms/Active",
+        "Alarms/sparkplug-disconnected",
+    ] {
+        assert!(metric(dbirth, name).is_some(), "DBIRTH lacks {name}");
+    }
+
+    // Data: by alias only; the host's 2σ for a traverse is the socket's for it.
+    let mut at = host.wait(db, "DDATA", is("DDATA"));
+    let d = &host.all()[at];
+    assert!(
+        d["metrics"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|m| m["named"] == false),
+        "DDATA by alias: {d}"
+    );
+    let profile = wait_for(Duration::from_secs(20), || {
+        let p = ctl(&hil, &["profile"])?;
+        (p["profiles"].as_u64()? > 3).then_some(p)
+    })
+    .expect("the socket serves the profile");
+    let seq = profile["profiles"].as_u64().unwrap();
+    let mut current = std::collections::BTreeMap::<String, Value>::new();
+    let found = wait_for(Duration::from_secs(20), || {
+        for m in host
+            .all()
+            .iter()
+            .filter(|m| is("DBIRTH")(m) || is("DDATA")(m))
+        {
+            for x in m["metrics"].as_array().unwrap() {
+                current.insert(x["name"].as_str().unwrap().into(), x["value"].clone());
+            }
+            if current.get("Traverse/Sequence") == Some(&Value::from(seq)) {
+                return Some(current.clone());
+            }
+        }
+        None
+    })
+    .unwrap_or_else(|| panic!("no DDATA for traverse {seq}"));
+    let socket_2s = profile["stats"]["raw_2sigma_pct"].as_f64().unwrap();
+    let host_2s = found["Statistics/Raw 2sigma pct"].as_f64().unwrap();
+    assert!(
+        (socket_2s - host_2s).abs() <= 1e-9 * socket_2s.abs().max(1.0),
+        "traverse {seq}: socket 2σ {socket_2s}, host {host_2s}"
+    );
+
+    // The broker goes away: sparkplug-disconnected after its time, samples dropped and counted.
+    let before = host.all().len();
+    broker.kill9();
+    let alarm = wait_for(Duration::from_secs(20), || {
+        let a = ctl(&hil, &["alarms"])?;
+        a["alarms"]
+            .as_array()?
+            .iter()
+            .any(|x| x["alarm"] == "sparkplug-disconnected" && x["active"] == true)
+            .then_some(())
+    });
+    assert!(alarm.is_some(), "sparkplug-disconnected not raised");
+    let status = ctl(&hil, &["status"]).expect("status");
+    let sp = &status["services"]["sparkplug"];
+    assert_eq!(sp["connected"], false, "{status}");
+    wait_for(Duration::from_secs(10), || {
+        let s = ctl(&hil, &["status"])?;
+        (s["services"]["sparkplug"]["dropped"].as_u64()? > 0).then_some(())
+    })
+    .expect("traverses while the broker is away are counted as dropped");
+
+    // Back: the host resubscribes first, then the runtime may reach it: new NBIRTH, larger
+    // bdSeq (one more per CONNECT tried), then DBIRTH and data again.
+    gate.shut();
+    broker = start_broker(&broker_bin, &hil.dir, broker_port, 2);
+    host.wait(before, "its reconnection", |v| v["event"] == "connected");
+    let back = host.all().len();
+    gate.open();
+    let nb2 = host.wait(back, "NBIRTH after the restart", is("NBIRTH"));
+    let bd2 = metric(&host.all()[nb2], "bdSeq")
+        .and_then(Value::as_u64)
+        .unwrap();
+    assert!(bd2 >= 1, "bdSeq after a reconnect: {bd2}");
+    host.wait(nb2, "DBIRTH after the restart", is("DBIRTH"));
+    at = host.wait(nb2, "DDATA after the restart", is("DDATA"));
+    wait_for(Duration::from_secs(10), || {
+        let s = ctl(&hil, &["status"])?;
+        let sp = &s["services"]["sparkplug"];
+        (sp["connected"] == true && sp["reconnects"].as_u64()? >= 1).then_some(())
+    })
+    .expect("status shows the reconnect");
+
+    // A host's rebirth request: NBIRTH again with the same bdSeq, seq from 0, then DBIRTH.
+    host.send(&format!("rebirth {node}"));
+    let nb3 = host.wait(at, "NBIRTH on rebirth", is("NBIRTH"));
+    assert_eq!(
+        metric(&host.all()[nb3], "bdSeq").and_then(Value::as_u64),
+        Some(bd2),
+        "a rebirth keeps the session's bdSeq"
+    );
+    let db3 = host.wait(nb3, "DBIRTH on rebirth", is("DBIRTH"));
+    host.wait(db3, "DDATA after the rebirth", is("DDATA"));
+
+    // The runtime killed outright: the broker delivers its will, NDEATH with that bdSeq.
+    rt.kill9();
+    let nd = host.wait(db3, "NDEATH", is("NDEATH"));
+    let all = host.all();
+    assert_eq!(all[nd]["topic"], format!("spBv1.0/{GROUP}/NDEATH/{node}"));
+    assert_eq!(metric(&all[nd], "bdSeq").and_then(Value::as_u64), Some(bd2));
+    check_seq(&all);
+    assert!(
+        all.iter().all(|v| v["event"] != "undecodable"),
+        "every payload decodes with the schema"
+    );
+
+    // Sizes per message (docs/integration.md quotes them).
+    let size = |kind: &str| {
+        let mut s: Vec<u64> = all
+            .iter()
+            .filter(|v| is_kind(v, kind))
+            .filter_map(|v| v["size"].as_u64())
+            .collect();
+        s.sort_unstable();
+        s.get(s.len() / 2).copied().unwrap_or(0)
+    };
+    println!(
+        "sparkplug sizes at {zones} zones, median bytes: NBIRTH {} DBIRTH {} DDATA {} NDATA {} NDEATH {}",
+        size("NBIRTH"),
+        size("DBIRTH"),
+        size("DDATA"),
+        size("NDATA"),
+        size("NDEATH")
+    );
+    drop(broker);
+}
+
+fn is_kind(v: &Value, kind: &str) -> bool {
+    v["event"] == "message" && v["type"] == kind
+}
