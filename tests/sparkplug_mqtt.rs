@@ -320,6 +320,7 @@ fn a_sparkplug_host_sees_births_data_reconnects_rebirths_and_the_death() {
         ("sparkplug.reconnect_min_s", 0.2.into()),
         ("sparkplug.reconnect_max_s", 0.5.into()),
         ("sparkplug.disconnected_alarm_s", 1.0.into()),
+        ("sparkplug.node_data_s", 1.0.into()),
     ] {
         set(&mut hil.rt, k, v);
     }
@@ -446,6 +447,31 @@ fn a_sparkplug_host_sees_births_data_reconnects_rebirths_and_the_death() {
         (sp["connected"] == true && sp["reconnects"].as_u64()? >= 1).then_some(())
     })
     .expect("status shows the reconnect");
+    wait_for(Duration::from_secs(20), || {
+        let a = ctl(&hil, &["alarms"])?;
+        let still = a["alarms"]
+            .as_array()?
+            .iter()
+            .any(|x| x["alarm"] == "sparkplug-disconnected" && x["active"] == true);
+        (!still).then_some(())
+    })
+    .expect("sparkplug-disconnected clears once a session stands");
+    let table = Command::new(env!("CARGO_BIN_EXE_filmcdctl"))
+        .arg("--socket")
+        .arg(hil.path("control.sock"))
+        .arg("status")
+        .output()
+        .unwrap();
+    let table = String::from_utf8_lossy(&table.stdout);
+    assert!(
+        table
+            .lines()
+            .any(|l| l.starts_with("sparkplug") && l.contains("connected (bdSeq")),
+        "filmcdctl status shows the publisher: {table}"
+    );
+    host.wait(nb2, "NDATA with the node's counters", |v| {
+        is("NDATA")(v) && metric(v, "Sparkplug/Published").is_some()
+    });
 
     // A host's rebirth request: NBIRTH again with the same bdSeq, seq from 0, then DBIRTH.
     host.send(&format!("rebirth {node}"));
@@ -464,13 +490,32 @@ fn a_sparkplug_host_sees_births_data_reconnects_rebirths_and_the_death() {
     let all = host.all();
     assert_eq!(all[nd]["topic"], format!("spBv1.0/{GROUP}/NDEATH/{node}"));
     assert_eq!(metric(&all[nd], "bdSeq").and_then(Value::as_u64), Some(bd2));
+
+    // A runtime stopped with SIGTERM says goodbye itself: DDEATH, then NDEATH with its bdSeq
+    // (a new process: 0 again), then DISCONNECT, so the broker sends no will after it.
+    let mut rt = hil.start_runtime(&["run"], "runtime2");
+    let nb4 = host.wait(nd, "NBIRTH of the restarted runtime", is("NBIRTH"));
+    assert_eq!(metric(&host.all()[nb4], "bdSeq"), Some(&Value::from(0)));
+    let db4 = host.wait(nb4, "its DBIRTH", is("DBIRTH"));
+    rt.term().expect("the runtime ends on SIGTERM");
+    let dd = host.wait(db4, "DDEATH", is("DDEATH"));
+    let nd4 = host.wait(dd, "NDEATH after DDEATH", is("NDEATH"));
+    assert_eq!(metric(&host.all()[nd4], "bdSeq"), Some(&Value::from(0)));
+    // Keepalive 2 s: a will would come within about 3 s.
+    std::thread::sleep(Duration::from_secs(4));
+    let all = host.all();
+    assert_eq!(
+        all[nd4 + 1..].iter().filter(|v| is("NDEATH")(v)).count(),
+        0,
+        "a clean stop leaves no will to send"
+    );
     check_seq(&all);
     assert!(
         all.iter().all(|v| v["event"] != "undecodable"),
         "every payload decodes with the schema"
     );
 
-    // Sizes per message (docs/integration.md quotes them).
+    // Sizes per message (docs/integration.md quotes them): min / median / max payload bytes.
     let size = |kind: &str| {
         let mut s: Vec<u64> = all
             .iter()
@@ -478,16 +523,15 @@ fn a_sparkplug_host_sees_births_data_reconnects_rebirths_and_the_death() {
             .filter_map(|v| v["size"].as_u64())
             .collect();
         s.sort_unstable();
-        s.get(s.len() / 2).copied().unwrap_or(0)
+        match (s.first(), s.get(s.len() / 2), s.last()) {
+            (Some(a), Some(m), Some(b)) => format!("{a}/{m}/{b} ({} msgs)", s.len()),
+            _ => "none".into(),
+        }
     };
-    println!(
-        "sparkplug sizes at {zones} zones, median bytes: NBIRTH {} DBIRTH {} DDATA {} NDATA {} NDEATH {}",
-        size("NBIRTH"),
-        size("DBIRTH"),
-        size("DDATA"),
-        size("NDATA"),
-        size("NDEATH")
-    );
+    println!("sparkplug payload bytes at {zones} zones, min/median/max:");
+    for kind in ["NBIRTH", "DBIRTH", "DDATA", "NDATA", "DDEATH", "NDEATH"] {
+        println!("  {kind} {}", size(kind));
+    }
     drop(broker);
 }
 

@@ -33,6 +33,8 @@ pub struct RawSparkplug {
     pub disconnected_alarm_s: f64,
     /// Traverses waiting to be published; more are dropped and counted.
     pub queue_messages: i64,
+    /// How often the node's own counters go out as NDATA (when changed), s.
+    pub node_data_s: f64,
     /// Broker login: empty username = none. The password is the first line of the file.
     pub username: String,
     pub password_file: String,
@@ -52,6 +54,7 @@ impl Default for RawSparkplug {
             reconnect_max_s: 30.0,
             disconnected_alarm_s: 30.0,
             queue_messages: 16,
+            node_data_s: 10.0,
             username: String::new(),
             password_file: String::new(),
         }
@@ -71,6 +74,7 @@ pub struct SparkplugConfig {
     pub reconnect_max: Duration,
     pub disconnected_alarm: Duration,
     pub queue_messages: usize,
+    pub node_data_every: Duration,
     /// Username and the file its password is read from at start.
     pub login: Option<(String, PathBuf)>,
 }
@@ -139,6 +143,7 @@ pub fn validate(raw: RawSparkplug) -> Result<Option<SparkplugConfig>, FieldError
         86_400.0,
     )?;
     let queue = check::int_in_range("sparkplug.queue_messages", raw.queue_messages, 1, 4096)?;
+    let node_data = check::in_range("sparkplug.node_data_s", raw.node_data_s, 0.1, 3600.0)?;
     let login = match (raw.username.is_empty(), raw.password_file.is_empty()) {
         (true, true) => None,
         (false, false) => Some((raw.username, PathBuf::from(raw.password_file))),
@@ -166,6 +171,7 @@ pub fn validate(raw: RawSparkplug) -> Result<Option<SparkplugConfig>, FieldError
         reconnect_max: Duration::from_secs_f64(max),
         disconnected_alarm: Duration::from_secs_f64(alarm),
         queue_messages: queue as usize,
+        node_data_every: Duration::from_secs_f64(node_data),
         login,
     }))
 }

@@ -15,6 +15,7 @@ use tokio::sync::{broadcast, mpsc, oneshot};
 
 use super::backend::{Backend, Snapshot};
 use super::handler::{self, Ctx};
+pub use super::line::ServiceReport;
 use super::protocol::{ErrorCode, ProtoError, Request};
 use super::views;
 use crate::identity::{Identity, Role};
@@ -38,15 +39,6 @@ enum Call {
     },
     /// A service around the cycle reports its conditions and counters.
     Report(ServiceReport),
-}
-
-/// What a service around the cycle (the Sparkplug publisher) tells the socket: conditions for
-/// the alarm model (bits of `alarm::SERVICE_CONDITIONS`) and counters shown in `status`.
-#[derive(Debug, Clone)]
-pub struct ServiceReport {
-    pub service: &'static str,
-    pub condition_bits: u64,
-    pub counters: Value,
 }
 
 /// A front end's handle on the control socket thread.

@@ -29,6 +29,16 @@ pub use super::views::FddEvaluation;
 /// a second and a burst of zone alarms, minutes of events.
 pub const EVENT_QUEUE: usize = 256;
 
+/// What a service around the cycle (the Sparkplug publisher) tells the socket through the
+/// gateway: conditions for the alarm model (bits of `alarm::SERVICE_CONDITIONS`) and counters
+/// shown in `status`.
+#[derive(Debug, Clone)]
+pub struct ServiceReport {
+    pub service: &'static str,
+    pub condition_bits: u64,
+    pub counters: serde_json::Value,
+}
+
 /// How often a change of the sent setpoints alone is written (modes and alarms go at once).
 const SENT_PERSIST_EVERY: Duration = Duration::from_secs(1);
 
@@ -58,7 +68,7 @@ pub struct Line<B: Backend> {
     /// The historian's journal (alarm transitions, audit records) and its read side.
     pub historian: Option<Link>,
     /// The latest report of each service around the cycle (through the gateway).
-    pub services: std::collections::BTreeMap<&'static str, super::gateway::ServiceReport>,
+    pub services: std::collections::BTreeMap<&'static str, ServiceReport>,
 }
 
 impl<B: Backend> Line<B> {

@@ -20,8 +20,6 @@ use crate::control_socket::Gateway;
 
 /// How often the counters go to the socket (and `sparkplug-disconnected` with them).
 const REPORT_EVERY: Duration = Duration::from_millis(500);
-/// How often the node's counters are published as NDATA.
-const NODE_DATA_EVERY: Duration = Duration::from_secs(10);
 /// Largest MQTT packet either way: a DBIRTH at 320 zones is about 16 kB.
 const MAX_PACKET: usize = 256 * 1024;
 /// On a stop, how long DDEATH, NDEATH and DISCONNECT may take to leave.
@@ -242,7 +240,7 @@ pub(super) async fn run(
     tokio::task::spawn_local(collect(gw.clone(), tx, health.clone()));
     let topics = Topics::new(&cfg.group_id, &cfg.edge_node_id, &line_id);
     let mut report = tokio::time::interval(REPORT_EVERY);
-    let mut node_tick = tokio::time::interval(NODE_DATA_EVERY);
+    let mut node_tick = tokio::time::interval(cfg.node_data_every);
     let mut latest: Option<Sample> = None;
     let mut next_bd_seq = 0u64;
     let mut backoff = cfg.reconnect_min;
@@ -407,6 +405,22 @@ mod tests {
         s.births(&None);
         assert_eq!(s.seq, 1, "a rebirth starts again at 0");
         assert_eq!(health.dropped.load(Ordering::Relaxed), 0);
+    }
+
+    #[test]
+    fn a_command_that_does_not_decode_is_counted_not_obeyed() {
+        let (topics, health) = (Topics::new("g", "n", "l"), Health::new());
+        let (mut s, _el) = session(&topics, &health, 8);
+        s.births(&None);
+        s.command(&[0xff, 0xff, 0xff], &None);
+        assert_eq!(health.bad_commands.load(Ordering::Relaxed), 1);
+        assert_eq!(health.rebirths.load(Ordering::Relaxed), 0);
+        assert_eq!(s.seq, 1, "no births sent");
+        let ask = metrics::node_metrics("l", NodeCounters::default());
+        let mut rebirth = metrics::birth(0, 0, None, &ask[..1], 1);
+        rebirth.metrics[0].value = Some(Value::Boolean(true));
+        s.command(&rebirth.encode_to_vec(), &None);
+        assert_eq!(health.rebirths.load(Ordering::Relaxed), 1);
     }
 
     #[test]
