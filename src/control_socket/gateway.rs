@@ -15,6 +15,7 @@ use tokio::sync::{broadcast, mpsc, oneshot};
 
 use super::backend::{Backend, Snapshot};
 use super::handler::{self, Ctx};
+pub use super::line::ServiceReport;
 use super::protocol::{ErrorCode, ProtoError, Request};
 use super::views;
 use crate::identity::{Identity, Role};
@@ -36,6 +37,8 @@ enum Call {
     Snapshot {
         reply: oneshot::Sender<(Box<Snapshot>, Value)>,
     },
+    /// A service around the cycle reports its conditions and counters.
+    Report(ServiceReport),
 }
 
 /// A front end's handle on the control socket thread.
@@ -122,6 +125,12 @@ impl Gateway {
         }
     }
 
+    /// Hands the socket a service's conditions and counters, never waiting: a full queue drops
+    /// the report (the service reports again), false then.
+    pub fn report(&self, report: ServiceReport) -> bool {
+        self.calls.try_send(Call::Report(report)).is_ok()
+    }
+
     /// The socket's event stream (`traverse` and `alarm` events, one JSON line each).
     pub fn events(&self) -> broadcast::Receiver<Arc<str>> {
         self.events.subscribe()
@@ -148,6 +157,9 @@ pub(super) async fn serve<B: Backend + 'static>(mut server: GatewayServer, ctx: 
                 let line = ctx.line.borrow();
                 let snap = Box::new(line.snapshot().clone());
                 let _ = reply.send((snap, views::alarms(&line.alarms, line.snapshot())));
+            }
+            Call::Report(r) => {
+                ctx.line.borrow_mut().services.insert(r.service, r);
             }
         }
     }

@@ -29,6 +29,16 @@ pub use super::views::FddEvaluation;
 /// a second and a burst of zone alarms, minutes of events.
 pub const EVENT_QUEUE: usize = 256;
 
+/// What a service around the cycle (the Sparkplug publisher) tells the socket through the
+/// gateway: conditions for the alarm model (bits of `alarm::SERVICE_CONDITIONS`) and counters
+/// shown in `status`.
+#[derive(Debug, Clone)]
+pub struct ServiceReport {
+    pub service: &'static str,
+    pub condition_bits: u64,
+    pub counters: serde_json::Value,
+}
+
 /// How often a change of the sent setpoints alone is written (modes and alarms go at once).
 const SENT_PERSIST_EVERY: Duration = Duration::from_secs(1);
 
@@ -57,6 +67,8 @@ pub struct Line<B: Backend> {
     pub polled: watch::Sender<u64>,
     /// The historian's journal (alarm transitions, audit records) and its read side.
     pub historian: Option<Link>,
+    /// The latest report of each service around the cycle (through the gateway).
+    pub services: std::collections::BTreeMap<&'static str, ServiceReport>,
 }
 
 impl<B: Backend> Line<B> {
@@ -107,6 +119,7 @@ impl<B: Backend> Line<B> {
             events: broadcast::channel(EVENT_QUEUE).0,
             polled: watch::channel(0).0,
             historian: None,
+            services: Default::default(),
         }
     }
 
@@ -196,7 +209,11 @@ impl<B: Backend> Line<B> {
         let external = self
             .historian
             .as_ref()
-            .map_or(0, |h| h.journal.condition_bits());
+            .map_or(0, |h| h.journal.condition_bits())
+            | self
+                .services
+                .values()
+                .fold(0, |bits, r| bits | r.condition_bits);
         self.alarms.set_external(external);
         self.alarms.observe(snap, utc_ms, |t| changes.push(*t));
         for t in &changes {
