@@ -9,7 +9,7 @@ use filmcd_core::zone::ZoneMode;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bump whenever any payload below changes layout or meaning.
-pub const SHM_VERSION: u32 = 5;
+pub const SHM_VERSION: u32 = 6;
 
 /// Largest configured lane count (the 1500-lane real-life case fits).
 pub const MAX_LANES: usize = 1536;
@@ -125,7 +125,7 @@ pub struct Setpoints {
     /// Count of controller steps taken (increases once per used traverse).
     pub steps: u64,
     pub zones: u32,
-    /// 0 = industrial, 1 = IMC.
+    /// `ControllerKind` code: 0 = industrial, 1 = IMC, 2 = observer-based IMC.
     pub controller: u8,
     /// 1 when the last step was held (solver failure, invalid profile).
     pub held: u8,

@@ -56,7 +56,7 @@ enum Cmd {
     Auto { zones: String },
     /// Set the manual setpoint (% heater power) of manual zones
     Setpoint { zones: String, pct: f64 },
-    /// Choose the controller: industrial or imc
+    /// Choose the controller: industrial, imc or observer
     Controller { name: String },
     /// Freeze all setpoints
     Hold,

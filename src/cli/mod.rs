@@ -2,6 +2,7 @@
 //! recording, arguments).
 
 pub mod demo;
+pub mod design;
 pub mod fdd;
 pub mod ident;
 
@@ -87,6 +88,9 @@ enum Cmd {
     },
     /// Close the loop on the simulated plant and report the CD 2σ achieved.
     Demo(demo::DemoArgs),
+    /// Offline controller design: `design observer` writes the observer-based controller's
+    /// gains (`[control.observer] design_file`).
+    Design(design::DesignArgs),
     /// System identification: bump tests and PRBS experiments on the running line, N4SID.
     Ident(ident::IdentArgs),
     /// Export a historian database's traverses to a Parquet file (docs/historian.md).
@@ -490,6 +494,7 @@ pub fn main() -> ExitCode {
         }
         Cmd::Ident(args) => return ident::run(args),
         Cmd::Fdd(args) => return fdd::run(args),
+        Cmd::Design(args) => return design::run(args),
         Cmd::HmiUser {
             users_file,
             name,

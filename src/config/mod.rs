@@ -4,6 +4,7 @@
 mod error;
 pub mod fdd;
 mod model_file;
+pub mod observer;
 mod sections;
 pub use fdd::{FaultResponse, FddConfig, load_design};
 pub use model_file::load_state_space;
@@ -111,6 +112,8 @@ pub struct ControlConfig {
     pub model: filmcd_core::control::ControlModel,
     pub industrial: filmcd_core::control::IndustrialTuning,
     pub imc: filmcd_core::control::ImcTuning,
+    /// `[control.observer]`: the observer file, loaded and checked against `model`.
+    pub observer: observer::ObserverConfig,
 }
 
 impl ControlConfig {
@@ -175,9 +178,11 @@ impl RuntimeConfig {
         }
         let source = model_file::apply(path, text, &mut raw)?;
         let raw_fdd = std::mem::take(&mut raw.fdd);
+        let raw_observer = std::mem::take(&mut raw.control.observer);
         let mut cfg =
             validate(path, raw).map_err(|e| model_file::attribute(e, path, source.as_ref()))?;
         cfg.fdd = fdd::validate(raw_fdd, path, cfg.zones, cfg.lanes)?;
+        cfg.control.observer = observer::validate(raw_observer, path, &cfg.control.model)?;
         Ok(cfg)
     }
 }

@@ -198,6 +198,8 @@ pub struct RawControl {
     pub model: filmcd_core::control::ModelSection,
     pub industrial: filmcd_core::control::IndustrialTuning,
     pub imc: filmcd_core::control::ImcTuning,
+    /// `[control.observer]` (validated in `config::observer`).
+    pub observer: super::observer::RawObserver,
 }
 impl Default for RawControl {
     fn default() -> Self {
@@ -222,6 +224,7 @@ impl Default for RawControl {
                 max_iter: 100,
                 time_limit_ms: 200.0,
             },
+            observer: Default::default(),
         }
     }
 }

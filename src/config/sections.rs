@@ -322,7 +322,10 @@ pub(super) fn control(
     let controller = ControllerKind::from_name(&c.controller).ok_or_else(|| {
         FieldError::new(
             "control.controller",
-            format!("must be \"imc\" or \"industrial\", got {:?}", c.controller),
+            format!(
+                "must be \"imc\", \"industrial\" or \"observer\", got {:?}",
+                c.controller
+            ),
         )
     })?;
     let edge_zones = check::int_in_range(
@@ -373,6 +376,8 @@ pub(super) fn control(
         model,
         industrial: c.industrial,
         imc: c.imc,
+        // Set by `from_toml`: its errors name the observer file.
+        observer: Default::default(),
     })
 }
 

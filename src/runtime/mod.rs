@@ -3,6 +3,7 @@
 
 mod dump;
 mod inputs;
+pub mod observer;
 
 pub use dump::{DumpError, Dumper, TOPICS};
 pub use inputs::{LiveInputs, ReplayInputs};
@@ -202,8 +203,15 @@ fn build<C: Clock>(
             // The QP's wall-time limit would make a result depend on the machine's load.
             imc.time_limit_ms = WAIT_LIMIT.as_secs_f64() * 1e3;
         }
-        let link = SolverLink::start(c.model.clone(), c.industrial, imc, cfg.fdd.design.clone())
-            .map_err(|e| RuntimeError::Build(e.to_string()))?;
+        let observer = observer::recipe(c).map_err(RuntimeError::Build)?;
+        let link = SolverLink::start(
+            c.model.clone(),
+            c.industrial,
+            imc,
+            observer,
+            cfg.fdd.design.clone(),
+        )
+        .map_err(|e| RuntimeError::Build(e.to_string()))?;
         health = Some(link.health());
         let settings = ControlSettings {
             zones: cfg.zones,

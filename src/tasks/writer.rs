@@ -12,6 +12,7 @@ use crate::ipc::{Pub, Sub};
 use crate::scheduler::{CycleContext, Task};
 use crate::shm::{Command, FDD_BOLT, FddStatus, Setpoints, Stamp, WriterStatus};
 use crate::tasks::busrec::CycleAware;
+use filmcd_core::control::ControllerKind;
 use filmcd_core::zone::{ZoneLayout, ZoneMode, ZoneState};
 
 /// A bus the writer can tell which cycle it is in (for recording and replay).
@@ -172,7 +173,7 @@ impl WriterTask {
             }
             Command::HOLD => self.operator_hold = true,
             Command::RESUME => self.operator_hold = false,
-            Command::SET_CONTROLLER if c.value == 0.0 || c.value == 1.0 => {}
+            Command::SET_CONTROLLER if ControllerKind::from_value(c.value).is_some() => {}
             Command::SET_CONTROLLER => return Command::REFUSED_VALUE,
             _ => return Command::REFUSED_UNKNOWN,
         }

@@ -9,7 +9,9 @@ use control_common::*;
 use filmcd_core::control::observer::{
     DesignSettings, EigenRegion, design_gain, design_modal, gain, kalman_modal,
 };
-use filmcd_core::control::{CdController, Imc, Observer, ObserverModel, StepStatus, two_sigma};
+use filmcd_core::control::{
+    CdController, ControlInput, Imc, Observer, ObserverModel, StepStatus, two_sigma,
+};
 use filmcd_core::model::modal::{ModalModel, ModeSelection};
 use nalgebra::{DMatrix, Schur};
 
@@ -213,7 +215,13 @@ fn observer_closes_the_loop_near_the_optimum_under_mismatch() {
              optimal {optimal:.3} ({:.3}×)",
             closed / optimal
         );
-        assert!(r.statuses.iter().all(|s| *s == StepStatus::Updated));
+        let held: Vec<_> = r
+            .statuses
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| **s != StepStatus::Updated)
+            .collect();
+        assert!(held.is_empty(), "held steps: {held:?}");
         assert!(
             closed <= 1.2 * optimal,
             "closed {closed} vs optimal {optimal}"
@@ -233,4 +241,109 @@ fn observer_closes_the_loop_near_the_optimum_under_mismatch() {
     }
     // Eigenvalue regions are refused outside (−1, 1).
     assert!(EigenRegion::new(-0.5, 1.0).is_none());
+}
+
+/// Largest change of one zone's setpoint between consecutive steps of a run (from `u0`).
+fn largest_move(u0: &[f64], r: &Run, steps: usize) -> f64 {
+    let mut prev = u0.to_vec();
+    let mut worst: f64 = 0.0;
+    for u in r.u.iter().take(steps) {
+        for (a, b) in u.iter().zip(&prev) {
+            worst = worst.max((a - b).abs());
+        }
+        prev.clone_from(u);
+    }
+    worst
+}
+
+/// The switch the controller worker makes (reset from the applied setpoints and the latest
+/// traverse, then step): imc → observer → imc on a mismatched plant. No zone moves by more than
+/// the move limit, the first steps after each switch stay small (the observer takes its state
+/// from the profile; reset at rest alone it would see (1 + h) times the disturbance and jump),
+/// and the true profile does not degrade.
+#[test]
+fn switch_imc_observer_imc_is_bumpless() {
+    let model = plant_model();
+    let om = realised(&model);
+    let design = design_modal(&om, &DesignSettings::default()).unwrap();
+    let gains: Vec<DMatrix<f64>> = design.modes.iter().map(|d| d.gain.clone()).collect();
+    let roles = roles(model.zones);
+    let u0 = vec![50.0; model.zones];
+    let valid = vec![true; model.lanes];
+    let mut plant = Plant::at_rest(mismatched(1.2, 1.1), &u0, disturbance(model.lanes, 11, 3.0));
+    let mask = controlled_mask(&plant.model, &roles);
+    let max_move = imc_tuning().max_move_pct.unwrap();
+    let new_observer =
+        || Observer::new(om.clone(), gains.clone(), model.clone(), imc_tuning()).unwrap();
+    let mut imc = Imc::new(model.clone(), imc_tuning()).unwrap();
+    imc.reset_to(&u0);
+    let r1 = run(&mut imc, &mut plant, &roles, &u0, 80, 0.02, 1);
+    let u1 = r1.u.last().unwrap().clone();
+    let settled_imc = tail_two_sigma(&r1, &mask, 10);
+
+    // What a switch without the measured profile would do, on a copy of the plant.
+    let mut plain = new_observer();
+    plain.reset_to(&u1);
+    let mut plant_copy = Plant::at_rest(plant.model.clone(), &u1, plant.dist.clone());
+    let r_plain = run(&mut plain, &mut plant_copy, &roles, &u1, 5, 0.0, 2);
+    let plain_move = largest_move(&u1, &r_plain, 5);
+
+    let mut obs = new_observer();
+    let y = plant.profile();
+    obs.reset_to_measured(&ControlInput {
+        lane_profile_pct: &y,
+        lane_valid: &valid,
+        applied_pct: &u1,
+        roles: &roles,
+    });
+    let r2 = run(&mut obs, &mut plant, &roles, &u1, 80, 0.02, 2);
+    let u2 = r2.u.last().unwrap().clone();
+    let settled_obs = tail_two_sigma(&r2, &mask, 10);
+    let y = plant.profile();
+    imc.reset_to_measured(&ControlInput {
+        lane_profile_pct: &y,
+        lane_valid: &valid,
+        applied_pct: &u2,
+        roles: &roles,
+    });
+    let r3 = run(&mut imc, &mut plant, &roles, &u2, 40, 0.02, 3);
+
+    let worst_2s = |r: &Run| {
+        r.y.iter()
+            .map(|y| two_sigma(y, &mask).unwrap())
+            .fold(0.0f64, f64::max)
+    };
+    let (to_obs, to_imc) = (largest_move(&u1, &r2, 5), largest_move(&u2, &r3, 5));
+    println!(
+        "IMC settled {settled_imc:.4} %; after → observer ≤ {:.4} %, settled {settled_obs:.4} %; \
+         after → IMC ≤ {:.4} %. Largest move in the first 5 steps: → observer {to_obs:.3} % \
+         (reset without the profile: {plain_move:.3} %), → IMC {to_imc:.3} %",
+        worst_2s(&r2),
+        worst_2s(&r3),
+    );
+    for (u_start, r) in [(&u1, &r2), (&u2, &r3)] {
+        assert!(r.statuses.iter().all(|s| *s == StepStatus::Updated));
+        let moved = largest_move(u_start, r, r.u.len());
+        assert!(moved <= max_move + 1e-9, "a zone moved {moved} %");
+    }
+    assert!(
+        to_obs <= 0.25 * max_move,
+        "first steps after → observer moved {to_obs} %"
+    );
+    assert!(
+        to_imc <= 0.25 * max_move,
+        "first steps after → IMC moved {to_imc} %"
+    );
+    assert!(
+        to_obs < plain_move,
+        "the measured start moved {to_obs} %, the plain reset {plain_move} %"
+    );
+    assert!(
+        worst_2s(&r2) <= 1.1 * settled_imc,
+        "profile degraded after → observer"
+    );
+    assert!(
+        worst_2s(&r3) <= 1.1 * settled_obs,
+        "profile degraded after → IMC"
+    );
 }

@@ -17,6 +17,7 @@ use anyhow::{Context, bail};
 use clap::Args;
 use filmcd::ipc::Ipc;
 use filmcd::shm::{Command, FddStatus, LaneProfile, Setpoints, Stats, WriterStatus, topic};
+use filmcd_core::control::ControllerKind;
 
 use pace::Pace;
 pub use summary::Summary;
@@ -24,8 +25,16 @@ pub use summary::Summary;
 #[derive(Args, Debug, Clone)]
 pub struct DemoArgs {
     /// Controller that closes the loop.
-    #[arg(long, default_value = "imc", value_parser = ["imc", "industrial"])]
+    #[arg(long, default_value = "imc", value_parser = ["imc", "industrial", "observer"])]
     pub controller: String,
+    /// Switch the controller at a process time once the loop is closed, as an operator's
+    /// `set-controller` would: `SECONDS:CONTROLLER` (e.g. `900:observer`); repeatable, in order.
+    #[arg(long = "switch", value_name = "SECONDS:CONTROLLER", value_parser = parse_switch)]
+    pub switches: Vec<(f64, ControllerKind)>,
+    /// The observer-based controller's gains (`[control.observer] design_file`, from `filmcd
+    /// design observer`); without it the runtime designs them at start.
+    #[arg(long)]
+    pub observer_design: Option<PathBuf>,
     /// Process seconds to simulate.
     #[arg(long, default_value_t = 900.0)]
     pub duration: f64,
@@ -87,6 +96,21 @@ pub struct DemoArgs {
     /// What an actuator fault does: alarm only, or exclude the zone (`[fdd] response`).
     #[arg(long, default_value = "alarm", value_parser = ["alarm", "exclude"])]
     pub fdd_response: String,
+}
+
+fn parse_switch(s: &str) -> Result<(f64, ControllerKind), String> {
+    let (t, name) = s
+        .split_once(':')
+        .ok_or_else(|| format!("expected SECONDS:CONTROLLER, got {s:?}"))?;
+    let t: f64 = t
+        .parse()
+        .map_err(|_| format!("{t:?} is not a number of seconds"))?;
+    if !(t.is_finite() && t >= 0.0) {
+        return Err(format!("the time must be a non-negative number, got {t}"));
+    }
+    let k = ControllerKind::from_name(name)
+        .ok_or_else(|| format!("{name:?} is not industrial, imc or observer"))?;
+    Ok((t, k))
 }
 
 fn free_port(udp: bool) -> anyhow::Result<u16> {
@@ -217,6 +241,9 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
             a.plant_mismatch
         );
     }
+    if a.switches.windows(2).any(|w| w[1].0 < w[0].0) {
+        bail!("--switch: give the switches in time order");
+    }
     if let Some(t) = a.steady_from
         && !(t.is_finite() && t >= 0.0 && t < a.duration)
     {
@@ -293,6 +320,15 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         )?;
     }
     set(&mut rt, &["fdd", "response"], a.fdd_response.clone().into())?;
+    if let Some(d) = &a.observer_design {
+        let d = std::fs::canonicalize(d)
+            .with_context(|| format!("--observer-design {}", d.display()))?;
+        set(
+            &mut rt,
+            &["control", "observer", "design_file"],
+            d.display().to_string().into(),
+        )?;
+    }
     if first_principles_plant(&a) {
         overlay_fp_model(
             &mut rt,
@@ -320,7 +356,21 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     )?;
     let rt_path = work.join("line.toml");
     std::fs::write(&rt_path, toml::to_string(&rt)?)?;
-    let cfg = filmcd::config::RuntimeConfig::load(&rt_path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut cfg =
+        filmcd::config::RuntimeConfig::load(&rt_path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let observer_used =
+        a.controller == "observer" || a.switches.iter().any(|s| s.1 == ControllerKind::Observer);
+    if observer_used && a.observer_design.is_none() {
+        // The runtime alone would take the Kalman gain: the demo runs the designed one.
+        let file = observer_design(&cfg, &work, a.json)?;
+        set(
+            &mut rt,
+            &["control", "observer", "design_file"],
+            file.display().to_string().into(),
+        )?;
+        std::fs::write(&rt_path, toml::to_string(&rt)?)?;
+        cfg = filmcd::config::RuntimeConfig::load(&rt_path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
 
     let first_principles = first_principles_plant(&a);
     let plant_file = plant_file(first_principles);
@@ -475,6 +525,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let mut last_profiles = 0;
     let mut closed_at: Option<f64> = None;
     let mut last_steps = 0;
+    let mut switches = a.switches.iter().peekable();
     let n = a.zones;
     while pace.advance(&mut plant.0)? {
         if let Err(e) = interrupted(&signalled, &work) {
@@ -490,6 +541,20 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         // takes at least one traverse, far longer than this poll) and the writer's values.
         if closed_at.is_some() {
             let now = pace.now_s();
+            if let Some(&&(t, kind)) = switches.peek()
+                && now >= t
+            {
+                switches.next();
+                let id = 3 + s.switches.len() as u64;
+                cmds.publish(&Command {
+                    value: f64::from(kind.code()),
+                    ..all(id, Command::SET_CONTROLLER)
+                })?;
+                s.on_switch(now, kind);
+                if !a.json {
+                    println!("switching to {} at {now:.0} s", kind.name());
+                }
+            }
             if new_setpoints && sp.initialised != 0 && sp.steps != last_steps {
                 last_steps = sp.steps;
                 s.setpoints.on_step(now, &sp.target_pct[..n]);
@@ -556,6 +621,38 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     }
     scratch.passed = true;
     Ok(())
+}
+
+/// `filmcd design observer --config <the demo's line.toml>` in-process: the observer file for
+/// the demo line's model, in the work folder.
+fn observer_design(
+    cfg: &filmcd::config::RuntimeConfig,
+    work: &Path,
+    json: bool,
+) -> anyhow::Result<PathBuf> {
+    let settings = filmcd_core::control::observer::DesignSettings::default();
+    let t = Instant::now();
+    let file = filmcd::runtime::observer::design(
+        &cfg.control.model,
+        &cfg.file.display().to_string(),
+        &settings,
+        cfg.control.imc.filter_beta,
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let said = format!(
+        "observer gains designed for the demo line in {:.1} s: J₁ {:.4} (Kalman gain {:.4})",
+        t.elapsed().as_secs_f64(),
+        file.design.j1,
+        file.design.kalman_j1
+    );
+    if json {
+        eprintln!("{said}");
+    } else {
+        println!("{said}");
+    }
+    let path = work.join("line.observer.toml");
+    std::fs::write(&path, toml::to_string(&file)?)?;
+    Ok(path)
 }
 
 /// Traverses the run's historian kept (read after the runtime ended); `None` if unreadable.

@@ -33,11 +33,35 @@ pub struct SetpointFigures {
     pub bound_hits_per_zone: Vec<u64>,
     /// The largest entry of `bound_hits_per_zone`.
     pub bound_hits_max: u64,
+    /// Largest change of one zone's target between two consecutive control steps, %.
+    pub step_move_max_pct: f64,
 }
 
 impl SetpointLog {
     pub fn on_step(&mut self, t_s: f64, targets: &[f64]) {
         self.steps.push((t_s, targets.to_vec()));
+    }
+
+    /// Largest change of one zone's target from a step to the next, over the steps taken in
+    /// `[from_s, to_s)` (each against the step before it, so a step right after `from_s` counts
+    /// against the last one before). NaN if a target is NaN.
+    pub fn max_move(&self, from_s: f64, to_s: f64) -> f64 {
+        let mut worst: f64 = 0.0;
+        for w in self.steps.windows(2) {
+            let ((_, prev), (t, u)) = (&w[0], &w[1]);
+            if *t < from_s || *t >= to_s {
+                continue;
+            }
+            for (a, b) in prev.iter().zip(u) {
+                let d = (b - a).abs();
+                worst = if d.is_nan() || worst.is_nan() {
+                    f64::NAN
+                } else {
+                    worst.max(d)
+                };
+            }
+        }
+        worst
     }
 
     pub fn on_sent(&mut self, sent: &[f64]) {
@@ -104,6 +128,7 @@ impl SetpointLog {
             }
         }
         SetpointFigures {
+            step_move_max_pct: self.max_move(f64::NEG_INFINITY, f64::INFINITY),
             setpoint_steps: self.steps.len() as u64,
             setpoint_min_pct: lo,
             setpoint_max_pct: hi,
@@ -130,6 +155,19 @@ mod tests {
         assert_eq!((f.setpoint_min_pct, f.setpoint_max_pct), (0.0, 100.0));
         // Settled steps: means (100 − 1e-7 + 50)/2 and (99 + 0.5)/2; the first is further off.
         assert!((f.mean_deviation_max_pct - (25.0 - 0.5e-7)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn max_move_takes_the_step_before_the_window_as_reference() {
+        let mut log = SetpointLog::default();
+        log.on_step(10.0, &[50.0, 50.0]);
+        log.on_step(20.0, &[52.0, 49.0]);
+        log.on_step(30.0, &[52.5, 45.0]);
+        log.on_step(40.0, &[52.0, 45.5]);
+        assert_eq!(log.max_move(0.0, f64::INFINITY), 4.0);
+        assert_eq!(log.max_move(20.0, 30.0), 2.0);
+        assert_eq!(log.max_move(35.0, 50.0), 0.5);
+        assert_eq!(log.max_move(50.0, 60.0), 0.0);
     }
 
     #[test]

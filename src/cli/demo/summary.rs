@@ -56,6 +56,9 @@ pub struct Summary {
     pub alarms: Vec<super::alarms::AlarmRun>,
     #[serde(flatten)]
     pub setpoint_figures: Option<SetpointFigures>,
+    /// Each `--switch`: how the true profile and the setpoints took it.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub switches: Vec<SwitchFigures>,
     #[serde(skip)]
     pub open_traverses: u64,
     #[serde(skip)]
@@ -71,6 +74,26 @@ pub struct Summary {
     #[serde(skip)]
     imc: ImcTuning,
 }
+
+/// A controller switch during the run, judged on the plant's truth.
+#[derive(Debug, Clone, Serialize)]
+pub struct SwitchFigures {
+    /// Process time of the switch command, s.
+    pub at_s: f64,
+    pub controller: &'static str,
+    /// Mean true CD 2σ over the controlled lanes in the [`SWITCH_WINDOW_S`] before the switch.
+    pub two_sigma_before_pct: f64,
+    /// Largest true CD 2σ from the switch to the next (or the end), and its mean over the last
+    /// [`SWITCH_WINDOW_S`] of that period.
+    pub two_sigma_after_max_pct: f64,
+    pub two_sigma_after_pct: f64,
+    /// Largest change of one zone's target between consecutive control steps from the switch
+    /// to the next (the first step against the last one before the switch), %.
+    pub step_move_max_pct: f64,
+}
+
+/// The window a switch's before and after figures are averaged over, process s.
+pub const SWITCH_WINDOW_S: f64 = 120.0;
 
 /// The steady-state response the optimum is computed with.
 enum OptimumResponse {
@@ -171,6 +194,7 @@ impl Summary {
             history_traverses: None,
             alarms: Vec::new(),
             setpoint_figures: None,
+            switches: Vec::new(),
             open_traverses: 0,
             setpoints: SetpointLog::default(),
             steady_from: a.steady_from,
@@ -182,6 +206,18 @@ impl Summary {
                 ..cfg.control.imc
             },
         }
+    }
+
+    /// A switch command sent at process time `t_s` (figures filled in by `finish`).
+    pub fn on_switch(&mut self, t_s: f64, kind: filmcd_core::control::ControllerKind) {
+        self.switches.push(SwitchFigures {
+            at_s: t_s,
+            controller: kind.name(),
+            two_sigma_before_pct: f64::NAN,
+            two_sigma_after_max_pct: f64::NAN,
+            two_sigma_after_pct: f64::NAN,
+            step_move_max_pct: f64::NAN,
+        });
     }
 
     pub fn on_traverse(&mut self, _traverse: u64, valid: bool, raw_2sigma: f64, closed: bool) {
@@ -224,6 +260,26 @@ impl Summary {
             self.operating_mean_pct,
             settled,
         ));
+        let ends: Vec<f64> = self
+            .switches
+            .iter()
+            .skip(1)
+            .map(|w| w.at_s)
+            .chain([f64::INFINITY])
+            .collect();
+        for (w, end) in self.switches.iter_mut().zip(ends) {
+            let within = |from: f64, to: f64| {
+                series
+                    .iter()
+                    .filter(move |x| x.0 >= from && x.0 < to)
+                    .map(|x| x.1)
+            };
+            w.two_sigma_before_pct = mean(within(w.at_s - SWITCH_WINDOW_S, w.at_s));
+            w.two_sigma_after_max_pct = within(w.at_s, end).fold(f64::NAN, f64::max);
+            let last = end.min(t_end + 1.0);
+            w.two_sigma_after_pct = mean(within(last - SWITCH_WINDOW_S, last));
+            w.step_move_max_pct = self.setpoints.max_move(w.at_s, end);
+        }
         self.open_loop_2sigma_pct = mean(series.iter().filter(|x| x.0 < close).map(|x| x.1));
         self.closed_loop_2sigma_pct = mean(series.iter().filter(|x| x.0 >= t_start).map(|x| x.1));
         self.optimal_2sigma_pct =
@@ -386,6 +442,17 @@ impl Summary {
             println!(
                 "setpoints sent        {:.2} … {:.2} %, mean off by ≤ {:.4} %, bound hits ≤ {} per zone",
                 f.setpoint_min_pct, f.setpoint_max_pct, f.mean_deviation_max_pct, f.bound_hits_max
+            );
+        }
+        for w in &self.switches {
+            println!(
+                "switch to {:<11} at {:.0} s: true CD 2σ {:.3} % before, ≤ {:.3} % after ({:.3} % at the end), largest step {:.2} %",
+                w.controller,
+                w.at_s,
+                w.two_sigma_before_pct,
+                w.two_sigma_after_max_pct,
+                w.two_sigma_after_pct,
+                w.step_move_max_pct
             );
         }
         match &self.plant_timing {

@@ -12,9 +12,11 @@ use std::sync::Arc;
 use std::thread::{JoinHandle, Thread};
 
 use filmcd_core::control::{
-    ControlModel, ControllerKind, ImcTuning, IndustrialTuning, StepStatus, ZoneState,
+    ControlModel, ControllerKind, ImcTuning, IndustrialTuning, Observer, ObserverModel, StepStatus,
+    ZoneState,
 };
 use filmcd_core::fdd::{FddDesign, Target};
+use nalgebra::DMatrix;
 
 use worker::Recipe;
 pub use worker::{BACKOFF_MAX, BACKOFF_MIN, Fault, Health};
@@ -85,8 +87,36 @@ pub enum WorkerError {
     Industrial(String),
     #[error("IMC controller: {0}")]
     Imc(String),
+    #[error("observer controller: {0}")]
+    Observer(String),
     #[error("cannot start the controller thread: {0}")]
     Spawn(std::io::Error),
+}
+
+/// What the observer-based controller is built from (and rebuilt from after a worker panic,
+/// without designing again): the realised modal model, one designed gain per mode, and β of its
+/// G_c; the rest of its tuning is the IMC's.
+#[derive(Clone)]
+pub struct ObserverRecipe {
+    pub model: Arc<ObserverModel>,
+    pub gains: Arc<Vec<DMatrix<f64>>>,
+    pub beta: f64,
+}
+
+impl ObserverRecipe {
+    fn build(&self, owner: &ControlModel, imc: ImcTuning) -> Result<Observer, WorkerError> {
+        let tuning = ImcTuning {
+            filter_beta: self.beta,
+            ..imc
+        };
+        Observer::new(
+            (*self.model).clone(),
+            (*self.gains).clone(),
+            owner.clone(),
+            tuning,
+        )
+        .map_err(|e| WorkerError::Observer(e.to_string()))
+    }
 }
 
 /// The cycle-side handle of the worker.
@@ -111,15 +141,17 @@ impl SolverLink {
         model: ControlModel,
         industrial: IndustrialTuning,
         imc: ImcTuning,
+        observer: ObserverRecipe,
         fdd: Option<Arc<FddDesign>>,
     ) -> Result<Self, WorkerError> {
-        Self::start_with(model, industrial, imc, fdd, Fault::from_env())
+        Self::start_with(model, industrial, imc, observer, fdd, Fault::from_env())
     }
 
     pub fn start_with(
         model: ControlModel,
         industrial: IndustrialTuning,
         imc: ImcTuning,
+        observer: ObserverRecipe,
         fdd: Option<Arc<FddDesign>>,
         fault: Fault,
     ) -> Result<Self, WorkerError> {
@@ -129,6 +161,7 @@ impl SolverLink {
             model,
             industrial,
             imc,
+            observer,
             fdd,
         };
         // Built here first, so a bad model or tuning fails the start, not the thread.
@@ -226,7 +259,25 @@ mod tests {
             gamma: 0.05,
             mu: 0.02,
         };
-        SolverLink::start_with(ControlModel::thesis_49(0.5, 2), ind, imc, None, fault).unwrap()
+        let model = ControlModel::thesis_49(0.5, 2);
+        let om = filmcd_core::model::ModalModel::realise(
+            &model,
+            filmcd_core::model::ModeSelection::Count(model.zones),
+        )
+        .unwrap()
+        .observer_model();
+        // K = 0: the observer is the IMC on the modal model (enough to build and switch).
+        let observer = ObserverRecipe {
+            gains: Arc::new(
+                om.modes
+                    .iter()
+                    .map(|m| DMatrix::zeros(m.a.nrows(), 1))
+                    .collect(),
+            ),
+            model: Arc::new(om),
+            beta: 0.5,
+        };
+        SolverLink::start_with(model, ind, imc, observer, None, fault).unwrap()
     }
 
     /// Posts one industrial step from 50 % everywhere and waits for its result.

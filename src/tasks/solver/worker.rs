@@ -12,10 +12,10 @@ use std::time::Duration;
 
 use filmcd_core::control::{
     CdController, ControlInput, ControlModel, ControllerKind, Imc, ImcTuning, Industrial,
-    IndustrialTuning, StepStatus,
+    IndustrialTuning, Observer, StepStatus,
 };
 
-use super::{FddOut, Job, WorkerError};
+use super::{FddOut, Job, ObserverRecipe, WorkerError};
 use crate::tasks::fdd::TraverseMonitor;
 use filmcd_core::fdd::FddDesign;
 use std::sync::Arc;
@@ -81,6 +81,7 @@ impl Fault {
 pub(super) struct Controllers {
     ind: Industrial,
     imc: Imc,
+    obs: Observer,
     /// The fault monitor; rebuilt with the controllers (its window starts afresh).
     fdd: Option<TraverseMonitor>,
 }
@@ -90,6 +91,7 @@ pub(super) struct Recipe {
     pub model: ControlModel,
     pub industrial: IndustrialTuning,
     pub imc: ImcTuning,
+    pub observer: ObserverRecipe,
     pub fdd: Option<Arc<FddDesign>>,
 }
 
@@ -100,6 +102,7 @@ impl Recipe {
                 .map_err(|e| WorkerError::Industrial(e.to_string()))?,
             imc: Imc::new(self.model.clone(), self.imc)
                 .map_err(|e| WorkerError::Imc(e.to_string()))?,
+            obs: self.observer.build(&self.model, self.imc)?,
             fdd: self.fdd.as_deref().map(TraverseMonitor::new),
         })
     }
@@ -230,9 +233,17 @@ fn serve(
         let ctl: &mut dyn CdController = match job.controller {
             ControllerKind::Industrial => &mut c.ind,
             ControllerKind::Imc => &mut c.imc,
+            ControllerKind::Observer => &mut c.obs,
         };
         if job.reset {
-            ctl.reset_to(&job.applied_pct);
+            // From the setpoints in force and the latest traverse (a controller switch or a
+            // restart): the observer takes its disturbance state from the profile.
+            ctl.reset_to_measured(&ControlInput {
+                lane_profile_pct: &job.lane_pct,
+                lane_valid: &job.lane_valid,
+                applied_pct: &job.applied_pct,
+                roles: &job.roles,
+            });
         }
         job.status = if job.reset_only {
             job.out_pct.copy_from_slice(&job.applied_pct);

@@ -40,6 +40,9 @@ pub(crate) struct DenseQp {
     /// Weights P was last filled for; NaN before the first solve.
     p_weights: Vec<f64>,
     p_nz: Vec<f64>,
+    /// Scratch for refilling P without allocating: W G (M × N) and GᵀWG (N × N).
+    wg: DMatrix<f64>,
+    p_full: DMatrix<f64>,
     wc: DVector<f64>,
     q: Vec<f64>,
     b: Vec<f64>,
@@ -103,7 +106,8 @@ impl DenseQp {
             pcol.push(prow.len());
         }
         let mut me_p = vec![0.0; prow.len()];
-        fill_p(&gain, &vec![1.0; m], &mut me_p);
+        let (mut wg, mut p_full) = (DMatrix::zeros(m, n), DMatrix::zeros(n, n));
+        fill_p(&gain, &vec![1.0; m], &mut wg, &mut p_full, &mut me_p);
         let p = CscMatrix::new(n, n, pcol, prow, me_p.clone());
         a.check_format()
             .map_err(|e| QpBuildError(format!("A: {e}")))?;
@@ -130,6 +134,8 @@ impl DenseQp {
             bending,
             p_weights: vec![f64::NAN; m],
             p_nz: me_p,
+            wg,
+            p_full,
             wc: DVector::zeros(m),
             q,
             b,
@@ -170,7 +176,13 @@ impl DenseQp {
         let n = self.zones();
         let s = &mut self.solver;
         if self.p_weights.as_slice() != d.weights {
-            fill_p(&self.gain, d.weights, &mut self.p_nz);
+            fill_p(
+                &self.gain,
+                d.weights,
+                &mut self.wg,
+                &mut self.p_full,
+                &mut self.p_nz,
+            );
             self.p_weights.copy_from_slice(d.weights);
             s.update_P(&self.p_nz)
                 .map_err(|_| SolverFailure::DataUpdate)?;
@@ -208,12 +220,22 @@ impl DenseQp {
     }
 }
 
-/// P = GᵀWG + ρI, its upper triangle by columns.
-fn fill_p(gain: &DMatrix<f64>, weights: &[f64], p_nz: &mut [f64]) {
+/// P = GᵀWG + ρI, its upper triangle by columns, through the scratch `wg` (M × N) and `p`
+/// (N × N): no allocation.
+fn fill_p(
+    gain: &DMatrix<f64>,
+    weights: &[f64],
+    wg: &mut DMatrix<f64>,
+    p: &mut DMatrix<f64>,
+    p_nz: &mut [f64],
+) {
     let n = gain.ncols();
-    let w = DVector::from_column_slice(weights);
-    let wg = DMatrix::from_fn(gain.nrows(), n, |l, j| w[l] * gain[(l, j)]);
-    let p = gain.transpose() * wg;
+    for j in 0..n {
+        for (l, w) in weights.iter().enumerate() {
+            wg[(l, j)] = w * gain[(l, j)];
+        }
+    }
+    p.gemm_tr(1.0, gain, wg, 0.0);
     let mut k = 0;
     for j in 0..n {
         for i in 0..=j {

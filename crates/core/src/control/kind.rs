@@ -11,10 +11,16 @@ pub enum ControllerKind {
     Industrial = 0,
     /// Thesis §5.1.2 (Eq. 5.8) with a constrained QP.
     Imc = 1,
+    /// Thesis §5.2: the observer-based IMC (eigenstructure-assigned gain, Eq. 5.38–5.39).
+    Observer = 2,
 }
 
 impl ControllerKind {
-    pub const ALL: [ControllerKind; 2] = [ControllerKind::Industrial, ControllerKind::Imc];
+    pub const ALL: [ControllerKind; 3] = [
+        ControllerKind::Industrial,
+        ControllerKind::Imc,
+        ControllerKind::Observer,
+    ];
 
     /// The value carried in `Command::value` and `Setpoints::controller`.
     pub fn code(self) -> u8 {
@@ -34,6 +40,7 @@ impl ControllerKind {
         match self {
             Self::Industrial => "industrial",
             Self::Imc => "imc",
+            Self::Observer => "observer",
         }
     }
 

@@ -1,15 +1,17 @@
 //! Cross-directional (CD) controllers of thesis chapter 5 (Hur 2010).
 //!
-//! Two controllers share one interface ([`CdController`]):
+//! Three controllers share one interface ([`CdController`]):
 //! - [`Industrial`]: the Taylor–Duncan industrial controller of §5.1.1 (Eq. 5.3–5.7), a spatially
 //!   smoothed integral law with a dead-time compensator, run as difference equations;
 //! - [`Imc`]: the model-based IMC controller of §5.1.2 (Fig. 5.1, Eq. 5.8) with the dynamic
 //!   compensator of §5.2.2 (Eq. 5.28–5.34) and a constrained QP (clarabel) as its non-linear
-//!   element.
+//!   element;
+//! - [`Observer`]: the observer-based IMC of §5.2 (Eq. 5.9–5.39), an observer with an
+//!   eigenstructure-assigned gain on the CD-structured model and the steady-state QP of Eq. 5.39.
 //!
-//! Both are driven once per new valid traverse with the measured lane profile in % deviation from
+//! All are driven once per new valid traverse with the measured lane profile in % deviation from
 //! the mean (Eq. 4.3) and return the zone setpoints in % (0–100). The plant convention is
-//! `y = +kp·Gr·u` (more heater → thicker), so both close a negative-feedback loop.
+//! `y = +kp·Gr·u` (more heater → thicker), so all close a negative-feedback loop.
 //!
 //! Nothing here allocates per traverse once constructed, except when the zone roles change (the
 //! industrial gain matrix is refactored then; see [`Industrial`]).
@@ -116,6 +118,15 @@ pub trait CdController {
     /// model state are set as if the line had been at rest at `applied_pct`. Values that are not
     /// finite are read as 0 and the rest clamped to 0–100 %.
     fn reset_to(&mut self, applied_pct: &[f64]);
+
+    /// Bumpless (re)start from the setpoints in force and the traverse last measured with them
+    /// (`input`; its `lane_profile_pct`, `lane_valid`, `applied_pct` and `roles`). A controller
+    /// whose state estimates the disturbance takes that estimate from the profile, so its first
+    /// step continues from where the previous controller left the line instead of rebuilding
+    /// the estimate from zero. Default: [`CdController::reset_to`] the applied setpoints.
+    fn reset_to_measured(&mut self, input: &ControlInput) {
+        self.reset_to(input.applied_pct);
+    }
 }
 
 /// Checks the slice lengths and applied setpoints common to both controllers.

@@ -34,7 +34,9 @@ pub fn imc_tuning() -> ImcTuning {
         bending_limit_pct: None,
         filter_beta: 0.5,
         max_iter: 100,
-        time_limit_ms: 1000.0,
+        // A wall-time limit makes a step's outcome depend on the machine's load (a loaded 2-core
+        // box has held a step at 1 s); the tests judge outcomes, so the limit stays out of reach.
+        time_limit_ms: 60_000.0,
     }
 }
 

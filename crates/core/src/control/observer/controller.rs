@@ -39,6 +39,10 @@ pub struct Observer {
     /// Steady-state gain of each mode's observer gain, h_k = C_k (I − A_k)⁻¹ K_k (that of its
     /// input, g_k = C_k (I − A_k)⁻¹ B_k + D_k, is in the QP's G_ss = U diag(g) Vᵀ).
     h_ss: Vec<f64>,
+    /// Per mode, the steady state per unit input and per unit residual: (I − A_k)⁻¹ B_k and
+    /// (I − A_k)⁻¹ K_k (a bumpless reset sets the state from them without allocating).
+    rest_input: Vec<DVector<f64>>,
+    rest_gain: Vec<DVector<f64>>,
     /// y₀ − G_ss u₀ (M).
     ss_offset: DVector<f64>,
     qp: DenseQp,
@@ -88,6 +92,7 @@ impl Observer {
             )));
         }
         let (mut g_ss, mut h_ss, mut alpha) = (Vec::new(), Vec::new(), 0.0f64);
+        let (mut rest_input, mut rest_gain) = (Vec::new(), Vec::new());
         for (k, (mode, gain)) in model.modes.iter().zip(&gains).enumerate() {
             let nk = mode.a.nrows();
             if gain.shape() != (nk, 1) || mode.b.shape() != (nk, 1) || mode.c.shape() != (1, nk) {
@@ -98,6 +103,8 @@ impl Observer {
                 .ok_or(ObserverBuildError::NoSteadyState { mode: k })?;
             g_ss.push((&mode.c * &inv * &mode.b)[(0, 0)] + mode.d);
             h_ss.push((&mode.c * &inv * gain)[(0, 0)]);
+            rest_input.push((&inv * &mode.b).column(0).into_owned());
+            rest_gain.push((&inv * gain).column(0).into_owned());
             let radius = mode
                 .a
                 .complex_eigenvalues()
@@ -128,6 +135,8 @@ impl Observer {
             tuning,
             alpha: alpha.min(0.999),
             h_ss,
+            rest_input,
+            rest_gain,
             ss_offset,
             qp,
             states,
@@ -153,12 +162,7 @@ impl Observer {
 
     /// ũ_k = v_kᵀ (u − u₀) into `u_modes`.
     fn project_inputs(&mut self, applied: &[f64]) {
-        let v = &self.model.input_modes;
-        for k in 0..self.u_modes.len() {
-            self.u_modes[k] = (0..v.nrows())
-                .map(|j| v[(j, k)] * (applied[j] - self.model.input_offset[j]))
-                .sum();
-        }
+        project(&self.model, applied, &mut self.u_modes);
     }
 
     /// Eq. 5.9, one traverse on, with the setpoints applied since the last step and the last
@@ -313,23 +317,62 @@ impl CdController for Observer {
     /// At rest at `applied_pct`: every mode's state at its steady state for those setpoints
     /// with no residual, x̃_k = (I − A_k)⁻¹ B_k ũ_k; G_c restarts from its next input.
     fn reset_to(&mut self, applied_pct: &[f64]) {
-        let n = self.model.zones();
-        let u: Vec<f64> = (0..n)
-            .map(|j| sane_pct(applied_pct.get(j).copied().unwrap_or(50.0)))
-            .collect();
-        self.last.copy_from_slice(&u);
-        self.project_inputs(&u);
-        for (k, mode) in self.model.modes.iter().enumerate() {
-            let nk = mode.a.nrows();
-            let rest = (DMatrix::identity(nk, nk) - &mode.a)
-                .lu()
-                .solve(&(&mode.b * self.u_modes[k]));
-            // I − A was inverted at construction, so the solve succeeds.
-            if let Some(x) = rest {
-                self.states[k].copy_from(&x);
-            }
+        for (j, u) in self.last.iter_mut().enumerate() {
+            *u = sane_pct(applied_pct.get(j).copied().unwrap_or(50.0));
+        }
+        project(&self.model, &self.last, &mut self.u_modes);
+        for k in 0..self.states.len() {
+            self.states[k].copy_from(&self.rest_input[k]);
+            self.states[k].scale_mut(self.u_modes[k]);
         }
         self.r_modes.fill(0.0);
         self.gc_primed.fill(false);
+    }
+
+    /// At rest at the applied setpoints *with the measured profile*: the observer is put in the
+    /// steady state of Eq. 5.38 that explains the profile, x̃_k = (I − A_k)⁻¹(B_k ũ_k + K_k r_k)
+    /// with the residual r_k = (y_k − g_k ũ_k) / (1 + h_k) that steady state leaves. Its first
+    /// step then sees the disturbance y − G_ss u, as the IMC's does after the same reset, rather
+    /// than (1 + h_k) times it (which the QP would chase up to the move limit, then undo). An
+    /// input the step would refuse (lengths, values, too few valid lanes) leaves the plain reset.
+    fn reset_to_measured(&mut self, input: &ControlInput) {
+        self.reset_to(input.applied_pct);
+        let (n, m) = (self.model.zones(), self.model.lanes());
+        if check_input(input, n, n, m).is_err()
+            || step_weights(
+                &self.owner,
+                input.roles,
+                input.lane_profile_pct,
+                input.lane_valid,
+                &mut self.weights,
+            )
+            .is_err()
+        {
+            return;
+        }
+        // With the states at rest for u: residual = y − ŷ(u), r_modes its mode coordinates.
+        self.residual(input.lane_profile_pct);
+        for k in 0..self.states.len() {
+            let one_plus_h = 1.0 + self.h_ss[k];
+            // 1 + C(I − A)⁻¹K = det(I − A + KC) / det(I − A): zero only for an observer pole
+            // at 1, which no eigenvalue region allows.
+            let r0 = if one_plus_h.abs() > 1e-9 {
+                self.r_modes[k] / one_plus_h
+            } else {
+                0.0
+            };
+            self.states[k].axpy(r0, &self.rest_gain[k], 1.0);
+            self.r_modes[k] = r0;
+        }
+    }
+}
+
+/// ũ_k = v_kᵀ (u − u₀) for every mode.
+fn project(model: &ObserverModel, applied: &[f64], out: &mut [f64]) {
+    let v = &model.input_modes;
+    for (k, o) in out.iter_mut().enumerate() {
+        *o = (0..v.nrows())
+            .map(|j| v[(j, k)] * (applied[j] - model.input_offset[j]))
+            .sum();
     }
 }

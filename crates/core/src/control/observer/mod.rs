@@ -14,10 +14,11 @@
 //!    G_ss = U diag(g_k) Vᵀ dense.
 //!
 //! With K = 0 it is the IMC of §5.1.2 on the same model (tests). The gain K is designed offline
-//! by eigenstructure assignment ([`design`], [`gain`]).
+//! by eigenstructure assignment ([`design`], [`gain`]) and kept in the observer file ([`file`]).
 
 mod controller;
 pub mod design;
+pub mod file;
 pub mod gain;
 
 use nalgebra::{DMatrix, DVector};
@@ -27,6 +28,7 @@ pub use design::{
     DesignError, DesignSettings, GainDesign, ModalGainDesign, design_gain, design_modal,
     kalman_modal,
 };
+pub use file::{OBSERVER_FILE_VERSION, ObserverFile, ObserverFileError};
 pub use gain::{AssignError, EigenRegion};
 
 /// One spatial mode's SISO model ũ_k → ỹ_k (A n_k × n_k, B n_k × 1, C 1 × n_k).
