@@ -99,12 +99,15 @@ fn observer_reaches_the_plant_true_optimum_on_the_demo_line() {
     assert!(f(&s, "setpoint_steps") > 10.0, "too few steps: {s}");
     assert!(f(&s, "setpoint_min_pct") >= 0.0, "{s}");
     assert!(f(&s, "setpoint_max_pct") <= 100.0, "{s}");
+    // Open loop (every zone manual) the control task holds and says so (`solver-failure`); once
+    // the loop has settled no step may fail.
+    let settled = f(&s, "settled_from_s");
     assert!(
-        s["alarms"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .all(|a| a["name"] != "solver-failure" && a["name"] != "controller-failed"),
+        s["alarms"].as_array().unwrap().iter().all(|a| {
+            let late = a["raised_s"].as_f64().unwrap_or(f64::INFINITY) >= settled
+                || a["cleared_s"].is_null();
+            !(late && (a["name"] == "solver-failure" || a["name"] == "controller-failed"))
+        }),
         "{}",
         s["alarms"]
     );

@@ -67,7 +67,15 @@ fn designed_file_loads_and_every_fault_in_it_is_named() {
     let recipe = filmcd::runtime::observer::recipe(&cfg.control).unwrap();
     assert_eq!(recipe.gains.len(), 10);
     let d = cfg.control.observer.design.as_ref().unwrap();
-    assert!(d.design.j1 <= d.design.kalman_j1, "{:?}", d.design);
+    // The line's design region (docs/observer.md), and both indices recorded.
+    assert_eq!((d.design.region_lo, d.design.region_hi), (0.6, 0.95));
+    assert!(d.design.j1.is_finite() && d.design.kalman_j1.is_finite());
+    assert!(
+        d.modes
+            .iter()
+            .flat_map(|m| &m.eigenvalues)
+            .all(|l| (0.6..=0.95).contains(l))
+    );
     assert_eq!(recipe.beta, d.beta());
     assert_eq!(
         recipe.gains[0].iter().copied().collect::<Vec<_>>(),

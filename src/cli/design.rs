@@ -7,6 +7,7 @@ use std::process::ExitCode;
 
 use clap::{Args, Subcommand};
 use filmcd::config::{RuntimeConfig, parse_toml};
+use filmcd::runtime::observer::line_design_settings;
 use filmcd_core::control::ControlModel;
 use filmcd_core::control::observer::{DesignSettings, EigenRegion};
 use filmcd_core::model::ControlModelFile;
@@ -43,12 +44,14 @@ pub struct ObserverArgs {
     #[arg(long)]
     beta: Option<f64>,
     /// Eigenvalue region of A − KC (Eq. 5.24), −1 < lo < hi < 1.
-    #[arg(long, default_value_t = DesignSettings::default().region.lo, allow_negative_numbers = true)]
+    /// (The default keeps the observer slow enough not to amplify the gauge's noise;
+    /// docs/observer.md.)
+    #[arg(long, default_value_t = line_design_settings().region.lo, allow_negative_numbers = true)]
     region_lo: f64,
-    #[arg(long, default_value_t = DesignSettings::default().region.hi, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = line_design_settings().region.hi, allow_negative_numbers = true)]
     region_hi: f64,
     /// Seed of the genetic search (mode k uses seed + k).
-    #[arg(long, default_value_t = DesignSettings::default().ga.seed)]
+    #[arg(long, default_value_t = line_design_settings().ga.seed)]
     seed: u64,
 }
 
@@ -112,7 +115,7 @@ fn observer(a: &ObserverArgs) -> Result<(), Failure> {
     }
     let mut settings = DesignSettings {
         region,
-        ..DesignSettings::default()
+        ..line_design_settings()
     };
     settings.ga.seed = a.seed;
     let started = std::time::Instant::now();
@@ -120,15 +123,17 @@ fn observer(a: &ObserverArgs) -> Result<(), Failure> {
         .map_err(Failure::Run)?;
     let d = &file.design;
     println!(
-        "designed {} spatial modes ({} zones × {} lanes) in {:.1} s: J₁ {:.4} (Kalman gain {:.4}, \
-         {:.1} % lower), J₂ {:.4} (Kalman {:.4}); β {beta}",
+        "designed {} spatial modes ({} zones × {} lanes) in {:.1} s, eigenvalues in [{}, {}]: \
+         J₁ {:.4} (Kalman gain {:.4}, J₁ × {:.3}), J₂ {:.4} (Kalman {:.4}); β {beta}",
         file.modes.len(),
         model.zones,
         model.lanes,
         started.elapsed().as_secs_f64(),
+        d.region_lo,
+        d.region_hi,
         d.j1,
         d.kalman_j1,
-        100.0 * (1.0 - d.j1 / d.kalman_j1),
+        d.j1 / d.kalman_j1,
         d.j2,
         d.kalman_j2,
     );

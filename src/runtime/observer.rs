@@ -7,12 +7,28 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use filmcd_core::control::observer::{DesignSettings, ObserverFile, design_modal, kalman_modal};
+use filmcd_core::control::observer::{
+    DesignSettings, EigenRegion, ObserverFile, design_modal, kalman_modal,
+};
 use filmcd_core::control::{ControlModel, ObserverModel};
 use filmcd_core::model::{ModalModel, ModeSelection};
 
 use crate::config::ControlConfig;
 use crate::tasks::solver::ObserverRecipe;
+
+/// The design settings `filmcd design observer` and the demo use on a line: the default search,
+/// with every observer eigenvalue in [0.6, 0.95] instead of [−0.5, 0.95]. J₁ alone favours fast
+/// observers (eigenvalues near 0), whose steady-state gain h = C(I − A)⁻¹K is large; the
+/// disturbance estimate then passes the gauge profile's noise at up to (1 + h) times the IMC's.
+/// On the demo line (49 zones, seed 1, 900 s, lockstep) the true CD 2σ came to 2.49 × the optimum
+/// with the default region, 1.07 × from 0.4, 1.017 × from 0.6, 1.04 × from 0.7, 1.25 × from 0.8
+/// (BENCHMARKS.md).
+pub fn line_design_settings() -> DesignSettings {
+    DesignSettings {
+        region: EigenRegion { lo: 0.6, hi: 0.95 },
+        ..DesignSettings::default()
+    }
+}
 
 /// The observer's model of the line: the realisation of the controllers' Eq. 5.1 model with
 /// every spatial mode kept (with K = 0 the observer is then the IMC on the same model).

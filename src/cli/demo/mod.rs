@@ -630,7 +630,7 @@ fn observer_design(
     work: &Path,
     json: bool,
 ) -> anyhow::Result<PathBuf> {
-    let settings = filmcd_core::control::observer::DesignSettings::default();
+    let settings = filmcd::runtime::observer::line_design_settings();
     let t = Instant::now();
     let file = filmcd::runtime::observer::design(
         &cfg.control.model,
