@@ -347,3 +347,44 @@ fn switch_imc_observer_imc_is_bumpless() {
         "profile degraded after → IMC"
     );
 }
+
+/// A solver that gives up is a status: the step holds the applied setpoints (the runtime then
+/// raises `solver-failure`), never a panic and never a half-solved output.
+#[test]
+fn observer_solver_failure_holds_the_applied_setpoints() {
+    let model = plant_model();
+    let om = realised(&model);
+    let zero = om
+        .modes
+        .iter()
+        .map(|m| DMatrix::zeros(m.a.nrows(), 1))
+        .collect();
+    let tuning = filmcd_core::control::ImcTuning {
+        max_iter: 1,
+        ..imc_tuning()
+    };
+    let mut obs = Observer::new(om, zero, model.clone(), tuning).unwrap();
+    let roles = roles(model.zones);
+    let applied: Vec<f64> = (0..model.zones).map(|j| 45.0 + 0.2 * j as f64).collect();
+    obs.reset_to(&applied);
+    let profile = disturbance(model.lanes, 3, 3.0);
+    let valid = vec![true; model.lanes];
+    let mut out = vec![f64::NAN; model.zones];
+    let status = obs.step(
+        &ControlInput {
+            lane_profile_pct: &profile,
+            lane_valid: &valid,
+            applied_pct: &applied,
+            roles: &roles,
+        },
+        &mut out,
+    );
+    assert!(
+        matches!(
+            status,
+            StepStatus::Held(filmcd_core::control::HoldReason::Solver(_))
+        ),
+        "{status:?}"
+    );
+    assert_eq!(out, applied);
+}

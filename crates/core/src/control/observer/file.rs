@@ -273,7 +273,7 @@ impl ObserverFile {
                 .complex_eigenvalues()
                 .iter()
                 .fold(0.0f64, |r, e| r.max(e.norm()));
-            if !(radius < 1.0) {
+            if radius.is_nan() || radius >= 1.0 {
                 return Err(invalid(
                     format!("modes[{k}].gain"),
                     format!("gives an unstable observer (spectral radius of A − KC {radius:.4})"),
