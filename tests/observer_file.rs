@@ -52,6 +52,9 @@ fn load_edited(dir: &Path, file: &Path, edit: impl Fn(&str) -> String) -> Result
     filmcd::runtime::observer::recipe(&cfg.control).map(|_| ())
 }
 
+/// An edit of the observer file's text.
+type Edit = Box<dyn Fn(&str) -> String>;
+
 #[test]
 fn designed_file_loads_and_every_fault_in_it_is_named() {
     let dir = common::WorkDir::new("obsfile");
@@ -84,7 +87,7 @@ fn designed_file_loads_and_every_fault_in_it_is_named() {
 
     let e = dir.join("edited.observer.toml").display().to_string();
     let states = d.modes[0].gain.len();
-    let cases: Vec<(&str, Box<dyn Fn(&str) -> String>, String)> = vec![
+    let cases: Vec<(&str, Edit, String)> = vec![
         (
             "a newer version",
             Box::new(|t: &str| t.replace("version = 1", "version = 2")),

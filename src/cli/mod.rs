@@ -38,6 +38,8 @@ enum LogFormat {
     Journald,
 }
 
+// Parsed once per process: the size of the demo's arguments costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum Cmd {
     /// Validate a runtime config file: prints `ok` (exit 0) or the error (exit 2).
