@@ -2,6 +2,7 @@
 //! recording, arguments).
 
 pub mod demo;
+pub mod design;
 pub mod fdd;
 pub mod ident;
 
@@ -37,6 +38,8 @@ enum LogFormat {
     Journald,
 }
 
+// Parsed once per process: the size of the demo's arguments costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum Cmd {
     /// Validate a runtime config file: prints `ok` (exit 0) or the error (exit 2).
@@ -87,6 +90,9 @@ enum Cmd {
     },
     /// Close the loop on the simulated plant and report the CD 2σ achieved.
     Demo(demo::DemoArgs),
+    /// Offline controller design: `design observer` writes the observer-based controller's
+    /// gains (`[control.observer] design_file`).
+    Design(design::DesignArgs),
     /// System identification: bump tests and PRBS experiments on the running line, N4SID.
     Ident(ident::IdentArgs),
     /// Export a historian database's traverses to a Parquet file (docs/historian.md).
@@ -496,6 +502,7 @@ pub fn main() -> ExitCode {
         }
         Cmd::Ident(args) => return ident::run(args),
         Cmd::Fdd(args) => return fdd::run(args),
+        Cmd::Design(args) => return design::run(args),
         Cmd::HmiUser {
             users_file,
             name,
