@@ -9,7 +9,7 @@ use filmcd_core::zone::ZoneMode;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bump whenever any payload below changes layout or meaning.
-pub const SHM_VERSION: u32 = 5;
+pub const SHM_VERSION: u32 = 6;
 
 /// Largest configured lane count (the 1500-lane real-life case fits).
 pub const MAX_LANES: usize = 1536;
@@ -142,13 +142,16 @@ pub const ZONE_MANUAL: u8 = ZoneMode::Manual.code();
 /// bolt-writer → everyone: what was sent, what the heaters report, zone modes and availability.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("filmcd.WriterStatus.v2")]
+#[type_name("filmcd.WriterStatus.v3")]
 pub struct WriterStatus {
     pub stamp: Stamp,
     pub frames_sent: u64,
     pub frames_received: u64,
     pub malformed_frames: u64,
     pub reconnects: u64,
+    /// SocketCAN error frames received, and the times the controller went bus-off.
+    pub error_frames: u64,
+    pub bus_offs: u64,
     /// Last operator command applied (its id), and the cycle it took effect.
     pub last_command_id: u64,
     pub last_command_cycle: u64,
@@ -159,7 +162,10 @@ pub struct WriterStatus {
     pub holding: u8,
     /// 1 once the writer has taken its start values from the heaters' status frames.
     pub started: u8,
-    pub _pad: [u8; 6],
+    /// The local CAN controller's state (`ControllerState::code`: 1 error-active, 2 warning,
+    /// 3 error-passive, 4 bus-off; 0 not yet published).
+    pub bus_state: u8,
+    pub _pad: [u8; 5],
     pub sent_pct: [f64; MAX_ZONES],
     pub applied_pct: [f64; MAX_ZONES],
     /// What the operator asked (codes of `ZoneMode`), kept while a stronger fact holds.
@@ -169,6 +175,11 @@ pub struct WriterStatus {
     /// Each zone's `ZoneState` code, derived by the writer: the one answer controllers, the
     /// socket and every view use. 0 (not yet published) is no state: treat the zone as held.
     pub state: [u8; MAX_ZONES],
+    /// Per zone, the CiA 301 error code of the emergency its heater node reported and has not
+    /// reset (0: none); the zone is unavailable while it stands (`heater-emcy`).
+    pub emcy_code: [u16; MAX_ZONES],
+    /// Per zone, the node's error register (object 0x1001) with that emergency.
+    pub emcy_register: [u8; MAX_ZONES],
 }
 
 /// Operator commands, applied at the start of the cycle that receives them.
@@ -359,7 +370,7 @@ mod tests {
         assert_eq!(size_of::<Stamp>(), STAMP);
         assert_eq!(
             size_of::<WriterStatus>(),
-            STAMP + 6 * 8 + 4 + 4 + 2 + 6 + MAX_ZONES * (8 * 3 + 3)
+            STAMP + 8 * 8 + 4 + 4 + 2 + 6 + MAX_ZONES * (8 * 3 + 3 + 2 + 1)
         );
         assert_eq!(size_of::<Setpoints>(), STAMP + 8 + 4 + 4 + MAX_ZONES * 8);
         assert_eq!(

@@ -8,8 +8,9 @@ use can_dbc::{
 };
 use filmcd::can::CanFrame;
 use filmcd_core::wire::diebolt::{
-    COUNTS_PER_PCT, DieBoltMessage, FaultBits, HEARTBEAT_COB_BASE, NmtState, RPDO_COB_BASE,
-    SETPOINT_RAW_MAX, TPDO1_COB_BASE, ZoneMap, ZoneStatus,
+    COUNTS_PER_PCT, DieBoltMessage, EMCY_COB_BASE, EmcyCode, EmcyTarget, Emergency, FaultBits,
+    HEARTBEAT_COB_BASE, NmtState, RPDO_COB_BASE, SETPOINT_RAW_MAX, TPDO1_COB_BASE, ZoneMap,
+    ZoneStatus,
 };
 
 /// The shipped line the DBC describes: 49 zones, 8 per node from node id 1 (7 nodes, the last
@@ -113,6 +114,7 @@ fn dbc_lists_exactly_the_messages_of_the_zone_map() {
         let rpdos = map.zones_of_node(node).len().div_ceil(4);
         want.extend(RPDO_COB_BASE[..rpdos].iter().map(|b| b + n));
         want.push(TPDO1_COB_BASE + n);
+        want.push(EMCY_COB_BASE + n);
         want.push(HEARTBEAT_COB_BASE + n);
     }
     let mut have: Vec<u32> = dbc.messages.iter().map(|m| m.id.raw()).collect();
@@ -230,6 +232,46 @@ fn heartbeat_nmt_states_match_the_dbc_value_table() {
         .expect("value table for Node1_NmtState");
     let text = format!("{desc:?}");
     for name in ["BootUp", "Stopped", "Operational", "PreOperational"] {
+        assert!(text.contains(name), "{name} missing in {text}");
+    }
+}
+
+#[test]
+fn emergency_messages_decode_the_same_in_dbc_and_rust() {
+    let dbc = dbc();
+    let map = map();
+    for (zone, code, register) in [
+        (11usize, EmcyCode::OVER_TEMPERATURE, 0x09u8),
+        (48, EmcyCode::OPEN_HEATER_CIRCUIT, 0x03),
+        (0, EmcyCode::ERROR_RESET, 0),
+    ] {
+        let e = Emergency {
+            node: map.node_of_zone(zone).unwrap(),
+            code,
+            register,
+            target: EmcyTarget::Zone(zone),
+        };
+        let f = map.encode_emcy(&e).unwrap();
+        let m = message(&dbc, f.id());
+        assert_eq!(u64::from(f.len()), m.size, "{}", m.name);
+        let n = e.node;
+        let value = |s: &str| dbc_value(signal(m, &format!("Node{n}_{s}")), f.data());
+        assert_eq!(value("EmcyErrorCode"), f64::from(code.0));
+        assert_eq!(value("EmcyErrorRegister"), f64::from(register));
+        assert_eq!(value("EmcyZone"), (zone % 8) as f64);
+        assert_eq!(map.decode(&f), Ok(DieBoltMessage::Emergency(e)));
+    }
+    let desc = dbc
+        .value_descriptions
+        .iter()
+        .find(|v| format!("{v:?}").contains("Node2_EmcyErrorCode"))
+        .expect("value table for Node2_EmcyErrorCode");
+    let text = format!("{desc:?}");
+    for name in [
+        "error reset",
+        "heater over-temperature",
+        "open heater circuit",
+    ] {
         assert!(text.contains(name), "{name} missing in {text}");
     }
 }

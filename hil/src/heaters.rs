@@ -4,14 +4,16 @@
 //! moves its applied setpoint toward the command at its own rate limit, lags the heater
 //! output behind the applied setpoint, and reports both in its status TPDO every status
 //! period, plus a heartbeat with its NMT state. Faults are injected per zone (stuck: ignores
-//! setpoints; fault bits) and per node (silent: sends nothing).
+//! setpoints; fault bits; a heater fault, reported as a CiA 301 emergency when it comes and
+//! with an error reset when it goes) and per node (silent: sends nothing).
 //!
 //! Driven by the plant's main loop: feed received frames to [`HeaterNodes::on_frame`], call
 //! [`HeaterNodes::step`] with the elapsed time and transmit what it appends.
 
 use filmcd_core::wire::can::CanFrame;
 use filmcd_core::wire::diebolt::{
-    DieBoltMessage, FaultBits, NmtState, ZoneMap, ZoneMapError, ZoneStatus,
+    DieBoltMessage, EmcyCode, EmcyTarget, Emergency, FaultBits, NmtState, ZoneMap, ZoneMapError,
+    ZoneStatus, error_register,
 };
 use serde::Deserialize;
 use thiserror::Error;
@@ -125,6 +127,39 @@ impl HeaterNodesConfigRaw {
     }
 }
 
+/// A heater fault a node detects and reports by emergency message (and in its status fault
+/// bits). It is a report only: what the film sees of a failed element is the scenario's
+/// `dead-element`, so the two can be combined or not.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HeaterFault {
+    OverTemperature,
+    OpenCircuit,
+}
+
+impl HeaterFault {
+    pub fn emcy_code(self) -> EmcyCode {
+        match self {
+            Self::OverTemperature => EmcyCode::OVER_TEMPERATURE,
+            Self::OpenCircuit => EmcyCode::OPEN_HEATER_CIRCUIT,
+        }
+    }
+
+    /// The error register's class bit of this fault (object 0x1001).
+    fn register(self) -> u8 {
+        match self {
+            Self::OverTemperature => error_register::TEMPERATURE,
+            Self::OpenCircuit => error_register::CURRENT,
+        }
+    }
+
+    fn fault_bits(self) -> u8 {
+        match self {
+            Self::OverTemperature => FaultBits::OVER_TEMPERATURE,
+            Self::OpenCircuit => FaultBits::OPEN_CIRCUIT,
+        }
+    }
+}
+
 /// Whether a periodic message is due; keeps the remainder so the period does not drift with
 /// the step size (and a tolerance so 10 × 0.01 s counts as 0.1 s).
 fn due(elapsed_s: &mut f64, period_s: f64) -> bool {
@@ -154,6 +189,8 @@ pub struct HeaterCounters {
     pub ignored_not_operational: u64,
     pub nmt_commands: u64,
     pub malformed: u64,
+    /// Emergency messages sent (error resets included).
+    pub emcy_sent: u64,
 }
 
 /// All heater nodes of one line.
@@ -165,6 +202,9 @@ pub struct HeaterNodes {
     output: Vec<f64>,
     stuck: Vec<bool>,
     faults: Vec<FaultBits>,
+    heater_faults: Vec<Option<HeaterFault>>,
+    /// Emergency messages waiting for the next step: (node index, zone, fault or reset).
+    emcy_pending: Vec<(usize, usize, Option<HeaterFault>)>,
     counters: HeaterCounters,
 }
 
@@ -187,6 +227,8 @@ impl HeaterNodes {
             output: vec![start; n],
             stuck: vec![false; n],
             faults: vec![FaultBits::default(); n],
+            heater_faults: vec![None; n],
+            emcy_pending: Vec::new(),
             counters: HeaterCounters::default(),
             cfg,
         }
@@ -240,6 +282,60 @@ impl HeaterNodes {
     pub fn set_fault_bits(&mut self, zone: usize, bits: FaultBits) {
         if let Some(f) = self.faults.get_mut(zone) {
             *f = bits;
+        }
+    }
+
+    /// A heater fault comes (`Some`) or goes (`None`) on `zone`: the node reports it by an
+    /// emergency message at its next step (an error reset when it goes), and in the zone's
+    /// status fault bits while it stands. Out-of-range zones and no change are ignored.
+    pub fn set_heater_fault(&mut self, zone: usize, fault: Option<HeaterFault>) {
+        let Some(slot) = self.heater_faults.get_mut(zone) else {
+            return;
+        };
+        if *slot == fault {
+            return;
+        }
+        *slot = fault;
+        let node = self.cfg.zone_map.node_of_zone(zone);
+        if let Some(k) = node.and_then(|n| self.node_index(n)) {
+            self.emcy_pending.push((k, zone, fault));
+        }
+    }
+
+    pub fn heater_fault(&self, zone: usize) -> Option<HeaterFault> {
+        self.heater_faults.get(zone).copied().flatten()
+    }
+
+    /// The node's error register: the class bits of its standing faults, and the generic bit
+    /// with any (CiA 301: set whenever an error is present).
+    fn error_register(&self, node_id: u8) -> u8 {
+        let bits = self.cfg.zone_map.zones_of_node(node_id).fold(0, |acc, z| {
+            acc | self.heater_faults[z].map_or(0, HeaterFault::register)
+        });
+        if bits == 0 {
+            0
+        } else {
+            bits | error_register::GENERIC
+        }
+    }
+
+    /// Appends the emergency frame for `zone` (its fault, or an error reset) to `out`.
+    fn push_emcy(
+        &mut self,
+        node_id: u8,
+        zone: usize,
+        fault: Option<HeaterFault>,
+        out: &mut Vec<CanFrame>,
+    ) {
+        let e = Emergency {
+            node: node_id,
+            code: fault.map_or(EmcyCode::ERROR_RESET, HeaterFault::emcy_code),
+            register: self.error_register(node_id),
+            target: EmcyTarget::Zone(zone),
+        };
+        if let Ok(f) = self.cfg.zone_map.encode_emcy(&e) {
+            out.push(f);
+            self.counters.emcy_sent += 1;
         }
     }
 
@@ -335,26 +431,50 @@ impl HeaterNodes {
                 node.since_status_s = self.cfg.status_period_s;
                 if !node.silent {
                     out.extend(map.encode_heartbeat(node_id, NmtState::BootUp).ok());
+                    // A reset cleared the node's error history: faults still present are
+                    // reported anew (EMCY is allowed in pre-operational).
+                    for z in map.zones_of_node(node_id) {
+                        if let Some(f) = self.heater_faults[z] {
+                            self.push_emcy(node_id, z, Some(f), out);
+                        }
+                    }
                 }
+                // Boot-up reported every standing fault: nothing older is still pending.
+                self.emcy_pending.retain(|p| p.0 != k);
             }
+            let node = &mut self.nodes[k];
             node.since_heartbeat_s += dt;
             node.since_status_s += dt;
             let heartbeat_due = due(&mut node.since_heartbeat_s, self.cfg.heartbeat_period_s);
             let status_due = due(&mut node.since_status_s, self.cfg.status_period_s)
                 && node.state == NmtState::Operational;
             if node.silent {
+                // What a silent node would have said is lost, as on a bus it cannot reach.
+                self.emcy_pending.retain(|p| p.0 != k);
                 continue;
             }
+            let mut i = 0;
+            while i < self.emcy_pending.len() {
+                let (pk, zone, fault) = self.emcy_pending[i];
+                if pk == k {
+                    self.emcy_pending.remove(i);
+                    self.push_emcy(node_id, zone, fault, out);
+                } else {
+                    i += 1;
+                }
+            }
+            let node = &self.nodes[k];
             if heartbeat_due {
                 out.extend(map.encode_heartbeat(node_id, node.state).ok());
             }
             if status_due {
                 for z in map.zones_of_node(node_id) {
+                    let reported = self.heater_faults[z].map_or(0, HeaterFault::fault_bits);
                     let s = ZoneStatus {
                         zone: z,
                         applied_pct: self.applied[z],
                         output_pct: self.output[z],
-                        faults: self.faults[z],
+                        faults: FaultBits(self.faults[z].0 | reported),
                     };
                     out.extend(map.encode_status(&s).ok());
                 }
@@ -558,5 +678,100 @@ mod tests {
             out.iter().all(|f| f.id() & 0x7F == 1),
             "only node 1 transmits"
         );
+    }
+
+    fn emergencies(h: &HeaterNodes, out: &[CanFrame]) -> Vec<Emergency> {
+        decode_all(h, out)
+            .into_iter()
+            .filter_map(|m| match m {
+                DieBoltMessage::Emergency(e) => Some(e),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_heater_fault_is_reported_by_emergency_and_reset_when_it_goes() {
+        let mut h = nodes();
+        let mut out = Vec::new();
+        h.step(0.01, &mut out);
+        out.clear();
+        h.set_heater_fault(5, Some(HeaterFault::OverTemperature));
+        h.set_heater_fault(5, Some(HeaterFault::OverTemperature)); // no change: no second EMCY
+        h.step(0.1, &mut out);
+        let e = emergencies(&h, &out);
+        assert_eq!(
+            e,
+            [Emergency {
+                node: 2,
+                code: EmcyCode::OVER_TEMPERATURE,
+                register: error_register::GENERIC | error_register::TEMPERATURE,
+                target: EmcyTarget::Zone(5),
+            }]
+        );
+        let status = decode_all(&h, &out).into_iter().find_map(|m| match m {
+            DieBoltMessage::Status(s) if s.zone == 5 => Some(s),
+            _ => None,
+        });
+        assert_eq!(
+            status.map(|s| s.faults.0),
+            Some(FaultBits::OVER_TEMPERATURE),
+            "the status carries the fault while it stands"
+        );
+        out.clear();
+        h.step(0.1, &mut out);
+        assert!(
+            emergencies(&h, &out).is_empty(),
+            "an emergency is an event, sent once"
+        );
+        // A second fault on the node: the register has both classes; then both go.
+        h.set_heater_fault(4, Some(HeaterFault::OpenCircuit));
+        h.step(0.1, &mut out);
+        assert_eq!(emergencies(&h, &out)[0].register, 0x0B);
+        out.clear();
+        h.set_heater_fault(4, None);
+        h.set_heater_fault(5, None);
+        h.step(0.1, &mut out);
+        let e = emergencies(&h, &out);
+        assert_eq!(e.len(), 2);
+        assert!(
+            e.iter()
+                .all(|e| e.code == EmcyCode::ERROR_RESET && e.register == 0)
+        );
+        assert_eq!(h.counters().emcy_sent, 4);
+    }
+
+    #[test]
+    fn a_rebooted_node_reports_its_standing_faults_again() {
+        let mut h = nodes();
+        let mut out = Vec::new();
+        h.set_heater_fault(1, Some(HeaterFault::OpenCircuit));
+        h.step(0.01, &mut out);
+        assert_eq!(emergencies(&h, &out).len(), 1, "reported once at boot");
+        h.on_frame(&CanFrame::new_standard(NMT_COMMAND_COB_ID, &[0x81, 1]).unwrap());
+        out.clear();
+        h.step(0.01, &mut out);
+        let msgs = decode_all(&h, &out);
+        let boot = msgs.iter().position(|m| {
+            *m == DieBoltMessage::Heartbeat {
+                node: 1,
+                state: NmtState::BootUp,
+            }
+        });
+        let emcy = msgs.iter().position(
+            |m| matches!(m, DieBoltMessage::Emergency(e) if e.target == EmcyTarget::Zone(1)),
+        );
+        assert!(
+            boot.is_some() && emcy > boot,
+            "boot-up, then the fault anew: {msgs:?}"
+        );
+        // A silent node's emergency is lost, as on a bus it cannot reach.
+        h.set_silent(2, true);
+        h.set_heater_fault(5, Some(HeaterFault::OverTemperature));
+        out.clear();
+        h.step(0.1, &mut out);
+        h.set_silent(2, false);
+        h.step(0.1, &mut out);
+        assert!(emergencies(&h, &out).is_empty());
     }
 }

@@ -182,6 +182,7 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
 
     let mut state = setup.scenario.as_ref().map(|s| s.new_state());
     let mut silent: Vec<u32> = Vec::new();
+    let mut heater_faults: Vec<(usize, crate::heaters::HeaterFault)> = Vec::new();
     let mut out_frames = Vec::new();
     let mut samples: Vec<GaugeSample> = Vec::new();
     let mut frame = [0u8; MAX_FRAME_LEN];
@@ -223,6 +224,23 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
                     heaters.set_silent(*n as u8, true);
                 }
                 silent.clone_from(&st.silent_nodes);
+            }
+            if st.heater_faults != heater_faults {
+                // Faults that went are reset, those in force (re)stated: the nodes send an
+                // emergency only on a change.
+                for &(z, _) in &heater_faults {
+                    if !st.heater_faults.iter().any(|&(y, _)| y == z) {
+                        heaters.set_heater_fault(z, None);
+                        tracing::info!(t_s = t, zone = z + 1, "heater fault cleared (scenario)");
+                    }
+                }
+                for &(z, f) in &st.heater_faults {
+                    if heaters.heater_fault(z) != Some(f) {
+                        tracing::info!(t_s = t, zone = z + 1, fault = ?f, "heater fault (scenario)");
+                    }
+                    heaters.set_heater_fault(z, Some(f));
+                }
+                heater_faults.clone_from(&st.heater_faults);
             }
         }
         if let Some(ls) = &mut lockstep {

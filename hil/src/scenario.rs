@@ -12,6 +12,10 @@
 //!   response (peak `amplitude_pct` % of mean thickness), so the loop asks the bolt and its
 //!   neighbours to move (die-response line only);
 //! - `silent-node`: `node_id` (the CAN node id): that heater node sends nothing;
+//! - `heater-fault`: `bolt`, `fault` (`over-temperature` or `open-circuit`): the zone's heater
+//!   node reports the fault by a CiA 301 emergency message at `start_s` and in the zone's status
+//!   fault bits, and sends the error reset at `end_s` (a report only: combine it with
+//!   `dead-element` for the film to lose the element too);
 //! - `gauge-bias`: `bias_pct`: the gauge reads (1 + bias/100) × the true thickness;
 //! - `scan-gap`: the gauge stops scanning between `start_s` and `end_s` (required);
 //! - `gauge-traverse-reset`: the gauge reboots at `start_s` (no `end_s`): from its next traverse
@@ -20,6 +24,8 @@
 use std::path::Path;
 
 use serde::Deserialize;
+
+use crate::heaters::HeaterFault;
 
 /// Why a scenario file was refused: always names the file, and the key path where it can.
 pub type ScenarioError = crate::file::FileError;
@@ -47,6 +53,7 @@ struct RawEvent {
     bolt: Option<i64>,
     node_id: Option<i64>,
     bias_pct: Option<f64>,
+    fault: Option<String>,
 }
 
 /// What an event does while it is active.
@@ -75,6 +82,11 @@ pub enum EventKind {
     },
     SilentNode {
         node_id: u32,
+    },
+    /// Zone index, 0-based, and what its heater node reports.
+    HeaterFault {
+        zone: usize,
+        fault: HeaterFault,
     },
     GaugeBias {
         bias_pct: f64,
@@ -115,6 +127,8 @@ pub struct ScenarioState {
     pub cd_steps: Vec<(usize, f64)>,
     /// CAN node ids of heater nodes that are silent.
     pub silent_nodes: Vec<u32>,
+    /// Zones (0-based) whose heater node reports a heater fault, and which.
+    pub heater_faults: Vec<(usize, HeaterFault)>,
     /// Gauge reading bias, % of the true thickness.
     pub gauge_bias_pct: f64,
     /// The gauge is not scanning.
@@ -133,6 +147,7 @@ impl Default for ScenarioState {
             cd_steps: Vec::new(),
             dead_zones: Vec::new(),
             silent_nodes: Vec::new(),
+            heater_faults: Vec::new(),
             gauge_bias_pct: 0.0,
             scan_gap: false,
             gauge_traverse_resets: 0,
@@ -173,6 +188,7 @@ impl Scenario {
             cd_steps: Vec::with_capacity(self.events.len()),
             dead_zones: Vec::with_capacity(self.events.len()),
             silent_nodes: Vec::with_capacity(self.events.len()),
+            heater_faults: Vec::with_capacity(self.events.len()),
             ..ScenarioState::default()
         }
     }
@@ -192,6 +208,7 @@ impl Scenario {
         out.cd_steps.clear();
         out.dead_zones.clear();
         out.silent_nodes.clear();
+        out.heater_faults.clear();
         out.gauge_bias_pct = 0.0;
         out.scan_gap = false;
         out.gauge_traverse_resets = 0;
@@ -222,6 +239,12 @@ impl Scenario {
                     amplitude_pct,
                 } => out.cd_steps.push((zone, amplitude_pct)),
                 EventKind::SilentNode { node_id } => push_unique(&mut out.silent_nodes, node_id),
+                // One fault per zone: the first event in force names it.
+                EventKind::HeaterFault { zone, fault } => {
+                    if !out.heater_faults.iter().any(|&(z, _)| z == zone) {
+                        out.heater_faults.push((zone, fault));
+                    }
+                }
                 EventKind::GaugeBias { bias_pct } => out.gauge_bias_pct += bias_pct,
                 EventKind::ScanGap => out.scan_gap = true,
                 EventKind::GaugeTraverseReset => out.gauge_traverse_resets += 1,
@@ -277,13 +300,14 @@ fn validate_event(e: &RawEvent) -> Result<Event, KeyReason> {
         "stuck-bolt" | "dead-element" => &["bolt"],
         "cd-step" => &["bolt", "amplitude_pct"],
         "silent-node" => &["node_id"],
+        "heater-fault" => &["bolt", "fault"],
         "gauge-bias" => &["bias_pct"],
         "scan-gap" | "gauge-traverse-reset" => &[],
         other => {
             return Err((
                 "kind",
                 format!(
-                    "unknown kind {other:?}; expected one of mass-flow-variation, speed-variation, stuck-bolt, dead-element, cd-step, silent-node, gauge-bias, scan-gap, gauge-traverse-reset"
+                    "unknown kind {other:?}; expected one of mass-flow-variation, speed-variation, stuck-bolt, dead-element, cd-step, silent-node, heater-fault, gauge-bias, scan-gap, gauge-traverse-reset"
                 ),
             ));
         }
@@ -294,6 +318,7 @@ fn validate_event(e: &RawEvent) -> Result<Event, KeyReason> {
         ("bolt", e.bolt.is_some()),
         ("node_id", e.node_id.is_some()),
         ("bias_pct", e.bias_pct.is_some()),
+        ("fault", e.fault.is_some()),
     ];
     if let Some((key, _)) = given.iter().find(|(k, set)| *set && !allowed.contains(k)) {
         return Err((key, format!("not used by kind {:?}", e.kind)));
@@ -367,6 +392,31 @@ fn validate_event(e: &RawEvent) -> Result<Event, KeyReason> {
                 )
             })?;
             EventKind::SilentNode { node_id }
+        }
+        "heater-fault" => {
+            let bolt = required(e.bolt, "bolt", &e.kind)?;
+            if bolt < 1 {
+                return Err((
+                    "bolt",
+                    format!("must be a die bolt number >= 1 (1-based), got {bolt}"),
+                ));
+            }
+            let fault = match required(e.fault.as_deref(), "fault", &e.kind)? {
+                "over-temperature" => HeaterFault::OverTemperature,
+                "open-circuit" => HeaterFault::OpenCircuit,
+                other => {
+                    return Err((
+                        "fault",
+                        format!(
+                            "unknown fault {other:?}; expected over-temperature or open-circuit"
+                        ),
+                    ));
+                }
+            };
+            EventKind::HeaterFault {
+                zone: (bolt - 1) as usize,
+                fault,
+            }
         }
         "gauge-bias" => {
             let bias_pct = required(e.bias_pct, "bias_pct", &e.kind)?;

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use filmcd_plant::config::{ConfigError, LineModelConfig, PlantConfig};
+use filmcd_plant::heaters::HeaterFault;
 use filmcd_plant::scenario::{EventKind, Scenario, ScenarioError};
 
 fn runtime_config(name: &str) -> PathBuf {
@@ -79,6 +80,7 @@ fn every_shipped_scenario_parses() {
         "gauge-bias",
         "scan-gap",
         "gauge-reboot",
+        "heater-fault",
     ];
     for name in names {
         let s = Scenario::load(runtime_config(&format!("scenarios/{name}.toml"))).unwrap();
@@ -122,6 +124,18 @@ fn malformed_scenario_is_refused_with_file_key_and_reason() {
             "event[0].hold_s",
         ),
         ("[[event]]\nkind = \"melt-fracture\"\n", "event[0].kind"),
+        (
+            "[[event]]\nkind = \"heater-fault\"\nbolt = 3\nfault = \"meltdown\"\n",
+            "event[0].fault",
+        ),
+        (
+            "[[event]]\nkind = \"heater-fault\"\nbolt = 3\n",
+            "event[0].fault",
+        ),
+        (
+            "[[event]]\nkind = \"stuck-bolt\"\nbolt = 3\nfault = \"open-circuit\"\n",
+            "event[0].fault",
+        ),
         (
             "[[event]]\nkind = \"gauge-traverse-reset\"\nstart_s = 5.0\nend_s = 6.0\n",
             "event[0].end_s",
@@ -177,6 +191,16 @@ fn fault_scenarios_apply_only_in_their_windows() {
     let silent = Scenario::load(runtime_config("scenarios/silent-node.toml")).unwrap();
     assert_eq!(silent.active_at(2000.0).silent_nodes, vec![2]);
     assert!(silent.active_at(2600.0).silent_nodes.is_empty());
+    let faults = Scenario::load(runtime_config("scenarios/heater-fault.toml")).unwrap();
+    assert!(faults.active_at(1499.0).heater_faults.is_empty());
+    assert_eq!(
+        faults.active_at(2500.0).heater_faults,
+        vec![
+            (11, HeaterFault::OverTemperature),
+            (29, HeaterFault::OpenCircuit)
+        ]
+    );
+    assert!(faults.active_at(3000.0).heater_faults.is_empty());
     let bias = Scenario::load(runtime_config("scenarios/gauge-bias.toml")).unwrap();
     assert_eq!(
         (

@@ -185,6 +185,27 @@ pub const GAUGE_FAULT: Definition = Definition {
     ..line(20, "gauge-fault", High)
 };
 
+/// A heater node reported an emergency (CiA 301 EMCY: over-temperature, open heater circuit,
+/// …) for this zone, or for its whole node, and has not reset it: the zone is unavailable and
+/// held until the error reset. Zoned; the `alarms` view carries the error code. Not
+/// suppressed: a heater fault matters in every plant state.
+pub const HEATER_EMCY: Definition = Definition {
+    zoned: true,
+    ..line(21, "heater-emcy", High)
+};
+
+/// The runtime's CAN controller is error-passive or bus-off (SocketCAN error frames): at
+/// error-passive it still sends but the bus sees errors from it and a bus-off may follow; at
+/// bus-off nothing it sends arrives, the writer drops the link and reopens it with backoff,
+/// and the heaters keep their last setpoints. One alarm for both, the operator's response being
+/// the same (the bus: wiring, termination, a failing node); the `alarms` view names the state
+/// in `bus_state`. Off-delay of a hundred cycles so a bus flickering between error-active and
+/// error-passive reads as one alarm.
+pub const CAN_BUS_OFF: Definition = Definition {
+    off_delay: Delay::Cycles(100),
+    ..line(22, "can-bus-off", High)
+};
+
 /// Alarms the control socket raises itself, once, at start (events of the start-up, not
 /// conditions of a payload); each stands until acknowledged.
 pub const START_EVENTS: u64 = STATE_RESTORED.bit | STATE_LOST.bit;
@@ -212,6 +233,8 @@ pub const ALL: &[Definition] = &[
     HISTORIAN_LAGGING,
     ACTUATOR_FAULT,
     GAUGE_FAULT,
+    HEATER_EMCY,
+    CAN_BUS_OFF,
 ];
 
 /// Names of the alarms set in `bits`, in bit order, without allocating.

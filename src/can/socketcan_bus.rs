@@ -1,7 +1,10 @@
 //! SocketCAN transport (Linux `AF_CAN` raw socket, non-blocking), via the `socketcan` crate.
+//! The socket's error mask (`CAN_RAW_ERR_FILTER`) is `wire::can::error::RUNTIME_MASK`, so the
+//! controller's state changes arrive as error frames among the data frames.
 
 use super::{CanBus, CanBusError, CanFrame};
-use socketcan::{CanSocket, EmbeddedFrame, Frame, Socket};
+use filmcd_core::wire::can::error::RUNTIME_MASK;
+use socketcan::{CanSocket, EmbeddedFrame, Frame, Socket, SocketOptions};
 use std::io;
 
 /// A raw CAN socket bound to one interface (e.g. `can0`, `vcan0`).
@@ -47,6 +50,14 @@ fn open_socket(ifname: &str) -> Result<CanSocket, CanBusError> {
             source: e,
         },
     })?;
+    // The controller's state changes and bus errors come as error frames (bus-off,
+    // error-passive, restarted …); the writer turns them into `can-bus-off`.
+    socket
+        .set_error_filter(RUNTIME_MASK)
+        .map_err(|source| CanBusError::Io {
+            op: "setting the CAN socket's error mask",
+            source,
+        })?;
     socket
         .set_nonblocking(true)
         .map_err(|source| CanBusError::Io {
@@ -138,6 +149,18 @@ impl CanBus for SocketCanBus {
 mod tests {
     use super::*;
 
+    /// The error mask on a real socket, where there is one: this kernel may have no vcan.
+    #[test]
+    fn the_error_mask_is_set_on_an_opened_socket() {
+        match SocketCanBus::open("vcan0") {
+            Ok(bus) => {
+                let mask = bus.socket.as_ref().map(|s| s.error_filter());
+                assert_eq!(mask.and_then(Result::ok), Some(RUNTIME_MASK));
+            }
+            Err(e) => println!("SKIPPED SocketCAN error mask: {e}"),
+        }
+    }
+
     #[test]
     fn frame_conversion_keeps_id_flags_and_payload() {
         let frames = [
@@ -145,6 +168,13 @@ mod tests {
             CanFrame::new_extended(0x1ABC_DEF0, &[0; 8]).unwrap(),
             CanFrame::new_standard(0x7FF, &[]).unwrap(),
             CanFrame::new_remote(0x701, false, 1).unwrap(),
+            filmcd_core::wire::can::BusErrorFrame {
+                classes: filmcd_core::wire::can::error::BUS_OFF,
+                controller: 0,
+                tx_errors: Some(255),
+                rx_errors: Some(0),
+            }
+            .encode(),
         ];
         for f in frames {
             assert_eq!(from_socketcan(&to_socketcan(&f)), Some(f));

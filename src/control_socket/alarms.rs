@@ -52,11 +52,17 @@ impl AlarmLog {
         self.zone_states.fill(ZoneState::Auto);
         if let Some(w) = s.writer.as_deref() {
             let n = (w.zones as usize).min(self.zone_bits.len());
-            // With the bus down every node is silent; can-bus-error says so once, not per zone.
-            let bus_up = bits & alarm::CAN_BUS_ERROR.bit == 0;
+            // With the bus down (or the controller bus-off) every node is silent; can-bus-error
+            // (can-bus-off) says so once, not per zone.
+            let bus_off = w.bus_state == filmcd_core::wire::can::ControllerState::BusOff.code();
+            let bus_up = bits & alarm::CAN_BUS_ERROR.bit == 0 && !bus_off;
             for z in 0..n {
                 let available = w.available[z] == 1;
-                if bus_up && !available {
+                // A zone its heater's emergency holds says so as heater-emcy, with the code,
+                // not again as zone-unavailable.
+                if w.emcy_code[z] != 0 {
+                    self.zone_bits[z] = alarm::HEATER_EMCY.bit;
+                } else if bus_up && !available {
                     self.zone_bits[z] = alarm::ZONE_UNAVAILABLE.bit;
                 }
                 let mode = if w.mode[z] == ZONE_MANUAL {
@@ -160,6 +166,27 @@ mod tests {
         assert_eq!(seen[0].0, None, "can-bus-error, line-wide");
         assert_eq!(seen[1].1, State::ReturnedUnacknowledged, "zone 3 cleared");
         assert_eq!(seen.len(), 2);
+    }
+
+    #[test]
+    fn heater_emergency_raises_heater_emcy_in_its_zone_instead_of_zone_unavailable() {
+        let mut log = AlarmLog::new(4);
+        let mut seen = Vec::new();
+        for c in 1..=4 {
+            let mut s = snap(c);
+            let w = s.writer.as_mut().unwrap();
+            w.available[1] = 0;
+            w.emcy_code[1] = 0x4200;
+            w.stamp.alarms = alarm::HEATER_EMCY.bit;
+            log.observe(&s, c * 100, |t| seen.push((t.def.name, t.zone, t.to)));
+        }
+        assert_eq!(seen, [("heater-emcy", Some(1), State::Unacknowledged)]);
+        seen.clear();
+        log.observe(&snap(5), 500, |t| seen.push((t.def.name, t.zone, t.to)));
+        assert_eq!(
+            seen,
+            [("heater-emcy", Some(1), State::ReturnedUnacknowledged)]
+        );
     }
 
     fn fdd_diagnosing(zone: u32, evaluations: u64) -> Box<crate::shm::FddStatus> {

@@ -178,6 +178,13 @@ pub fn alarms(log: &AlarmLog, snap: &Snapshot) -> Value {
         .map(|i| {
             let mut v = instance(i);
             fault_values(&mut v, i, snap);
+            emergency_values(&mut v, i, snap);
+            if i.def.name == "can-bus-off"
+                && let Some(w) = snap.writer.as_deref()
+                && let Some(state) = filmcd_core::wire::can::ControllerState::from_code(w.bus_state)
+            {
+                v["bus_state"] = json!(state.name());
+            }
             v
         })
         .collect();
@@ -200,6 +207,25 @@ fn fault_values(v: &mut Value, i: &Instance, snap: &Snapshot) {
     v["residual"] = json!(r.value);
     v["threshold"] = json!({"centre": r.centre, "limit": r.limit});
     v["ratio"] = json!(r.ratio);
+}
+
+/// A `heater-emcy` alarm carries the emergency its zone's node reported (while it stands).
+fn emergency_values(v: &mut Value, i: &Instance, snap: &Snapshot) {
+    let (Some(w), "heater-emcy", Some(z)) = (snap.writer.as_deref(), i.def.name, i.zone) else {
+        return;
+    };
+    let (Some(&code), Some(&register)) =
+        (w.emcy_code.get(z as usize), w.emcy_register.get(z as usize))
+    else {
+        return;
+    };
+    if code == 0 {
+        return;
+    }
+    let code = filmcd_core::wire::diebolt::EmcyCode(code);
+    v["error_code"] = json!(format!("{:#06X}", code.0));
+    v["error_register"] = json!(register);
+    v["error"] = json!(code.meaning());
 }
 
 /// The fault monitor's recent evaluations (oldest first): per traverse the diagnosis and every

@@ -12,6 +12,7 @@ use crate::ipc::{Pub, Sub};
 use crate::scheduler::{CycleContext, Task};
 use crate::shm::{Command, FDD_BOLT, FddStatus, Setpoints, Stamp, WriterStatus};
 use crate::tasks::busrec::CycleAware;
+use filmcd_core::wire::can::ControllerState;
 use filmcd_core::zone::{ZoneLayout, ZoneMode, ZoneState};
 
 /// A bus the writer can tell which cycle it is in (for recording and replay).
@@ -51,6 +52,8 @@ pub struct WriterTask {
     last_evaluation: u64,
     /// Zones excluded by the fault monitor, until an operator puts them back in auto.
     excluded: Vec<bool>,
+    /// Each zone's emergency code as last logged, so a change is logged once.
+    emcy_logged: Vec<u16>,
 }
 
 impl WriterTask {
@@ -93,6 +96,7 @@ impl WriterTask {
             fdd: Box::default(),
             last_evaluation: 0,
             excluded: vec![false; zones],
+            emcy_logged: vec![0; zones],
         }
     }
 
@@ -179,6 +183,39 @@ impl WriterTask {
         0
     }
 
+    /// Logs each zone's emergency when it comes and when the node resets it (rare events: the
+    /// log line's cost does not touch a fault-free cycle).
+    fn log_emergencies(&mut self, cycle: u64) {
+        let r = self.writer.report();
+        let map = self.writer.zone_map();
+        for (z, (logged, code)) in self.emcy_logged.iter_mut().zip(&r.emcy_code).enumerate() {
+            if *logged == code.0 {
+                continue;
+            }
+            let node = map.node_of_zone(z).unwrap_or(0);
+            if code.is_reset() {
+                tracing::info!(
+                    zone = z + 1,
+                    node,
+                    cycle,
+                    error_code = *logged,
+                    "heater emergency reset: zone available again"
+                );
+            } else {
+                tracing::warn!(
+                    zone = z + 1,
+                    node,
+                    cycle,
+                    error_code = code.0,
+                    error_register = r.emcy_register[z],
+                    meaning = code.meaning(),
+                    "heater emergency: zone unavailable, held"
+                );
+            }
+            *logged = code.0;
+        }
+    }
+
     fn fill_status(&mut self, cycle: u64, control_lost: bool, holding: bool) {
         let r = self.writer.report();
         let m = &mut *self.msg;
@@ -198,12 +235,17 @@ impl WriterTask {
             let mut facts = self.layout.facts(z, r.zone_available[z], mode);
             facts.excluded = self.excluded[z];
             m.state[z] = ZoneState::derive(facts).code();
+            m.emcy_code[z] = r.emcy_code[z].0;
+            m.emcy_register[z] = r.emcy_register[z];
         }
         let c = &r.counters;
         m.frames_sent = c.frames_sent;
         m.frames_received = c.rx_frames;
         m.malformed_frames = c.rx_malformed;
         m.reconnects = c.reconnects;
+        m.error_frames = c.error_frames;
+        m.bus_offs = c.bus_offs;
+        m.bus_state = r.bus_state.code();
         m.holding = holding as u8;
         m.started = r.started as u8;
         let a = &r.alarms;
@@ -214,11 +256,22 @@ impl WriterTask {
         if a.node_silent.iter().any(|&s| s) {
             bits |= alarm::HEATER_NODE_SILENT.bit;
         }
-        if a.bus_error {
+        // A bus-off link is dropped on purpose: can-bus-off says so, not can-bus-error.
+        let bus_off = r.bus_state == ControllerState::BusOff;
+        if a.bus_error && !bus_off {
             bits |= alarm::CAN_BUS_ERROR.bit;
+        }
+        if matches!(
+            r.bus_state,
+            ControllerState::Passive | ControllerState::BusOff
+        ) {
+            bits |= alarm::CAN_BUS_OFF.bit;
         }
         if a.startup_incomplete || a.started_from_safe.iter().any(|&s| s) {
             bits |= alarm::WRITER_STARTUP_INCOMPLETE.bit;
+        }
+        if r.emcy_code.iter().any(|c| !c.is_reset()) {
+            bits |= alarm::HEATER_EMCY.bit;
         }
         if a.bad_target.iter().any(|&s| s) {
             bits |= alarm::SETPOINT_REJECTED.bit;
@@ -264,6 +317,7 @@ impl Task for WriterTask {
         self.bus.set_cycle(cx.cycle);
         self.writer
             .on_cycle(cx.cycle, target, &self.manual, holding, self.bus.as_mut());
+        self.log_emergencies(cx.cycle);
         self.fill_status(cx.cycle, control_lost, holding);
         // Counted by the publisher; the next status carries the count.
         let _ = self.out.publish(&self.msg);

@@ -13,7 +13,10 @@ use super::{CanBus, CanFrame};
 use crate::config::writer::{
     BoltWriterConfig, BoltWriterConfigError, BoltWriterConfigRaw, SetpointLimits,
 };
-use filmcd_core::wire::diebolt::{DieBoltMessage, FaultBits, NmtCommand, NmtState, ZoneMap};
+use filmcd_core::wire::can::{BusErrorFrame, ControllerState};
+use filmcd_core::wire::diebolt::{
+    DieBoltMessage, EmcyCode, EmcyTarget, Emergency, FaultBits, NmtCommand, NmtState, ZoneMap,
+};
 
 /// Alarms raised by the writer (current state, not latched).
 #[derive(Debug, Clone, PartialEq)]
@@ -45,6 +48,12 @@ pub struct WriterCounters {
     pub bad_targets: u64,
     /// NMT Start commands sent to nodes that reported boot-up or pre-operational.
     pub nmt_starts_sent: u64,
+    /// Emergency messages (CiA 301 EMCY) taken from the heater nodes, error resets included.
+    pub emcy_received: u64,
+    /// SocketCAN error frames received (the transport's error mask chooses which).
+    pub error_frames: u64,
+    /// Times the local controller went bus-off.
+    pub bus_offs: u64,
 }
 
 /// What the writer did and knows after one cycle.
@@ -61,8 +70,15 @@ pub struct WriterReport {
     pub applied_pct: Vec<Option<f64>>,
     pub heater_output_pct: Vec<Option<f64>>,
     pub faults: Vec<FaultBits>,
-    /// Zone's node heard within the timeout and in NMT Operational.
+    /// Per zone, the error code of the emergency its node reported and has not reset (0: none).
+    pub emcy_code: Vec<EmcyCode>,
+    /// Per zone, the node's error register as its last emergency for the zone reported it.
+    pub emcy_register: Vec<u8>,
+    /// Zone's node heard within the timeout and in NMT Operational, and no emergency standing.
     pub zone_available: Vec<bool>,
+    /// The local CAN controller's fault-confinement state, from the bus's error frames
+    /// (error-active until one says otherwise).
+    pub bus_state: ControllerState,
     pub alarms: WriterAlarms,
     pub counters: WriterCounters,
 }
@@ -133,7 +149,10 @@ impl BoltWriter {
                 applied_pct: vec![None; n],
                 heater_output_pct: vec![None; n],
                 faults: vec![FaultBits::default(); n],
+                emcy_code: vec![EmcyCode::ERROR_RESET; n],
+                emcy_register: vec![0; n],
                 zone_available: vec![false; n],
+                bus_state: ControllerState::Active,
                 alarms: WriterAlarms {
                     node_silent: vec![false; n],
                     started_from_safe: vec![false; n],
@@ -290,7 +309,12 @@ impl BoltWriter {
         let limit = 64 + 8 * (self.map.zones() + self.map.node_count());
         for _ in 0..limit {
             match bus.try_recv() {
-                Ok(Some(frame)) => self.on_frame(cycle, &frame),
+                Ok(Some(frame)) => {
+                    self.on_frame(cycle, &frame);
+                    if !self.connected {
+                        return; // bus-off: the link is dropped and reopened with backoff
+                    }
+                }
                 Ok(None) => return,
                 Err(_) => {
                     self.report.counters.bus_errors += 1;
@@ -305,6 +329,19 @@ impl BoltWriter {
     }
 
     fn on_frame(&mut self, cycle: u64, frame: &CanFrame) {
+        if let Some(e) = BusErrorFrame::decode(frame) {
+            self.report.counters.error_frames += 1;
+            if let Some(state) = e.state() {
+                self.on_controller_state(cycle, state);
+            }
+            return;
+        }
+        // Traffic proves the controller takes part in the bus again (a bus-off one hears
+        // nothing), and that the link works: the next failure starts its backoff afresh.
+        if self.report.bus_state == ControllerState::BusOff {
+            self.report.bus_state = ControllerState::Active;
+        }
+        self.backoff = self.cfg.reconnect_backoff_min_cycles;
         let c = &mut self.report.counters;
         c.rx_frames += 1;
         let first_node = self.map.first_node_id();
@@ -322,15 +359,36 @@ impl BoltWriter {
                 self.node_last_heard[k] = Some(cycle);
                 self.node_state[k] = Some(state);
                 if state == NmtState::BootUp {
-                    // A node that (re)booted is started at once, whenever it was last started.
+                    // A node that (re)booted is started at once, whenever it was last started;
+                    // its errors went with the reset (it reports those still present anew).
                     self.nmt_start_sent[k] = None;
+                    let zones = self.map.zones_of_node(node);
+                    self.report.emcy_code[zones.clone()].fill(EmcyCode::ERROR_RESET);
+                    self.report.emcy_register[zones].fill(0);
                 }
+            }
+            Ok(DieBoltMessage::Emergency(e)) => {
+                c.emcy_received += 1;
+                self.on_emergency(&e);
             }
             // Another master's setpoints: not ours to act on.
             Ok(DieBoltMessage::Setpoints { .. }) => c.rx_foreign += 1,
             Err(filmcd_core::wire::diebolt::DecodeError::Foreign(_)) => c.rx_foreign += 1,
             Err(_) => c.rx_malformed += 1,
         }
+    }
+
+    /// An emergency stands for its zone (or every zone of its node) until the node resets it
+    /// (error code 0) or reboots; the zones are unavailable meanwhile, so they are held.
+    fn on_emergency(&mut self, e: &Emergency) {
+        let zones = match e.target {
+            EmcyTarget::Zone(z) => z..z + 1,
+            EmcyTarget::Node => self.map.zones_of_node(e.node),
+        };
+        let r = &mut self.report;
+        r.emcy_code[zones.clone()].fill(e.code);
+        let register = if e.code.is_reset() { 0 } else { e.register };
+        r.emcy_register[zones].fill(register);
     }
 
     /// The NMT master's part: a node that reports boot-up or pre-operational processes no
@@ -385,17 +443,38 @@ impl BoltWriter {
             // heartbeat yet) count as operational since they are sending TPDOs.
             let operational = matches!(self.node_state[k], None | Some(NmtState::Operational));
             r.alarms.node_silent[z] = silent;
-            r.zone_available[z] = heard && operational;
+            r.zone_available[z] = heard && operational && r.emcy_code[z].is_reset();
         }
     }
 
     fn on_bus_error(&mut self, cycle: u64) {
         if self.connected {
+            // The backoff is where the last failures left it: back to its minimum only once
+            // a frame has arrived, so a link that fails each time it is reopened backs off.
             self.connected = false;
-            self.backoff = self.cfg.reconnect_backoff_min_cycles;
             self.next_reconnect = cycle + u64::from(self.backoff);
         }
         self.report.alarms.bus_error = true;
+    }
+
+    /// A bus-off controller takes no part in the bus: nothing it sends arrives. The link is
+    /// dropped and reopened after the backoff, which doubles with every bus-off until frames
+    /// arrive again. Error-passive and error-warning are reported, the link kept.
+    fn on_controller_state(&mut self, cycle: u64, state: ControllerState) {
+        let was = self.report.bus_state;
+        self.report.bus_state = state;
+        // Bus-off anew, or again on a link reopened while the controller had not recovered.
+        if state == ControllerState::BusOff && (was != ControllerState::BusOff || self.connected) {
+            self.report.counters.bus_offs += 1;
+            if self.connected {
+                self.connected = false;
+                self.next_reconnect = cycle + u64::from(self.backoff);
+                self.backoff = self
+                    .backoff
+                    .saturating_mul(2)
+                    .min(self.cfg.reconnect_backoff_max_cycles);
+            }
+        }
     }
 
     /// Exponential backoff in cycles between `reconnect_backoff_min/max_cycles`.
@@ -403,7 +482,6 @@ impl BoltWriter {
         match bus.reconnect() {
             Ok(()) => {
                 self.connected = true;
-                self.backoff = self.cfg.reconnect_backoff_min_cycles;
                 self.report.counters.reconnects += 1;
                 self.report.alarms.bus_error = false;
             }

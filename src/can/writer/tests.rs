@@ -4,7 +4,10 @@ use super::BoltWriter;
 use crate::can::memory::{MemoryBus, MemoryHub};
 use crate::can::{CanBus, CanFrame};
 use crate::config::writer::{BoltWriterConfig, BoltWriterConfigRaw};
-use filmcd_core::wire::diebolt::{DieBoltMessage, FaultBits, NmtState, ZoneMap, ZoneStatus};
+use filmcd_core::wire::diebolt::{
+    DieBoltMessage, EmcyCode, EmcyTarget, Emergency, FaultBits, NmtState, ZoneMap, ZoneStatus,
+    error_register,
+};
 
 fn raw_cfg() -> BoltWriterConfigRaw {
     BoltWriterConfigRaw {
@@ -51,6 +54,21 @@ impl Nodes {
             faults: FaultBits(0),
         };
         self.bus.send(&self.map.encode_status(&s).unwrap()).unwrap();
+    }
+
+    fn emcy(&mut self, node: u8, code: EmcyCode, target: EmcyTarget) {
+        let register = if code.is_reset() {
+            0
+        } else {
+            error_register::GENERIC | error_register::TEMPERATURE
+        };
+        let e = Emergency {
+            node,
+            code,
+            register,
+            target,
+        };
+        self.bus.send(&self.map.encode_emcy(&e).unwrap()).unwrap();
     }
 
     fn heartbeat(&mut self, node: u8, state: NmtState) {
@@ -427,4 +445,145 @@ fn a_node_that_boots_pre_operational_is_started_and_becomes_available() {
     w.on_cycle(c + 2 * timeout, None, &none(10), false, &mut bus);
     assert_eq!(nmt_starts_to(&mut nodes, 7), 0);
     assert!(w.report().counters.nmt_starts_sent >= 2);
+}
+
+/// Heartbeats of every node of the test map (5, 6, 7), Operational.
+fn all_alive(nodes: &mut Nodes) {
+    for node in 5..=7 {
+        nodes.heartbeat(node, NmtState::Operational);
+    }
+}
+
+#[test]
+fn heater_emergency_holds_its_zone_until_the_node_resets_the_error() {
+    let (mut w, mut bus, mut nodes) = started();
+    // Zone 6 (node 6, index 1) over temperature.
+    nodes.emcy(6, EmcyCode::OVER_TEMPERATURE, EmcyTarget::Zone(5));
+    all_alive(&mut nodes);
+    let target = vec![60.0; 10];
+    let r = w.on_cycle(1, Some(&target), &none(10), false, &mut bus);
+    assert_eq!(r.emcy_code[5], EmcyCode::OVER_TEMPERATURE);
+    assert_eq!(r.emcy_register[5], 0x09);
+    assert!(!r.zone_available[5], "a zone with a standing emergency");
+    assert!(r.zone_available[4] && r.zone_available[6], "only its zone");
+    assert_eq!(r.counters.emcy_received, 1);
+    // The writer's zone availability is what the task holds the zone with; the writer itself
+    // keeps sending what it is told, within its limits.
+    for c in 2..=5 {
+        all_alive(&mut nodes);
+        assert!(
+            !w.on_cycle(c, None, &none(10), false, &mut bus)
+                .zone_available[5]
+        );
+    }
+    nodes.emcy(6, EmcyCode::ERROR_RESET, EmcyTarget::Zone(5));
+    all_alive(&mut nodes);
+    let r = w.on_cycle(6, None, &none(10), false, &mut bus);
+    assert_eq!(r.emcy_code[5], EmcyCode::ERROR_RESET);
+    assert_eq!(r.emcy_register[5], 0);
+    assert!(r.zone_available.iter().all(|&a| a));
+}
+
+#[test]
+fn node_wide_emergency_covers_its_zones_and_a_reboot_clears_it() {
+    let (mut w, mut bus, mut nodes) = started();
+    nodes.emcy(7, EmcyCode(0x5000), EmcyTarget::Node);
+    all_alive(&mut nodes);
+    let r = w.on_cycle(1, None, &none(10), false, &mut bus);
+    assert_eq!(&r.emcy_code[8..], &[EmcyCode(0x5000); 2]);
+    assert!(!r.zone_available[8] && !r.zone_available[9] && r.zone_available[7]);
+    // A reset of one zone leaves the other standing.
+    nodes.emcy(7, EmcyCode::ERROR_RESET, EmcyTarget::Zone(9));
+    all_alive(&mut nodes);
+    let r = w.on_cycle(2, None, &none(10), false, &mut bus);
+    assert_eq!(
+        (r.emcy_code[8], r.emcy_code[9]),
+        (EmcyCode(0x5000), EmcyCode::ERROR_RESET)
+    );
+    // The node reboots: its errors went with the reset.
+    nodes.heartbeat(7, NmtState::BootUp);
+    let r = w.on_cycle(3, None, &none(10), false, &mut bus);
+    assert!(r.emcy_code.iter().all(|c| c.is_reset()));
+    // A malformed emergency (a zone index past the node's zones) changes nothing.
+    let bad = CanFrame::new_standard(0x087, &[0x00, 0x42, 0x09, 3, 0, 0, 0, 0]).unwrap();
+    nodes.bus.send(&bad).unwrap();
+    let before = w.report().counters.rx_malformed;
+    let r = w.on_cycle(4, None, &none(10), false, &mut bus);
+    assert_eq!(r.counters.rx_malformed, before + 1);
+    assert!(r.emcy_code.iter().all(|c| c.is_reset()));
+}
+
+/// The local controller's error frame, as SocketCAN delivers it, injected through the
+/// in-memory bus (neither bus-off nor error-passive happens on a loopback link).
+fn controller_error(nodes: &mut Nodes, classes: u32, detail: u8) {
+    let e = filmcd_core::wire::can::BusErrorFrame {
+        classes,
+        controller: detail,
+        tx_errors: None,
+        rx_errors: None,
+    };
+    nodes.bus.send(&e.encode()).unwrap();
+}
+
+#[test]
+fn bus_off_drops_the_link_reopens_it_with_growing_backoff_and_clears_on_traffic() {
+    use filmcd_core::wire::can::{ControllerState, error};
+    let (mut w, mut bus, mut nodes) = started();
+    let target = vec![55.0; 10];
+    controller_error(&mut nodes, error::CONTROLLER, error::CRTL_TX_PASSIVE);
+    let r = w.on_cycle(1, Some(&target), &none(10), false, &mut bus);
+    assert_eq!(r.bus_state, ControllerState::Passive);
+    assert!(r.wrote, "an error-passive controller still sends");
+    nodes.read();
+    // Bus-off: nothing is sent until the link is reopened after the backoff (2 cycles).
+    controller_error(&mut nodes, error::BUS_OFF, 0);
+    let r = w.on_cycle(2, Some(&target), &none(10), false, &mut bus);
+    assert_eq!(r.bus_state, ControllerState::BusOff);
+    assert_eq!((r.counters.bus_offs, r.counters.error_frames), (1, 2));
+    assert!(!r.wrote);
+    assert_eq!(nodes.read(), 0, "a bus-off controller sends nothing");
+    let reconnects = r.counters.reconnects;
+    w.on_cycle(3, Some(&target), &none(10), false, &mut bus);
+    assert_eq!(w.report().counters.reconnects, reconnects);
+    let r = w.on_cycle(4, Some(&target), &none(10), false, &mut bus);
+    assert_eq!(
+        r.counters.reconnects,
+        reconnects + 1,
+        "reopened after 2 cycles"
+    );
+    assert_eq!(
+        r.bus_state,
+        ControllerState::BusOff,
+        "until the bus proves itself"
+    );
+    // Bus-off again at once: the next wait is twice as long.
+    controller_error(&mut nodes, error::BUS_OFF, 0);
+    w.on_cycle(5, Some(&target), &none(10), false, &mut bus);
+    let mut reopened = None;
+    for c in 6..=12 {
+        if w.on_cycle(c, Some(&target), &none(10), false, &mut bus)
+            .counters
+            .reconnects
+            > reconnects + 1
+        {
+            reopened = Some(c);
+            break;
+        }
+    }
+    assert_eq!(reopened, Some(9), "reopened after 4 cycles");
+    // The controller restarts and the nodes are heard: error-active, sending again.
+    controller_error(&mut nodes, error::RESTARTED, 0);
+    all_alive(&mut nodes);
+    let r = w.on_cycle(10, Some(&target), &none(10), false, &mut bus);
+    assert_eq!(r.bus_state, ControllerState::Active);
+    assert!(r.wrote);
+    // Frames from the nodes alone also end a bus-off (a restart without its error frame).
+    controller_error(&mut nodes, error::BUS_OFF, 0);
+    w.on_cycle(11, Some(&target), &none(10), false, &mut bus);
+    for c in 12..=20 {
+        all_alive(&mut nodes);
+        w.on_cycle(c, Some(&target), &none(10), false, &mut bus);
+    }
+    assert_eq!(w.report().bus_state, ControllerState::Active);
+    assert_eq!(w.report().counters.bus_offs, 3);
 }

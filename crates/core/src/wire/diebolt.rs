@@ -13,6 +13,10 @@
 //! - Heartbeat (0x700 + node, DLC 1): NMT state.
 //! - NMT command (0x000, DLC 2): command, node id; the writer is the NMT master and sends
 //!   Start to a node that reports boot-up or pre-operational.
+//! - EMCY (0x080 + node, DLC 8, CiA 301 §7.2.7): error code u16, error register u8 (object
+//!   0x1001), then the manufacturer-specific field, of which byte 3 names the zone index
+//!   within the node (0xFF: the node as a whole) and bytes 4..8 are reserved (sent 0, ignored).
+//!   Error code 0x0000 is the "error reset" of that zone (or of the node).
 //!
 //! With 16 zones per node a line of up to 127 × 16 = 2032 zones fits in the node-id range.
 
@@ -21,7 +25,7 @@ use std::ops::Range;
 use thiserror::Error;
 
 /// Version of this message layout (bump with the DBC `VERSION`).
-pub const DIEBOLT_WIRE_VERSION: u16 = 1;
+pub const DIEBOLT_WIRE_VERSION: u16 = 2;
 pub const ZONES_PER_RPDO: usize = 4;
 pub const MAX_ZONES_PER_NODE: usize = 16;
 pub const MAX_NODE_ID: u8 = 127;
@@ -40,6 +44,81 @@ pub const HEARTBEAT_DLC: u8 = 1;
 /// COB-ID of the NMT master's commands (CiA 301).
 pub const NMT_COB_ID: u32 = 0x000;
 pub const NMT_DLC: u8 = 2;
+/// COB-ID base of the emergency objects (CiA 301 predefined connection set).
+pub const EMCY_COB_BASE: u32 = 0x080;
+pub const EMCY_DLC: u8 = 8;
+/// EMCY byte 3 for an error of the node as a whole rather than one of its zones.
+pub const EMCY_WHOLE_NODE: u8 = 0xFF;
+
+/// A CiA 301 emergency error code (the EMCY frame's bytes 0..2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct EmcyCode(pub u16);
+
+impl EmcyCode {
+    /// "Error reset or no error": the error the frame names is gone.
+    pub const ERROR_RESET: EmcyCode = EmcyCode(0x0000);
+    /// Current, device output side: no current flows through the heater (open circuit).
+    pub const OPEN_HEATER_CIRCUIT: EmcyCode = EmcyCode(0x2300);
+    /// Device temperature: the heater is over its temperature limit.
+    pub const OVER_TEMPERATURE: EmcyCode = EmcyCode(0x4200);
+
+    pub fn is_reset(self) -> bool {
+        self.0 == 0
+    }
+
+    /// What the code means: the heaters' own codes by name, any other by its CiA 301 class.
+    pub fn meaning(self) -> &'static str {
+        match self {
+            Self::ERROR_RESET => "error reset",
+            Self::OPEN_HEATER_CIRCUIT => "open heater circuit",
+            Self::OVER_TEMPERATURE => "heater over-temperature",
+            EmcyCode(c) => match c >> 12 {
+                0x1 => "generic error",
+                0x2 => "current",
+                0x3 => "voltage",
+                0x4 => "temperature",
+                0x5 => "device hardware",
+                0x6 => "device software",
+                0x7 => "additional modules",
+                0x8 => "monitoring",
+                0x9 => "external error",
+                0xF if c >> 8 == 0xFF => "device specific",
+                0xF => "additional functions",
+                _ => "unknown",
+            },
+        }
+    }
+}
+
+/// Bits of the CiA 301 error register (object 0x1001), EMCY byte 2.
+pub mod error_register {
+    pub const GENERIC: u8 = 0x01;
+    pub const CURRENT: u8 = 0x02;
+    pub const VOLTAGE: u8 = 0x04;
+    pub const TEMPERATURE: u8 = 0x08;
+    pub const COMMUNICATION: u8 = 0x10;
+    pub const DEVICE_PROFILE: u8 = 0x20;
+    pub const MANUFACTURER: u8 = 0x80;
+}
+
+/// What an emergency message is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EmcyTarget {
+    /// One zone (0-based over the line).
+    Zone(usize),
+    /// The node as a whole: every zone it drives.
+    Node,
+}
+
+/// A heater node's emergency message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Emergency {
+    pub node: u8,
+    pub code: EmcyCode,
+    /// The node's error register after this event (0 once every error is gone).
+    pub register: u8,
+    pub target: EmcyTarget,
+}
 
 /// NMT master commands (CiA 301), byte 0 of an NMT frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -197,6 +276,7 @@ pub enum DieBoltMessage {
         node: u8,
         state: NmtState,
     },
+    Emergency(Emergency),
 }
 
 /// The status a heater node reports for one zone.
@@ -383,6 +463,30 @@ impl ZoneMap {
             .map_err(|_| EncodeError::NoSuchNode { node })
     }
 
+    /// The EMCY frame of `e` (the heater node's side); a zone must be one of the node's.
+    pub fn encode_emcy(&self, e: &Emergency) -> Result<CanFrame, EncodeError> {
+        let node = e.node;
+        if !self.node_ids().contains(&node) {
+            return Err(EncodeError::NoSuchNode { node });
+        }
+        let index = match e.target {
+            EmcyTarget::Node => EMCY_WHOLE_NODE,
+            EmcyTarget::Zone(zone) => {
+                if self.node_of_zone(zone) != Some(node) {
+                    return Err(EncodeError::NoSuchZone { zone });
+                }
+                // Below zones_per_node <= 16, so it fits.
+                (zone % self.zones_per_node) as u8
+            }
+        };
+        let mut data = [0u8; EMCY_DLC as usize];
+        data[0..2].copy_from_slice(&e.code.0.to_le_bytes());
+        data[2] = e.register;
+        data[3] = index;
+        CanFrame::new_standard(EMCY_COB_BASE + u32::from(node), &data)
+            .map_err(|_| EncodeError::NoSuchNode { node })
+    }
+
     /// Decodes any die-bolt frame of this map. Never panics; frames of other nodes or other
     /// protocols are [`DecodeError::Foreign`].
     pub fn decode(&self, frame: &CanFrame) -> Result<DieBoltMessage, DecodeError> {
@@ -426,6 +530,25 @@ impl ZoneMap {
                     applied_pct: applied,
                     output_pct: output,
                     faults: FaultBits(d[5]),
+                }))
+            }
+            EMCY_COB_BASE => {
+                check_len(EMCY_DLC)?;
+                let index = d[3];
+                let target = if index == EMCY_WHOLE_NODE {
+                    EmcyTarget::Node
+                } else {
+                    let zone = zones.start + usize::from(index);
+                    if zone >= zones.end {
+                        return Err(DecodeError::NoSuchZone { id, index });
+                    }
+                    EmcyTarget::Zone(zone)
+                };
+                Ok(DieBoltMessage::Emergency(Emergency {
+                    node,
+                    code: EmcyCode(u16::from_le_bytes([d[0], d[1]])),
+                    register: d[2],
+                    target,
                 }))
             }
             HEARTBEAT_COB_BASE => {
@@ -621,9 +744,58 @@ mod tests {
     }
 
     #[test]
+    fn emergency_messages_round_trip_and_name_their_zone_or_node() {
+        let map = ZoneMap::new(20, 8, 10).unwrap();
+        let e = Emergency {
+            node: 11,
+            code: EmcyCode::OVER_TEMPERATURE,
+            register: error_register::GENERIC | error_register::TEMPERATURE,
+            target: EmcyTarget::Zone(13),
+        };
+        let f = map.encode_emcy(&e).unwrap();
+        assert_eq!(f.id(), 0x08B);
+        assert_eq!(f.data(), &[0x00, 0x42, 0x09, 5, 0, 0, 0, 0]);
+        assert_eq!(map.decode(&f), Ok(DieBoltMessage::Emergency(e)));
+        let reset = Emergency {
+            node: 12,
+            code: EmcyCode::ERROR_RESET,
+            register: 0,
+            target: EmcyTarget::Node,
+        };
+        let f = map.encode_emcy(&reset).unwrap();
+        assert_eq!(f.data()[3], EMCY_WHOLE_NODE);
+        assert_eq!(map.decode(&f), Ok(DieBoltMessage::Emergency(reset)));
+        // Zone 13 is node 11's: not node 10's to report.
+        assert_eq!(
+            map.encode_emcy(&Emergency { node: 10, ..e }),
+            Err(EncodeError::NoSuchZone { zone: 13 })
+        );
+        // Node 12 drives 4 zones: index 4 is past them; an EMCY is always 8 bytes.
+        let past = CanFrame::new_standard(0x08C, &[0x00, 0x42, 0x09, 4, 0, 0, 0, 0]).unwrap();
+        assert_eq!(
+            map.decode(&past),
+            Err(DecodeError::NoSuchZone {
+                id: 0x08C,
+                index: 4
+            })
+        );
+        let short = CanFrame::new_standard(0x08C, &[0x00, 0x42]).unwrap();
+        assert!(matches!(
+            map.decode(&short),
+            Err(DecodeError::BadLength { expected: 8, .. })
+        ));
+        assert_eq!(EmcyCode(0x8120).meaning(), "monitoring");
+        assert_eq!(EmcyCode(0xFF01).meaning(), "device specific");
+        assert_eq!(
+            EmcyCode::OPEN_HEATER_CIRCUIT.meaning(),
+            "open heater circuit"
+        );
+    }
+
+    #[test]
     fn other_nodes_and_protocols_are_foreign() {
         let map = ZoneMap::new(20, 8, 10).unwrap();
-        for id in [0x000, 0x080, 0x08A, 0x189, 0x70D, 0x60A, 0x7E5] {
+        for id in [0x000, 0x080, 0x089, 0x08D, 0x189, 0x70D, 0x60A, 0x7E5] {
             let f = CanFrame::new_standard(id, &[0; 8]).unwrap();
             assert_eq!(map.decode(&f), Err(DecodeError::Foreign(id)), "{id:#X}");
         }
