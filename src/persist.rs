@@ -156,14 +156,20 @@ pub fn load(path: &Path) -> Result<Option<PersistedState>, PersistError> {
             });
         }
     };
+    parse(path, &bytes).map(Some)
+}
+
+/// Parses and checks a state file's bytes; `path` names it in the error. Anything but a state
+/// this runtime would apply is [`PersistError::Corrupt`].
+pub fn parse(path: &Path, bytes: &[u8]) -> Result<PersistedState, PersistError> {
     let corrupt = |reason: String| PersistError::Corrupt {
         file: path.into(),
         reason,
     };
     let state: PersistedState =
-        serde_json::from_slice(&bytes).map_err(|e| corrupt(e.to_string()))?;
+        serde_json::from_slice(bytes).map_err(|e| corrupt(e.to_string()))?;
     state.check().map_err(corrupt)?;
-    Ok(Some(state))
+    Ok(state)
 }
 
 /// Name of the temporary file `save` writes before the rename.

@@ -130,7 +130,12 @@ pub fn load_design(file: &Path) -> Result<FddDesign, ConfigError> {
         key: String::new(),
         reason: format!("cannot read: {e}"),
     })?;
-    let raw: FddFile = parse_toml(file, &text)?;
+    parse_design(file, &text)
+}
+
+/// As [`load_design`] on the file's text; `file` names it in errors.
+pub fn parse_design(file: &Path, text: &str) -> Result<FddDesign, ConfigError> {
+    let raw: FddFile = parse_toml(file, text)?;
     FddDesign::from_file(raw).map_err(|e| {
         let (key, reason) = match e {
             filmcd_core::fdd::FddFileError::Invalid { key, reason } => (key, reason),

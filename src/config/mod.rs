@@ -5,8 +5,8 @@ mod error;
 pub mod fdd;
 mod model_file;
 mod sections;
-pub use fdd::{FaultResponse, FddConfig, load_design};
-pub use model_file::load_state_space;
+pub use fdd::{FaultResponse, FddConfig, load_design, parse_design};
+pub use model_file::{load_state_space, parse_control_model, parse_state_space};
 use sections::{
     can, control, gauge, historian, hmi, lanemap, line, rt, scheduler, socket, tasks, writer,
 };

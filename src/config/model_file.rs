@@ -45,8 +45,7 @@ pub(super) fn apply(
         )
         .in_file(path)
     })?;
-    let m: ControlModelFile = parse_toml(&file, &model_text)?;
-    require_every_model_key(&file, &model_text)?;
+    let m = parse_control_model(&file, &model_text)?;
 
     let table: toml::Table = text.parse().unwrap_or_default();
     let section = |s: &str| table.get(s).and_then(|v| v.as_table());
@@ -88,6 +87,14 @@ pub(super) fn apply(
         raw.lanemap.zone_centre_lanes = Some(lm.zone_centre_lanes);
     }
     Ok(Some(ModelSource { file, sets_lanemap }))
+}
+
+/// Parses a controllers' model file (`filmcd ident bump --out …`); `file` names it in errors.
+/// Its values are validated with the line that names it (`RuntimeConfig::from_toml`).
+pub fn parse_control_model(file: &Path, text: &str) -> Result<ControlModelFile, ConfigError> {
+    let m: ControlModelFile = parse_toml(file, text)?;
+    require_every_model_key(file, text)?;
+    Ok(m)
 }
 
 /// `[control.model]` takes defaults in `line.toml`; in a model file every key must be written.
@@ -134,7 +141,12 @@ pub fn load_state_space(file: &Path) -> Result<IdentifiedModel, ConfigError> {
         key: String::new(),
         reason: format!("cannot read: {e}"),
     })?;
-    let raw: StateSpaceFile = parse_toml(file, &text)?;
+    parse_state_space(file, &text)
+}
+
+/// As [`load_state_space`] on the file's text; `file` names it in errors.
+pub fn parse_state_space(file: &Path, text: &str) -> Result<IdentifiedModel, ConfigError> {
+    let raw: StateSpaceFile = parse_toml(file, text)?;
     IdentifiedModel::from_file(raw).map_err(|e| {
         let text = e.to_string();
         // Model errors read "model.a: …" or "modal.gains: …": the key is the part before ": ".
