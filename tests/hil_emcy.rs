@@ -37,6 +37,24 @@ fn emcy_alarm(alarms: &serde_json::Value, zone: usize) -> Option<serde_json::Val
     })
 }
 
+/// The log without terminal colour sequences (ESC [ … m).
+fn strip_ansi(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    let mut chars = s.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for d in chars.by_ref() {
+                if d == 'm' {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
 fn emergencies(bus: &mut CannelloniBus, map: &ZoneMap, out: &mut Vec<Emergency>) {
     while let Ok(Some(f)) = bus.try_recv() {
         if let Ok(DieBoltMessage::Emergency(e)) = map.decode(&f) {
@@ -146,6 +164,17 @@ fn heater_fault_emergency_holds_its_zone_and_raises_heater_emcy_until_the_error_
     );
     let a = emcy_alarm(&ctl_alarms(&hil), OVER_TEMP_ZONE).expect("returned, unacknowledged");
     assert_eq!(a["active"], false, "{a}");
+
+    // The runtime's log names the zone and the code, when it came and when it was reset.
+    let log = strip_ansi(&(hil.read("runtime.log") + &hil.read("runtime.err")));
+    let came = log
+        .lines()
+        .find(|l| l.contains("heater emergency: zone unavailable"));
+    assert!(
+        came.is_some_and(|l| l.contains("zone=12") && l.contains("0x4200")),
+        "{log}"
+    );
+    assert!(log.contains("heater emergency reset by its node"), "{log}");
 
     // What was on the bus: one emergency per fault and one error reset each, as the DBC says.
     emergencies(&mut obs, &map, &mut seen);

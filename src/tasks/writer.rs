@@ -198,16 +198,16 @@ impl WriterTask {
                     zone = z + 1,
                     node,
                     cycle,
-                    error_code = *logged,
-                    "heater emergency reset: zone available again"
+                    error_code = %format_args!("{:#06x}", *logged),
+                    "heater emergency reset by its node"
                 );
             } else {
                 tracing::warn!(
                     zone = z + 1,
                     node,
                     cycle,
-                    error_code = code.0,
-                    error_register = r.emcy_register[z],
+                    error_code = %format_args!("{:#06x}", code.0),
+                    error_register = %format_args!("{:#04x}", r.emcy_register[z]),
                     meaning = code.meaning(),
                     "heater emergency: zone unavailable, held"
                 );

@@ -150,12 +150,8 @@ const PARSE_CODES: [ErrorCode; 4] = [
 /// carrying the request's id.
 pub fn fuzz_control_request(data: &[u8]) {
     let (id, request) = protocol::parse(data);
-    match &request {
-        Err(e) => assert!(PARSE_CODES.contains(&e.code), "{e:?}"),
-        Ok(r) => {
-            let text = format!("{r:?}");
-            assert!(!text.is_empty());
-        }
+    if let Err(e) = &request {
+        assert!(PARSE_CODES.contains(&e.code), "{e:?}");
     }
     let zones: Option<ZoneSpec> = serde_json::from_slice::<serde_json::Value>(data)
         .ok()
@@ -184,7 +180,13 @@ fn text(data: &[u8]) -> String {
 /// design file it names).
 pub fn fuzz_line_toml(data: &[u8]) {
     let path = Path::new("fuzz/line.toml");
-    if let Err(e) = RuntimeConfig::from_toml(path, &text(data)) {
+    let text = text(data);
+    // A line naming a model or design file would read whatever file it names (/dev/zero
+    // never ends): those files have targets of their own.
+    if text.contains("model_file") || text.contains("design_file") {
+        return;
+    }
+    if let Err(e) = RuntimeConfig::from_toml(path, &text) {
         assert!(!e.file.as_os_str().is_empty(), "{e}");
         assert!(!e.reason.is_empty(), "{e}");
     }

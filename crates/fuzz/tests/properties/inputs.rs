@@ -134,7 +134,7 @@ proptest! {
     #[test]
     fn any_request_line_parses_or_is_refused_with_a_request_code(data in vec(any::<u8>(), 0..300)) {
         if let (_, Err(e)) = protocol::parse(&data) {
-            prop_assert!(PARSE_CODES.contains(&e.code), "{:?}", e);
+            prop_assert!(PARSE_CODES.contains(&e.code), "{e:?}");
         }
         filmcd_fuzz::fuzz_control_request(&data);
     }
@@ -151,7 +151,7 @@ proptest! {
         let (id, r) = protocol::parse(&line);
         prop_assert_eq!(id.as_ref(), obj.get("id"));
         match r {
-            Err(e) => prop_assert!(PARSE_CODES.contains(&e.code), "{:?}", e),
+            Err(e) => prop_assert!(PARSE_CODES.contains(&e.code), "{e:?}"),
             Ok(_) => prop_assert!(cmd != "reboot"),
         }
         filmcd_fuzz::fuzz_control_request(&line);
@@ -209,7 +209,7 @@ proptest! {
     fn any_state_file_is_a_checked_state_or_corrupt(data in vec(any::<u8>(), 0..300)) {
         match persist::parse(Path::new("state.json"), &data) {
             Ok(s) => prop_assert!(s.check().is_ok()),
-            Err(e) => prop_assert!(matches!(e, PersistError::Corrupt { .. }), "{}", e),
+            Err(e) => prop_assert!(matches!(e, PersistError::Corrupt { .. }), "{e}"),
         }
         filmcd_fuzz::fuzz_state_file(&data);
     }
@@ -230,8 +230,8 @@ proptest! {
         let key = if which { s.manual_pct[z] = bad; "manual_pct" } else { s.sent_pct[z] = bad; "sent_pct" };
         let bytes = serde_json::to_vec(&s).unwrap();
         match persist::parse(Path::new("state.json"), &bytes) {
-            Err(PersistError::Corrupt { reason, .. }) => prop_assert!(reason.starts_with(&format!("{key}[{z}]")), "{}", reason),
-            other => prop_assert!(false, "{:?}", other),
+            Err(PersistError::Corrupt { reason, .. }) => prop_assert!(reason.starts_with(&format!("{key}[{z}]")), "{reason}"),
+            other => return Err(TestCaseError::fail(format!("{other:?}"))),
         }
     }
 
@@ -267,7 +267,7 @@ proptest! {
         let path = Path::new("edited/line.toml");
         if let Err(e) = RuntimeConfig::from_toml(path, &changed.join("\n")) {
             prop_assert_eq!(&e.file, path);
-            prop_assert!(!e.key.is_empty(), "no key named for {} = {}: {}", key, value, e);
+            prop_assert!(!e.key.is_empty(), "no key named for {key} = {value}: {e}");
             prop_assert!(!e.reason.is_empty());
         }
     }

@@ -191,7 +191,7 @@ proptest! {
             Err(CanFrameError::LengthMismatch { .. }) => {
                 prop_assert!(payload.len() != usize::from(len));
             }
-            Err(e) => prop_assert!(false, "unexpected {e:?}"),
+            Err(e) => return Err(TestCaseError::fail(format!("unexpected {e:?}"))),
         }
     }
 
@@ -228,7 +228,7 @@ proptest! {
             got[first_zone..first_zone + count].copy_from_slice(&pct[..count]);
         }
         for (a, b) in pct.iter().zip(&got) {
-            prop_assert!((a - b).abs() <= 0.005 + 1e-9, "{} vs {}", a, b);
+            prop_assert!((a - b).abs() <= 0.005 + 1e-9, "{a} vs {b}");
         }
     }
 
