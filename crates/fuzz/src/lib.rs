@@ -11,8 +11,11 @@ mod bodies;
 
 pub use bodies::*;
 
+/// A fuzz-target body.
+pub type Body = fn(&[u8]);
+
 /// Every target by its corpus folder's name.
-pub const TARGETS: &[(&str, fn(&[u8]))] = &[
+pub const TARGETS: &[(&str, Body)] = &[
     ("gauge_frame", fuzz_gauge_frame),
     ("cannelloni_stream", fuzz_cannelloni_stream),
     ("can_frame", fuzz_can_frame),
