@@ -418,7 +418,12 @@ const RULES: &[(&str, &str, Rule)] = &[
         Rule::Not(&["tasks", "runtime", "scheduler"]),
     ),
     ("filmcd (lib)", "runtime", Rule::Not(&["control_socket"])),
-    // It meets the cycle only through the control socket's gateway.
+    // They meet the cycle only through the control socket's gateway.
+    (
+        "filmcd (lib)",
+        "hmi",
+        Rule::Not(&["tasks", "runtime", "scheduler", "ipc"]),
+    ),
     (
         "filmcd (lib)",
         "sparkplug",
