@@ -9,7 +9,7 @@ use filmcd_core::zone::ZoneMode;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bump whenever any payload below changes layout or meaning.
-pub const SHM_VERSION: u32 = 8;
+pub const SHM_VERSION: u32 = 9;
 
 /// Largest configured lane count (the 1500-lane real-life case fits).
 pub const MAX_LANES: usize = 1536;
@@ -147,7 +147,7 @@ pub const ZONE_MANUAL: u8 = ZoneMode::Manual.code();
 /// bolt-writer → everyone: what was sent, what the heaters report, zone modes and availability.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("filmcd.WriterStatus.v3")]
+#[type_name("filmcd.WriterStatus.v4")]
 pub struct WriterStatus {
     pub stamp: Stamp,
     pub frames_sent: u64,
@@ -170,7 +170,25 @@ pub struct WriterStatus {
     /// The local CAN controller's state (`ControllerState::code`: 1 error-active, 2 warning,
     /// 3 error-passive, 4 bus-off; 0 not yet published).
     pub bus_state: u8,
-    pub _pad: [u8; 5],
+    /// 1 with `[line_signals]` configured; 0: no line signals, the fields below are 0.
+    pub line_signals: u8,
+    /// The line's state (`LineState::code`; docs/operations.md).
+    pub line_state: u8,
+    /// The PLC's state bits as last received (`wire::line_plc`: running, sheet break, on sheet).
+    pub line_bits: u8,
+    /// Valid traverses counted toward closing the loop (in `starting`).
+    pub line_engage_count: u8,
+    pub _pad: u8,
+    /// The PLC's line speed, m/min, and draw; −1 where it has none or nothing was heard.
+    pub line_speed_m_min: f64,
+    pub line_draw: f64,
+    /// Cycles since the last fresh status message; `u64::MAX` before the first.
+    pub line_signal_age_cycles: u64,
+    /// Line-state transitions since the writer started.
+    pub line_transitions: u64,
+    /// The PLC's status messages taken, and those refused (bad length, undefined bits).
+    pub line_frames: u64,
+    pub line_malformed: u64,
     pub sent_pct: [f64; MAX_ZONES],
     pub applied_pct: [f64; MAX_ZONES],
     /// What the operator asked (codes of `ZoneMode`), kept while a stronger fact holds.
@@ -375,7 +393,7 @@ mod tests {
         assert_eq!(size_of::<Stamp>(), STAMP);
         assert_eq!(
             size_of::<WriterStatus>(),
-            STAMP + 8 * 8 + 4 + 4 + 2 + 6 + MAX_ZONES * (8 * 3 + 3 + 2 + 1)
+            STAMP + 8 * 8 + 4 + 4 + 2 + 6 + 6 * 8 + MAX_ZONES * (8 * 3 + 3 + 2 + 1)
         );
         assert_eq!(
             size_of::<Setpoints>(),

@@ -119,8 +119,14 @@ fn plant_files_show_every_key_with_its_default() {
                 let s =
                     filmcd_plant::process::PlantSetup::load(p, None).map_err(|e| e.to_string())?;
                 Ok(format!(
-                    "{:?} {:?} {:?} {} {:?} {}",
-                    s.cfg.line, s.cfg.time, s.can, s.can_listen, s.gauge, s.gauge_to
+                    "{:?} {:?} {:?} {} {:?} {} {:?}",
+                    s.cfg.line,
+                    s.cfg.time,
+                    s.can,
+                    s.can_listen,
+                    s.gauge,
+                    s.gauge_to,
+                    s.cfg.line_plc
                 ))
             },
             2, // line.model, line.fp.preset

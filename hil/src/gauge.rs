@@ -155,6 +155,8 @@ pub struct GaugeEmulator {
     seq: u32,
     bias_pct: f64,
     scan_gap: bool,
+    /// No sheet under the head (a sheet break): samples flagged no-sheet.
+    no_sheet: bool,
     /// A restart of the traverse counter is due at the next traverse.
     restart_pending: bool,
 }
@@ -172,6 +174,7 @@ impl GaugeEmulator {
             seq: 0,
             bias_pct: 0.0,
             scan_gap: false,
+            no_sheet: false,
             restart_pending: false,
         }
     }
@@ -194,6 +197,11 @@ impl GaugeEmulator {
     /// While active no samples are emitted (the head keeps moving).
     pub fn set_scan_gap(&mut self, active: bool) {
         self.scan_gap = active;
+    }
+
+    /// While active the head scans on but finds no sheet (a sheet break).
+    pub fn set_no_sheet(&mut self, active: bool) {
+        self.no_sheet = active;
     }
 
     /// Time of one traverse without dwell for a sheet of `width_mm`, s.
@@ -279,9 +287,15 @@ impl GaugeEmulator {
         }
         let clean = sum / SPOT_POINTS as f64;
         let sigma = self.cfg.noise_2sigma_pct / 200.0 * clean;
-        let value = clean * (1.0 + self.bias_pct / 100.0) + sigma * self.gaussian();
+        let noise = sigma * self.gaussian();
+        // Over a break the gauge reads air: its noise around nothing.
+        let value = if self.no_sheet {
+            noise.abs()
+        } else {
+            clean * (1.0 + self.bias_pct / 100.0) + noise
+        };
         let mut flags = SampleFlags::NONE;
-        if !(0.0..=self.width_mm).contains(&cd) {
+        if self.no_sheet || !(0.0..=self.width_mm).contains(&cd) {
             flags = flags.with(SampleFlags::NO_SHEET);
         }
         if last {

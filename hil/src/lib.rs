@@ -6,6 +6,7 @@ pub mod file;
 pub mod gauge;
 pub mod heaters;
 pub mod line;
+pub mod line_plc;
 pub mod lockstep;
 pub mod pace;
 pub mod process;

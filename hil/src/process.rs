@@ -17,6 +17,7 @@ use crate::bus::{CanHub, HubConfig};
 use crate::config::PlantConfig;
 use crate::gauge::{GaugeEmulator, GaugeEmulatorConfig, GaugeEmulatorConfigRaw};
 use crate::heaters::{HeaterNodes, HeaterNodesConfigRaw};
+use crate::line_plc::{LineNow, LinePlcNode};
 use crate::lockstep::{LockstepError, PlantLockstep};
 use crate::pace::Pace;
 use crate::scenario::Scenario;
@@ -155,6 +156,8 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
         reason: e.reason,
     })?;
     let mut heaters = HeaterNodes::new(hcfg);
+    let mut plc = setup.cfg.line_plc.map(LinePlcNode::new);
+    let mut line_now = LineNow::default();
     let hub = CanHub::start(HubConfig::new(setup.can_listen))
         .map_err(|e| PlantError::Hub(e.to_string()))?;
     let udp = UdpSocket::bind("127.0.0.1:0").map_err(PlantError::Gauge)?;
@@ -207,7 +210,31 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
                 tracing::warn!(error = %e, "scenario input refused");
             }
             gauge.set_bias_pct(st.gauge_bias_pct);
-            gauge.set_scan_gap(st.scan_gap);
+            // A stopped line parks the head off the sheet, as a parked head does.
+            gauge.set_scan_gap(st.scan_gap || !st.line_running || st.gauge_parked);
+            gauge.set_no_sheet(st.sheet_break);
+            let now = LineNow {
+                running: st.line_running,
+                sheet_break: st.sheet_break,
+                gauge_on_sheet: !st.gauge_parked,
+                speed_multiplier: st.speed_multiplier,
+                silent: plc
+                    .as_ref()
+                    .is_some_and(|p| st.silent_nodes.contains(&u32::from(p.node_id()))),
+            };
+            let flags = |n: &LineNow| (n.running, n.sheet_break, n.gauge_on_sheet, n.silent);
+            if flags(&now) != flags(&line_now) {
+                tracing::info!(
+                    t_s = t,
+                    running = now.running,
+                    sheet_break = now.sheet_break,
+                    gauge_on_sheet = now.gauge_on_sheet,
+                    plc_silent = now.silent,
+                    speed_multiplier = now.speed_multiplier,
+                    "line (scenario)"
+                );
+            }
+            line_now = now;
             if st.gauge_traverse_resets > gauge_resets {
                 // A reboot: the datagram counter starts again now, the traverse counter at the
                 // gauge's next traverse.
@@ -258,6 +285,9 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
         }
         out_frames.clear();
         heaters.step(dt, &mut out_frames);
+        if let Some(p) = &mut plc {
+            p.step(dt, &line_now, &mut out_frames);
+        }
         for f in &out_frames {
             hub.send(f);
         }

@@ -19,7 +19,17 @@
 //! - `gauge-bias`: `bias_pct`: the gauge reads (1 + bias/100) × the true thickness;
 //! - `scan-gap`: the gauge stops scanning between `start_s` and `end_s` (required);
 //! - `gauge-traverse-reset`: the gauge reboots at `start_s` (no `end_s`): from its next traverse
-//!   its traverse counter and its datagram counter start again from 0.
+//!   its traverse counter and its datagram counter start again from 0;
+//! - `line-stop` (`end_s` required), optional `speed_pct`: the line stops (the PLC reports not
+//!   running, the gauge parks off the sheet and sends nothing) and restarts at `end_s`, at
+//!   `speed_pct` % faster (or slower, negative) than before from then on;
+//! - `sheet-break` (`end_s` required): the sheet breaks (the PLC's sheet-break bit; the gauge
+//!   scans on and measures no sheet) until it is threaded again at `end_s`;
+//! - `gauge-parked` (`end_s` required): the gauge head parks off the sheet (standardising),
+//!   the PLC reports it, no samples;
+//! - `speed-ramp` (`end_s` required), `amplitude_pct` in [−50, 50]: the line speed ramps
+//!   linearly by that much between `start_s` and `end_s` and stays there (thickness ∝ 1/speed);
+//! - `silent-node` with the line PLC's `node_id` silences the PLC (`line-signal-lost`).
 
 use std::path::Path;
 
@@ -54,6 +64,7 @@ struct RawEvent {
     node_id: Option<i64>,
     bias_pct: Option<f64>,
     fault: Option<String>,
+    speed_pct: Option<f64>,
 }
 
 /// What an event does while it is active.
@@ -93,6 +104,16 @@ pub enum EventKind {
     },
     ScanGap,
     GaugeTraverseReset,
+    /// The speed after the restart, % change from before.
+    LineStop {
+        restart_speed_pct: f64,
+    },
+    SheetBreak,
+    GaugeParked,
+    /// Speed change reached at `end_s`, %.
+    SpeedRamp {
+        amplitude_pct: f64,
+    },
 }
 
 /// One disturbance or fault, active over `start_s <= t < end_s`.
@@ -136,6 +157,10 @@ pub struct ScenarioState {
     /// Gauge reboots due so far (`gauge-traverse-reset` events started): one-shot events are
     /// counted, so the plant acts on each once however its steps fall.
     pub gauge_traverse_resets: u32,
+    /// The line PLC's picture (`line-stop`, `sheet-break`, `gauge-parked`).
+    pub line_running: bool,
+    pub sheet_break: bool,
+    pub gauge_parked: bool,
 }
 
 impl Default for ScenarioState {
@@ -151,6 +176,9 @@ impl Default for ScenarioState {
             gauge_bias_pct: 0.0,
             scan_gap: false,
             gauge_traverse_resets: 0,
+            line_running: true,
+            sheet_break: false,
+            gauge_parked: false,
         }
     }
 }
@@ -212,7 +240,21 @@ impl Scenario {
         out.gauge_bias_pct = 0.0;
         out.scan_gap = false;
         out.gauge_traverse_resets = 0;
+        out.line_running = true;
+        out.sheet_break = false;
+        out.gauge_parked = false;
         for (i, e) in self.events.iter().enumerate() {
+            // Speed changes that outlast their event: a ramp's end value, a restart's speed.
+            match e.kind {
+                EventKind::SpeedRamp { amplitude_pct } if t_s >= e.start_s => {
+                    let frac = ((t_s - e.start_s) / (e.end_s - e.start_s)).min(1.0);
+                    out.speed_multiplier *= 1.0 + amplitude_pct / 100.0 * frac;
+                }
+                EventKind::LineStop { restart_speed_pct } if t_s >= e.end_s => {
+                    out.speed_multiplier *= 1.0 + restart_speed_pct / 100.0;
+                }
+                _ => {}
+            }
             if !(t_s >= e.start_s && t_s < e.end_s) {
                 continue;
             }
@@ -248,6 +290,10 @@ impl Scenario {
                 EventKind::GaugeBias { bias_pct } => out.gauge_bias_pct += bias_pct,
                 EventKind::ScanGap => out.scan_gap = true,
                 EventKind::GaugeTraverseReset => out.gauge_traverse_resets += 1,
+                EventKind::LineStop { .. } => out.line_running = false,
+                EventKind::SheetBreak => out.sheet_break = true,
+                EventKind::GaugeParked => out.gauge_parked = true,
+                EventKind::SpeedRamp { .. } => {}
             }
         }
     }
@@ -302,12 +348,14 @@ fn validate_event(e: &RawEvent) -> Result<Event, KeyReason> {
         "silent-node" => &["node_id"],
         "heater-fault" => &["bolt", "fault"],
         "gauge-bias" => &["bias_pct"],
-        "scan-gap" | "gauge-traverse-reset" => &[],
+        "scan-gap" | "gauge-traverse-reset" | "sheet-break" | "gauge-parked" => &[],
+        "line-stop" => &["speed_pct"],
+        "speed-ramp" => &["amplitude_pct"],
         other => {
             return Err((
                 "kind",
                 format!(
-                    "unknown kind {other:?}; expected one of mass-flow-variation, speed-variation, stuck-bolt, dead-element, cd-step, silent-node, heater-fault, gauge-bias, scan-gap, gauge-traverse-reset"
+                    "unknown kind {other:?}; expected one of mass-flow-variation, speed-variation, stuck-bolt, dead-element, cd-step, silent-node, heater-fault, gauge-bias, scan-gap, gauge-traverse-reset, line-stop, sheet-break, gauge-parked, speed-ramp"
                 ),
             ));
         }
@@ -319,6 +367,7 @@ fn validate_event(e: &RawEvent) -> Result<Event, KeyReason> {
         ("node_id", e.node_id.is_some()),
         ("bias_pct", e.bias_pct.is_some()),
         ("fault", e.fault.is_some()),
+        ("speed_pct", e.speed_pct.is_some()),
     ];
     if let Some((key, _)) = given.iter().find(|(k, set)| *set && !allowed.contains(k)) {
         return Err((key, format!("not used by kind {:?}", e.kind)));
@@ -427,6 +476,31 @@ fn validate_event(e: &RawEvent) -> Result<Event, KeyReason> {
                 ));
             }
             EventKind::GaugeBias { bias_pct }
+        }
+        "line-stop" | "sheet-break" | "gauge-parked" | "speed-ramp" if e.end_s.is_none() => {
+            return Err(("end_s", format!("required for kind {:?}", e.kind)));
+        }
+        "line-stop" => {
+            let restart_speed_pct = e.speed_pct.unwrap_or(0.0);
+            if !(restart_speed_pct.is_finite() && restart_speed_pct.abs() <= 50.0) {
+                return Err((
+                    "speed_pct",
+                    format!("must be a number in [-50, 50], got {restart_speed_pct}"),
+                ));
+            }
+            EventKind::LineStop { restart_speed_pct }
+        }
+        "sheet-break" => EventKind::SheetBreak,
+        "gauge-parked" => EventKind::GaugeParked,
+        "speed-ramp" => {
+            let amplitude_pct = required(e.amplitude_pct, "amplitude_pct", &e.kind)?;
+            if !(amplitude_pct.is_finite() && amplitude_pct != 0.0 && amplitude_pct.abs() <= 50.0) {
+                return Err((
+                    "amplitude_pct",
+                    format!("must be a non-zero number in [-50, 50], got {amplitude_pct}"),
+                ));
+            }
+            EventKind::SpeedRamp { amplitude_pct }
         }
         "gauge-traverse-reset" => {
             if e.end_s.is_some() {

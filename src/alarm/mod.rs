@@ -55,6 +55,9 @@ pub struct Suppress {
     pub start_up: bool,
     /// No zone is in auto (the operators run the line open loop).
     pub open_loop: bool,
+    /// The line's signals say the gauge cannot measure (line stopped, sheet break, head
+    /// parked; `[line_signals]` only — without them nothing sets it).
+    pub gauge_off_sheet: bool,
 }
 
 impl Suppress {
@@ -63,6 +66,7 @@ impl Suppress {
         line_stopped: false,
         start_up: false,
         open_loop: false,
+        gauge_off_sheet: false,
     };
 }
 
@@ -94,7 +98,15 @@ const fn line(bit: u32, name: &'static str, priority: Priority) -> Definition {
 use Priority::{Critical, High, Low, Medium};
 
 pub const CONTROL_TASK_LOST: Definition = line(0, "control-task-lost", Critical);
-pub const GAUGE_STALE: Definition = line(1, "gauge-stale", High);
+/// No gauge sample within `gauge.stale_timeout_ms`. Suppressed when the line's signals say the
+/// gauge cannot measure (a stopped line parks its head).
+pub const GAUGE_STALE: Definition = Definition {
+    suppress: Suppress {
+        gauge_off_sheet: true,
+        ..Suppress::NEVER
+    },
+    ..line(1, "gauge-stale", High)
+};
 pub const CYCLE_OVERRUN_SAFE_STATE: Definition = line(2, "cycle-overrun-safe-state", Critical);
 pub const CAN_BUS_ERROR: Definition = line(3, "can-bus-error", High);
 pub const HEATER_NODE_SILENT: Definition = line(4, "heater-node-silent", High);
@@ -107,6 +119,7 @@ pub const PROFILE_INVALID: Definition = Definition {
         line_stopped: true,
         start_up: true,
         open_loop: false,
+        gauge_off_sheet: false,
     },
     ..line(6, "profile-invalid", Low)
 };
@@ -125,6 +138,7 @@ pub const ZONE_UNAVAILABLE: Definition = Definition {
         line_stopped: true,
         start_up: true,
         open_loop: false,
+        gauge_off_sheet: false,
     },
     ..line(11, "zone-unavailable", Medium)
 };
@@ -133,7 +147,13 @@ pub const ZONE_UNAVAILABLE: Definition = Definition {
 pub const GAUGE_TRAVERSE_RESET: Definition = line(12, "gauge-traverse-reset", High);
 /// Samples arrive but no traverse completes within `gauge.no_traverse_timeout_s` (the
 /// controller gets nothing new).
-pub const NO_NEW_TRAVERSE: Definition = line(13, "no-new-traverse", High);
+pub const NO_NEW_TRAVERSE: Definition = Definition {
+    suppress: Suppress {
+        gauge_off_sheet: true,
+        ..Suppress::NEVER
+    },
+    ..line(13, "no-new-traverse", High)
+};
 /// The controller worker panicked or its thread ended: the writer holds the last good
 /// setpoints until the restarted worker has made a good step.
 pub const CONTROLLER_FAILED: Definition = line(14, "controller-failed", Critical);
@@ -169,6 +189,7 @@ pub const ACTUATOR_FAULT: Definition = Definition {
         line_stopped: true,
         start_up: true,
         open_loop: false,
+        gauge_off_sheet: false,
     },
     ..line(19, "actuator-fault", High)
 };
@@ -181,6 +202,7 @@ pub const GAUGE_FAULT: Definition = Definition {
         line_stopped: true,
         start_up: true,
         open_loop: true,
+        gauge_off_sheet: false,
     },
     ..line(20, "gauge-fault", High)
 };
@@ -209,6 +231,11 @@ pub const CAN_BUS_OFF: Definition = Definition {
 /// The Sparkplug B publisher has not reached its MQTT broker for `sparkplug.disconnected_alarm_s`:
 /// the plant's collection misses this line's traverses (dropped and counted), the line runs on.
 pub const SPARKPLUG_DISCONNECTED: Definition = line(23, "sparkplug-disconnected", Low);
+
+/// The line PLC's status message is missing or stale (`[line_signals]`): the line's state is
+/// not known, so the writer holds and the loop stays open until the PLC is heard again and the
+/// line has run its engage traverses (docs/operations.md).
+pub const LINE_SIGNAL_LOST: Definition = line(24, "line-signal-lost", High);
 
 /// Conditions the services around the cycle report to the control socket (not bits of a
 /// payload): the socket takes only these from them.
@@ -244,6 +271,7 @@ pub const ALL: &[Definition] = &[
     HEATER_EMCY,
     CAN_BUS_OFF,
     SPARKPLUG_DISCONNECTED,
+    LINE_SIGNAL_LOST,
 ];
 
 /// Names of the alarms set in `bits`, in bit order, without allocating.

@@ -89,6 +89,8 @@ pub struct Context<'a> {
     pub start_up: bool,
     /// No zone is in auto: the controller moves nothing (the loop is open).
     pub open_loop: bool,
+    /// The line's signals say the gauge cannot measure (stopped, sheet break, parked).
+    pub gauge_off_sheet: bool,
     /// Per zone (0-based); a zone not listed suppresses nothing.
     pub zone_states: &'a [ZoneState],
 }
@@ -226,6 +228,7 @@ impl Instance {
             || (s.start_up && c.start_up)
             || (s.open_loop && c.open_loop)
             || (s.zone_not_auto && zone_held)
+            || (s.gauge_off_sheet && c.gauge_off_sheet)
     }
 
     /// Applies the on-/off-delay; returns the new debounced condition when it changed.

@@ -39,6 +39,7 @@ const STOPPABLE: Definition = Definition {
         line_stopped: true,
         start_up: true,
         open_loop: false,
+        gauge_off_sheet: false,
     },
     ..PLAIN
 };
@@ -51,6 +52,7 @@ const ZONED: Definition = Definition {
         line_stopped: false,
         start_up: false,
         open_loop: false,
+        gauge_off_sheet: false,
     },
     ..PLAIN
 };
@@ -101,6 +103,7 @@ impl Rig {
                 line_stopped: self.line_stopped,
                 start_up: self.start_up,
                 open_loop: false,
+                gauge_off_sheet: false,
                 zone_states: &self.zone_states,
             },
         };

@@ -317,7 +317,7 @@ fn write_dbc(cfg: &RuntimeConfig, out: Option<&std::path::Path>) -> anyhow::Resu
         cfg.can.first_node_id,
     )
     .map_err(|e| anyhow::anyhow!("{}: {}", e.key(), e.reason()))?;
-    let text = filmcd_core::wire::dbc::dbc(&map);
+    let text = filmcd_core::wire::dbc::dbc_for_line(&map, cfg.line_signals.plc);
     match out {
         Some(p) => std::fs::write(p, text)
             .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", p.display())),

@@ -14,6 +14,7 @@ use sections::{
 };
 pub mod historian;
 pub mod hmi;
+pub mod line_signals;
 pub mod raw;
 pub mod socket;
 pub mod sparkplug;
@@ -144,6 +145,8 @@ pub struct RuntimeConfig {
     pub hmi: Option<hmi::HmiConfig>,
     pub historian: Option<historian::HistorianConfig>,
     pub sparkplug: Option<sparkplug::SparkplugConfig>,
+    /// `[line_signals]`: the line PLC's status message, and when the loop closes again.
+    pub line_signals: line_signals::LineSignalsConfig,
     pub fdd: FddConfig,
 }
 
@@ -232,6 +235,7 @@ fn validate(path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldErr
     let hmi = hmi(raw.hmi, socket.is_some())?;
     let historian = historian(raw.historian)?;
     let sparkplug = sparkplug(raw.sparkplug, socket.is_some())?;
+    let line_signals = line_signals::validate(&raw.line_signals, scheduler.period)?;
     Ok(RuntimeConfig {
         file: path.to_path_buf(),
         line_id,
@@ -249,6 +253,7 @@ fn validate(path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldErr
         hmi,
         historian,
         sparkplug,
+        line_signals,
         // Set by `from_toml`: its errors name the design file.
         fdd: FddConfig::default(),
     })

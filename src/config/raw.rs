@@ -32,6 +32,9 @@ pub struct RawRuntime {
     pub historian: Option<super::historian::RawHistorian>,
     /// Sparkplug B over MQTT; absent or `enabled = false` = not published.
     pub sparkplug: Option<super::sparkplug::RawSparkplug>,
+    /// The line's signals (state, speed); absent = none, the line is taken as running.
+    #[serde(default)]
+    pub line_signals: super::line_signals::RawLineSignals,
     /// The fault monitor; absent or without `design_file` = no monitor.
     #[serde(default)]
     pub fdd: super::fdd::RawFdd,

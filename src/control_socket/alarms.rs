@@ -2,6 +2,7 @@
 //! latest payloads. This file only derives the model's inputs (conditions and plant context)
 //! from a [`Snapshot`]; what the states mean lives in the model.
 
+use filmcd_core::line_state::LineState;
 use filmcd_core::zone::{ZoneFacts, ZoneMode, ZoneState};
 
 use super::backend::Snapshot;
@@ -91,6 +92,20 @@ impl AlarmLog {
         }
         let start_up = s.writer.as_ref().is_none_or(|w| w.started == 0)
             || s.setpoints.as_ref().is_some_and(|p| p.initialised == 0);
+        // With the line PLC's signals the line's state says it; without them the gauge stops
+        // sending samples when the line stops, which is what gauge-stale reports.
+        let line = s
+            .writer
+            .as_deref()
+            .filter(|w| w.line_signals != 0)
+            .map(|w| LineState::from_code(w.line_state));
+        let (line_stopped, gauge_off_sheet) = match line {
+            Some(state) => (
+                state != Some(LineState::Running),
+                state.is_some_and(LineState::gauge_off_sheet),
+            ),
+            None => (bits & alarm::GAUGE_STALE.bit != 0, false),
+        };
         let inputs = Inputs {
             at: At {
                 cycle: s.cycle(),
@@ -100,9 +115,8 @@ impl AlarmLog {
             bits,
             zone_bits: &self.zone_bits,
             context: Context {
-                // The runtime has no line-speed signal; the gauge stops sending samples when
-                // the line stops, which is what gauge-stale reports.
-                line_stopped: bits & alarm::GAUGE_STALE.bit != 0,
+                line_stopped,
+                gauge_off_sheet,
                 start_up,
                 open_loop: !self.zone_states.contains(&ZoneState::Auto),
                 zone_states: &self.zone_states,

@@ -18,7 +18,9 @@ use crate::identity::{AuditRecord, Identity, Role};
 use crate::persist::{self, PersistedAlarm, PersistedShelve, PersistedState};
 use crate::shm::{FDD_BOLT, FDD_GAUGE, WriterStatus, ZONE_MANUAL};
 use filmcd_core::control::ControllerKind;
+use filmcd_core::line_state::LineState;
 use filmcd_core::zone::{ZoneMode, ZoneState};
+use serde_json::json;
 
 /// Evaluations of the fault monitor the socket keeps for the `fdd` request.
 pub const FDD_HISTORY: usize = 64;
@@ -59,6 +61,8 @@ pub struct Line<B: Backend> {
     backend_failing: bool,
     /// Each zone's state last seen in `WriterStatus`, to audit the fault monitor's exclusions.
     zone_states: Vec<u8>,
+    /// The line's state last seen (`LineState` code; 0 before the first).
+    line_state: u8,
     /// The fault monitor's recent evaluations, newest last (the `fdd` request).
     pub fdd_history: std::collections::VecDeque<FddEvaluation>,
     /// Subscribers' stream: one JSON line per event.
@@ -115,6 +119,7 @@ impl<B: Backend> Line<B> {
             last_advance: None,
             backend_failing: false,
             zone_states: vec![0; zones],
+            line_state: 0,
             fdd_history: std::collections::VecDeque::with_capacity(FDD_HISTORY),
             events: broadcast::channel(EVENT_QUEUE).0,
             polled: watch::channel(0).0,
@@ -227,6 +232,7 @@ impl<B: Backend> Line<B> {
             self.emit(&ev);
         }
         self.audit_exclusions();
+        self.audit_line_state();
         self.keep_fdd();
         if let Some(p) = &mut self.persister {
             p.observe(
@@ -264,6 +270,34 @@ impl<B: Backend> Line<B> {
             }
             self.zone_states[z] = now;
         }
+    }
+
+    /// A change of the line's state (`[line_signals]`) is audited as a change by the line PLC,
+    /// kept in the historian's audit trail, and sent to subscribers as a `line-state` event.
+    fn audit_line_state(&mut self) {
+        let Some(w) = self.backend.snapshot().writer.as_deref() else {
+            return;
+        };
+        let (was, now, cycle) = (self.line_state, w.line_state, w.stamp.cycle);
+        let speed = (w.line_speed_m_min >= 0.0).then_some(w.line_speed_m_min);
+        if w.line_signals == 0 || was == now {
+            return;
+        }
+        self.line_state = now;
+        let name = |c: u8| LineState::from_code(c).map_or("none", LineState::name);
+        self.audit(&AuditRecord {
+            who: &Identity::Service("line-plc"),
+            role: Role::Operator,
+            change: "line-state",
+            what: "line",
+            old: name(was),
+            new: name(now),
+            outcome: "applied",
+        });
+        self.emit(&json!({
+            "event": "line-state", "cycle": cycle, "from": name(was), "to": name(now),
+            "speed_m_min": speed,
+        }));
     }
 
     /// Keeps the monitor's newest evaluations for the `fdd` request.

@@ -2,6 +2,8 @@
 //! subscribers' traverse event, built from the latest payloads.
 
 use filmcd_core::control::ControllerKind;
+use filmcd_core::line_state::LineState;
+use filmcd_core::wire::line_plc;
 use filmcd_core::zone::ZoneState;
 use serde_json::{Value, json};
 
@@ -64,8 +66,30 @@ pub fn status(
             "traverse": p.traverse, "profiles": p.profiles, "valid": p.valid == 1, "cycle": p.stamp.cycle,
             "completed_utc_ms": utc_ms(p.completed_utc_ns),
         })),
+        "line": line_signals(s),
         "alarms": alarm_names(s.alarm_bits()),
         "unacknowledged_alarms": log.unacknowledged_names(),
+    })
+}
+
+/// The line's state and the PLC's signals (`[line_signals]`); null without them.
+pub fn line_signals(s: &Snapshot) -> Value {
+    let Some(w) = s.writer.as_deref().filter(|w| w.line_signals != 0) else {
+        return Value::Null;
+    };
+    let known = |v: f64| (v >= 0.0).then_some(v);
+    json!({
+        "state": LineState::from_code(w.line_state).map(LineState::name),
+        "running": w.line_bits & line_plc::RUNNING != 0,
+        "sheet_break": w.line_bits & line_plc::SHEET_BREAK != 0,
+        "gauge_on_sheet": w.line_bits & line_plc::GAUGE_ON_SHEET != 0,
+        "speed_m_min": known(w.line_speed_m_min),
+        "draw": known(w.line_draw),
+        "engage_traverses_counted": w.line_engage_count,
+        "signal_age_cycles": (w.line_signal_age_cycles != u64::MAX).then_some(w.line_signal_age_cycles),
+        "transitions": w.line_transitions,
+        "frames": w.line_frames,
+        "malformed_frames": w.line_malformed,
     })
 }
 

@@ -31,6 +31,7 @@ use crate::tasks::ingest::{
     AllowedSender, GaugeSource, IngestTask, MalformedRate, ReplayGauge, UdpGauge,
 };
 use crate::tasks::lanemap::{LaneMapSettings, LaneMapTask};
+use crate::tasks::line::{LineInterlock, LineSettings};
 use crate::tasks::solver::{Health, SolverLink};
 use crate::tasks::writer::{WriterTask, ZoneStart};
 use filmcd_core::control::ControllerKind;
@@ -263,8 +264,11 @@ fn build<C: Clock>(
             }
             Inputs::Replay(p) => Box::new(ReplayBus::new(p.clone())),
         };
-        let writer = BoltWriter::new(cfg.writer.bolt.clone())
+        let mut writer = BoltWriter::new(cfg.writer.bolt.clone())
             .map_err(|e| RuntimeError::Build(e.to_string()))?;
+        if let Some(plc) = cfg.line_signals.plc {
+            writer = writer.with_line_plc(plc);
+        }
         let t = WriterTask::new(
             writer,
             bus,
@@ -281,6 +285,16 @@ fn build<C: Clock>(
                 t.exclude_on_fault(ipc.subscriber(topic::FDD)?)
             }
             _ => t,
+        };
+        let t = match cfg.line_signals.plc {
+            Some(_) => t.with_line_interlock(LineInterlock::new(
+                LineSettings {
+                    timeout_cycles: cfg.line_signals.timeout_cycles,
+                    engage: cfg.line_signals.engage,
+                },
+                ipc.subscriber(topic::LANE_PROFILE)?,
+            )),
+            None => t,
         };
         sched.add(Box::new(t), cfg.task(TaskId::BoltWriter).clone());
     }

@@ -18,6 +18,7 @@ use crate::scheduler::{CycleContext, Task};
 use crate::shm::{
     Command, FDD_BOLT, FDD_GAUGE, FDD_NONE, FddStatus, LaneProfile, Setpoints, Stamp, WriterStatus,
 };
+use crate::tasks::line::loop_may_close;
 use crate::tasks::solver::{Job, SolverLink};
 use filmcd_core::control::ControllerKind;
 use filmcd_core::fdd::{FddDesign, Target};
@@ -296,6 +297,17 @@ impl ControlTask {
         }
     }
 
+    /// The line is not running (`[line_signals]`): no step, no integration. The targets follow
+    /// what the writer holds, the traverses pass unused, and the step that closes the loop again
+    /// resets the controller from the setpoints and the profile then in force: bumpless.
+    fn open_loop(&mut self) {
+        let n = self.s.zones;
+        self.msg.target_pct[..n].copy_from_slice(&self.writer.sent_pct[..n]);
+        self.last_profiles = self.profile.profiles;
+        self.reset_next = true;
+        self.hold_targets();
+    }
+
     /// The last good targets stay; what the model predicted for them is no longer known to hold.
     fn hold_targets(&mut self) {
         self.msg.held = 1;
@@ -343,8 +355,15 @@ impl Task for ControlTask {
             self.msg.initialised = 1;
             self.last_profiles = self.profile.profiles;
         }
+        if self.msg.initialised != 0 && !loop_may_close(&self.writer) {
+            self.open_loop();
+        }
         // Nothing is posted to a worker that is down; the restarted one gets the next traverse.
-        if self.msg.initialised != 0 && self.pending.is_none() && !self.link.down() {
+        if self.msg.initialised != 0
+            && self.pending.is_none()
+            && !self.link.down()
+            && loop_may_close(&self.writer)
+        {
             let new_traverse = self.profile.profiles > self.last_profiles;
             if new_traverse {
                 self.last_profiles = self.profile.profiles;

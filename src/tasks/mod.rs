@@ -5,5 +5,6 @@ pub mod control;
 pub mod fdd;
 pub mod ingest;
 pub mod lanemap;
+pub mod line;
 pub mod solver;
 pub mod writer;

@@ -12,7 +12,9 @@ use crate::ipc::{Pub, Sub};
 use crate::scheduler::{CycleContext, Task};
 use crate::shm::{Command, FDD_BOLT, FddStatus, Setpoints, Stamp, WriterStatus};
 use crate::tasks::busrec::CycleAware;
+use crate::tasks::line::LineInterlock;
 use filmcd_core::control::ControllerKind;
+use filmcd_core::line_state::LineState;
 use filmcd_core::wire::can::ControllerState;
 use filmcd_core::zone::{ZoneLayout, ZoneMode, ZoneState};
 
@@ -55,6 +57,8 @@ pub struct WriterTask {
     excluded: Vec<bool>,
     /// Each zone's emergency code as last logged, so a change is logged once.
     emcy_logged: Vec<u16>,
+    /// The line interlock, with `[line_signals]`: only a running line takes the targets.
+    line: Option<LineInterlock>,
 }
 
 impl WriterTask {
@@ -98,7 +102,14 @@ impl WriterTask {
             last_evaluation: 0,
             excluded: vec![false; zones],
             emcy_logged: vec![0; zones],
+            line: None,
         }
+    }
+
+    /// Holds every auto zone unless the line runs (`[line_signals]`, docs/operations.md).
+    pub fn with_line_interlock(mut self, line: LineInterlock) -> Self {
+        self.line = Some(line);
+        self
     }
 
     /// An `actuator-fault` excludes its zone from control: the zone state becomes `excluded`,
@@ -309,7 +320,12 @@ impl Task for WriterTask {
         let control_lost = cx.cycle.saturating_sub(since) > self.control_timeout;
         // The control task is alive but its controller is not trusted: hold as if lost.
         let controller_failed = self.setpoints.stamp.alarms & alarm::CONTROLLER_FAILED.bit != 0;
-        let holding = self.operator_hold || cx.safe_state || control_lost || controller_failed;
+        let line_holds = self
+            .line
+            .as_ref()
+            .is_some_and(|l| l.state() != LineState::Running);
+        let holding =
+            self.operator_hold || cx.safe_state || control_lost || controller_failed || line_holds;
         let target = (!control_lost
             && !controller_failed
             && self.setpoints.initialised != 0
@@ -319,7 +335,13 @@ impl Task for WriterTask {
         self.writer
             .on_cycle(cx.cycle, target, &self.manual, holding, self.bus.as_mut());
         self.log_emergencies(cx.cycle);
+        if let Some(l) = &mut self.line {
+            l.update(cx.cycle, self.writer.report());
+        }
         self.fill_status(cx.cycle, control_lost, holding);
+        if let Some(l) = &self.line {
+            self.msg.stamp.alarms |= l.fill(cx.cycle, self.writer.report(), &mut self.msg);
+        }
         // Counted by the publisher; the next status carries the count.
         let _ = self.out.publish(&self.msg);
     }

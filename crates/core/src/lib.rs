@@ -7,6 +7,7 @@ pub mod control;
 pub mod fdd;
 pub mod ident;
 pub mod lanemap;
+pub mod line_state;
 pub mod model;
 pub mod optim;
 pub mod response;

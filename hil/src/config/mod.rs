@@ -28,6 +28,8 @@ pub struct PlantConfig {
     pub can: toml::Table,
     /// `[gauge]` as written, for the gauge part to validate.
     pub gauge: toml::Table,
+    /// `[line_plc]`: the line PLC's status message on the CAN hub; `None` when off.
+    pub line_plc: Option<crate::line_plc::LinePlcConfig>,
 }
 
 /// `[time]`: how process time relates to wall time.
@@ -96,10 +98,12 @@ fn validate(raw: RawPlantConfig) -> Result<PlantConfig, KeyReason> {
         ));
     }
     let line = die_response::validate_line(&raw.line)?;
+    let line_plc = raw.line_plc.validate(scale)?;
     Ok(PlantConfig {
         line,
         time: TimeConfig { scale },
         can: raw.can,
         gauge: raw.gauge,
+        line_plc,
     })
 }

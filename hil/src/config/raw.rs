@@ -13,6 +13,8 @@ pub(super) struct RawPlantConfig {
     pub(super) can: toml::Table,
     #[serde(default)]
     pub(super) gauge: toml::Table,
+    #[serde(default)]
+    pub(super) line_plc: crate::line_plc::LinePlcConfigRaw,
 }
 
 #[derive(Debug, Default, Deserialize)]

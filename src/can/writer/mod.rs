@@ -17,6 +17,7 @@ use filmcd_core::wire::can::{BusErrorFrame, ControllerState};
 use filmcd_core::wire::diebolt::{
     DieBoltMessage, EmcyCode, EmcyTarget, Emergency, FaultBits, NmtCommand, NmtState, ZoneMap,
 };
+use filmcd_core::wire::line_plc::{LinePlc, LineStatus};
 
 /// Alarms raised by the writer (current state, not latched).
 #[derive(Debug, Clone, PartialEq)]
@@ -54,6 +55,11 @@ pub struct WriterCounters {
     pub error_frames: u64,
     /// Times the local controller went bus-off.
     pub bus_offs: u64,
+    /// The line PLC's status messages taken, those refused, and those that repeated the last
+    /// one's alive counter (a PLC program that stopped: not fresh).
+    pub line_frames: u64,
+    pub line_malformed: u64,
+    pub line_repeated: u64,
 }
 
 /// What the writer did and knows after one cycle.
@@ -81,6 +87,10 @@ pub struct WriterReport {
     pub bus_state: ControllerState,
     pub alarms: WriterAlarms,
     pub counters: WriterCounters,
+    /// The line PLC's last status message (with [`BoltWriter::with_line_plc`]), and the cycle
+    /// of the last fresh one (its alive counter moved).
+    pub line_status: Option<LineStatus>,
+    pub line_status_cycle: Option<u64>,
 }
 
 /// The die-bolt writer state machine.
@@ -98,6 +108,8 @@ pub struct BoltWriter {
     connected: bool,
     next_reconnect: u64,
     backoff: u32,
+    /// The line PLC whose status messages this bus carries, if any.
+    plc: Option<LinePlc>,
     report: WriterReport,
 }
 
@@ -141,6 +153,7 @@ impl BoltWriter {
             connected: true,
             next_reconnect: 0,
             backoff: cfg.reconnect_backoff_min_cycles,
+            plc: None,
             report: WriterReport {
                 cycle: 0,
                 started: false,
@@ -161,10 +174,18 @@ impl BoltWriter {
                     startup_incomplete: false,
                 },
                 counters: WriterCounters::default(),
+                line_status: None,
+                line_status_cycle: None,
             },
             map,
             cfg,
         })
+    }
+
+    /// Takes the line PLC's status messages from the same bus (`[line_signals] source = "can"`).
+    pub fn with_line_plc(mut self, plc: LinePlc) -> Self {
+        self.plc = Some(plc);
+        self
     }
 
     pub fn zone_map(&self) -> &ZoneMap {
@@ -344,6 +365,12 @@ impl BoltWriter {
         self.backoff = self.cfg.reconnect_backoff_min_cycles;
         let c = &mut self.report.counters;
         c.rx_frames += 1;
+        if let Some(plc) = self.plc
+            && plc.is_status(frame)
+        {
+            self.on_line_status(cycle, plc, frame);
+            return;
+        }
         let first_node = self.map.first_node_id();
         match self.map.decode(frame) {
             Ok(DieBoltMessage::Status(s)) => {
@@ -375,6 +402,24 @@ impl BoltWriter {
             Ok(DieBoltMessage::Setpoints { .. }) => c.rx_foreign += 1,
             Err(filmcd_core::wire::diebolt::DecodeError::Foreign(_)) => c.rx_foreign += 1,
             Err(_) => c.rx_malformed += 1,
+        }
+    }
+
+    /// A status message is fresh when its alive counter moved: a PLC whose program stopped may
+    /// go on sending its last frame from the CAN stack.
+    fn on_line_status(&mut self, cycle: u64, plc: LinePlc, frame: &CanFrame) {
+        let r = &mut self.report;
+        match plc.decode(frame) {
+            Ok(s) => {
+                r.counters.line_frames += 1;
+                if r.line_status.is_some_and(|last| last.counter == s.counter) {
+                    r.counters.line_repeated += 1;
+                } else {
+                    r.line_status_cycle = Some(cycle);
+                }
+                r.line_status = Some(s);
+            }
+            Err(_) => r.counters.line_malformed += 1,
         }
     }
 

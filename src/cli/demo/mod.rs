@@ -96,6 +96,11 @@ pub struct DemoArgs {
     /// What an actuator fault does: alarm only, or exclude the zone (`[fdd] response`).
     #[arg(long, default_value = "alarm", value_parser = ["alarm", "exclude"])]
     pub fdd_response: String,
+    /// The plant's line PLC sends its status message and the runtime takes the line's state
+    /// from it (`[line_signals] source = "can"`, docs/operations.md): stops, sheet breaks,
+    /// parked gauge and speed changes of a scenario reach the loop as they would on a line.
+    #[arg(long)]
+    pub line_signals: bool,
 }
 
 fn parse_switch(s: &str) -> Result<(f64, ControllerKind), String> {
@@ -318,6 +323,9 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         history_db.display().to_string().into(),
     )?;
     let hmi = hmi_setup(&a, &work, &mut rt)?;
+    if a.line_signals {
+        set(&mut rt, &["line_signals", "source"], "can".into())?;
+    }
     if let Some(d) = &a.fdd_design {
         let d =
             std::fs::canonicalize(d).with_context(|| format!("--fdd-design {}", d.display()))?;
@@ -423,6 +431,14 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         &["gauge", "send_to"],
         format!("127.0.0.1:{gauge_port}").into(),
     )?;
+    if a.line_signals {
+        set(&mut pl, &["line_plc", "enabled"], true.into())?;
+        set(
+            &mut pl,
+            &["line_plc", "node_id"],
+            i64::from(cfg.line_signals.plc.map_or(112, |p| p.node_id())).into(),
+        )?;
+    }
     let pl_path = work.join("plant.toml");
     std::fs::write(&pl_path, toml::to_string(&pl)?)?;
 

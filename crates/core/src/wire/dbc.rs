@@ -6,6 +6,8 @@
 
 use std::fmt::Write;
 
+use super::line_plc::{LINE_PLC_WIRE_VERSION, LINE_STATUS_DLC, LinePlc, NOT_AVAILABLE};
+
 use super::diebolt::{
     DIEBOLT_WIRE_VERSION, EMCY_COB_BASE, EMCY_DLC, EMCY_WHOLE_NODE, EmcyCode, HEARTBEAT_COB_BASE,
     HEARTBEAT_DLC, NMT_COB_ID, NMT_DLC, NmtCommand, NmtState, RPDO_COB_BASE, RPDO_DLC,
@@ -14,6 +16,12 @@ use super::diebolt::{
 
 /// The DBC text for `map`, ending in a newline.
 pub fn dbc(map: &ZoneMap) -> String {
+    dbc_for_line(map, None)
+}
+
+/// The DBC text for `map` and, where the line has one on this bus, its PLC's status message
+/// (`super::line_plc`).
+pub fn dbc_for_line(map: &ZoneMap, plc: Option<LinePlc>) -> String {
     let mut out = String::new();
     let mut vals = Vec::new();
     let mut comments = Vec::new();
@@ -22,7 +30,8 @@ pub fn dbc(map: &ZoneMap) -> String {
     let _ = writeln!(w, "VERSION \"filmcd-diebolt-{DIEBOLT_WIRE_VERSION}\"\n");
     let _ = writeln!(w, "NS_ :\n\nBS_:\n");
     let nodes: Vec<String> = map.node_ids().map(|n| format!("HeaterNode{n}")).collect();
-    let _ = writeln!(w, "BU_: Writer {}\n", nodes.join(" "));
+    let plc_node = if plc.is_some() { " LinePLC" } else { "" };
+    let _ = writeln!(w, "BU_: Writer {}{plc_node}\n", nodes.join(" "));
     let nmt = [
         NmtState::BootUp,
         NmtState::Stopped,
@@ -123,6 +132,9 @@ pub fn dbc(map: &ZoneMap) -> String {
             "CM_ BO_ {emcy} \"Emergency (CiA 301) of node {n}: error code, error register (object 0x1001), zone index within the node (255: the whole node); bytes 4-7 reserved. Error code 0 resets the zone's (or node's) error.\";"
         ));
     }
+    if let Some(p) = plc {
+        line_status(w, p, &mut comments);
+    }
     let _ = writeln!(
         w,
         "CM_ \"filmcd die-bolt heaters, CANopen CiA 301 predefined connection set: RPDO1..4 \
@@ -143,4 +155,37 @@ pub fn dbc(map: &ZoneMap) -> String {
         let _ = writeln!(w, "{v}");
     }
     out
+}
+
+/// The line PLC's status message: speed and draw (0xFFFF: not available), the state bits, the
+/// alive counter.
+fn line_status(w: &mut String, plc: LinePlc, comments: &mut Vec<String>) {
+    let cob = plc.cob_id();
+    let _ = writeln!(w, "BO_ {cob} LineStatus_PLC: {LINE_STATUS_DLC} LinePLC");
+    let na = f64::from(NOT_AVAILABLE);
+    let _ = writeln!(
+        w,
+        " SG_ LineSpeed : 0|16@1+ (0.1,0) [0|{}] \"m/min\" Writer",
+        na * 0.1
+    );
+    let _ = writeln!(
+        w,
+        " SG_ LineDraw : 16|16@1+ (0.001,0) [0|{}] \"\" Writer",
+        na * 0.001
+    );
+    for (sig, bit) in [
+        ("LineRunning", 32),
+        ("SheetBreak", 33),
+        ("GaugeOnSheet", 34),
+    ] {
+        let _ = writeln!(w, " SG_ {sig} : {bit}|1@1+ (1,0) [0|1] \"\" Writer");
+    }
+    let _ = writeln!(
+        w,
+        " SG_ LineAliveCounter : 40|8@1+ (1,0) [0|255] \"\" Writer\n"
+    );
+    comments.push(format!(
+        "CM_ BO_ {cob} \"Line PLC status v{LINE_PLC_WIRE_VERSION} (TPDO1 of node {}): speed 0.1 m/min and draw 0.001 per bit, 65535 = not available; state bits; alive counter +1 per message; bits 35-39 and bytes 6-7 reserved\";",
+        plc.node_id()
+    ));
 }

@@ -6,4 +6,5 @@ pub mod cannelloni;
 pub mod dbc;
 pub mod diebolt;
 pub mod gauge;
+pub mod line_plc;
 pub mod lockstep;

@@ -1,0 +1,297 @@
+//! The line's state as the CD loop sees it (docs/operations.md): a small state machine over the
+//! line PLC's signals and the gauge's traverses. Pure: no clock, no I/O; the caller feeds it
+//! once per cycle and once per completed traverse, so a replay gives the same transitions.
+//!
+//! ```text
+//!            any state ── signal missing or stale ──▶ line-signal-lost
+//!            any state ── sheet break ──────────────▶ sheet-break
+//!            any state ── not running ──────────────▶ stopped
+//!            any state ── running, gauge off sheet ─▶ gauge-parked
+//!   stopped / sheet-break / gauge-parked / lost ── running, on sheet ──▶ starting
+//!   starting ── N consecutive valid traverses at a stable speed ──▶ running
+//! ```
+//!
+//! Only `running` closes the loop. A traverse that completes in `starting` counts toward the N
+//! only if the state was already `starting` when it began (the first one after entering may hold
+//! samples of the break or the stop), is valid, and its speed is within the tolerance of the
+//! first counted one; anything else starts the count again.
+
+/// One of the line's states. Codes are stable: shared memory, the historian and files use them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum LineState {
+    Stopped,
+    Starting,
+    Running,
+    SheetBreak,
+    GaugeParked,
+    SignalLost,
+}
+
+impl LineState {
+    pub const ALL: [LineState; 6] = [
+        LineState::Stopped,
+        LineState::Starting,
+        LineState::Running,
+        LineState::SheetBreak,
+        LineState::GaugeParked,
+        LineState::SignalLost,
+    ];
+
+    pub fn code(self) -> u8 {
+        match self {
+            LineState::Stopped => 1,
+            LineState::Starting => 2,
+            LineState::Running => 3,
+            LineState::SheetBreak => 4,
+            LineState::GaugeParked => 5,
+            LineState::SignalLost => 6,
+        }
+    }
+
+    pub fn from_code(code: u8) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.code() == code)
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            LineState::Stopped => "stopped",
+            LineState::Starting => "starting",
+            LineState::Running => "running",
+            LineState::SheetBreak => "sheet-break",
+            LineState::GaugeParked => "gauge-parked",
+            LineState::SignalLost => "line-signal-lost",
+        }
+    }
+
+    /// The gauge cannot be expected to deliver traverses (line stopped, no sheet, head parked,
+    /// or nothing known): the alarm model suppresses what follows from that.
+    pub fn gauge_off_sheet(self) -> bool {
+        matches!(
+            self,
+            LineState::Stopped | LineState::SheetBreak | LineState::GaugeParked
+        )
+    }
+}
+
+/// The PLC's signals as the runtime took them (fresh: the caller decides staleness).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LineSignals {
+    pub running: bool,
+    pub sheet_break: bool,
+    pub gauge_on_sheet: bool,
+    /// m/min; `None` where the PLC has no speed.
+    pub speed_m_min: Option<f64>,
+}
+
+/// When the loop may close again after a stop or a break.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EngageRule {
+    /// Consecutive valid traverses at a stable speed (≥ 1).
+    pub traverses: u32,
+    /// Largest speed change over those traverses, % of the first one's speed.
+    pub speed_tolerance_pct: f64,
+}
+
+impl Default for EngageRule {
+    fn default() -> Self {
+        Self {
+            traverses: 3,
+            speed_tolerance_pct: 2.0,
+        }
+    }
+}
+
+/// The state machine. Starts in `starting`: at a runtime start the line may be running, and the
+/// loop closes only after the rule's traverses, like after any stop.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LineStateMachine {
+    rule: EngageRule,
+    state: LineState,
+    /// Traverses counted toward engagement, and the speed of the first.
+    counted: u32,
+    reference_speed: Option<f64>,
+    /// A traverse completing now began before the state was `starting`.
+    discard_next: bool,
+    transitions: u64,
+}
+
+impl LineStateMachine {
+    pub fn new(rule: EngageRule) -> Self {
+        Self {
+            rule,
+            state: LineState::Starting,
+            counted: 0,
+            reference_speed: None,
+            discard_next: true,
+            transitions: 0,
+        }
+    }
+
+    pub fn state(&self) -> LineState {
+        self.state
+    }
+
+    /// Transitions since construction.
+    pub fn transitions(&self) -> u64 {
+        self.transitions
+    }
+
+    /// Traverses counted toward engagement so far (0 outside `starting`).
+    pub fn counted(&self) -> u32 {
+        self.counted
+    }
+
+    fn enter(&mut self, s: LineState) {
+        if s != self.state {
+            self.state = s;
+            self.transitions += 1;
+            self.counted = 0;
+            self.reference_speed = None;
+            self.discard_next = true;
+        }
+    }
+
+    /// Once per cycle, with the signals if fresh (`None`: missing or stale). Returns the state.
+    pub fn on_cycle(&mut self, signals: Option<&LineSignals>) -> LineState {
+        let next = match signals {
+            None => LineState::SignalLost,
+            Some(s) if s.sheet_break => LineState::SheetBreak,
+            Some(s) if !s.running => LineState::Stopped,
+            Some(s) if !s.gauge_on_sheet => LineState::GaugeParked,
+            Some(_) if self.state == LineState::Running => LineState::Running,
+            Some(_) => LineState::Starting,
+        };
+        self.enter(next);
+        self.state
+    }
+
+    /// Once per completed traverse, after this cycle's [`Self::on_cycle`], with the speed the
+    /// signals gave at its completion. Returns the state.
+    pub fn on_traverse(&mut self, valid: bool, speed_m_min: Option<f64>) -> LineState {
+        if self.state != LineState::Starting {
+            return self.state;
+        }
+        if std::mem::take(&mut self.discard_next) || !valid {
+            self.counted = 0;
+            self.reference_speed = None;
+            return self.state;
+        }
+        let stable = match (self.reference_speed, speed_m_min) {
+            (Some(r), Some(v)) => (v - r).abs() <= self.rule.speed_tolerance_pct / 100.0 * r.abs(),
+            _ => true,
+        };
+        if !stable {
+            // This traverse starts a new count at its own speed.
+            self.counted = 0;
+        }
+        if self.counted == 0 {
+            self.reference_speed = speed_m_min;
+        }
+        self.counted += 1;
+        if self.counted >= self.rule.traverses.max(1) {
+            self.enter(LineState::Running);
+        }
+        self.state
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn on(speed: f64) -> LineSignals {
+        LineSignals {
+            running: true,
+            sheet_break: false,
+            gauge_on_sheet: true,
+            speed_m_min: Some(speed),
+        }
+    }
+
+    fn engage(m: &mut LineStateMachine, speed: f64) -> u32 {
+        let mut traverses = 0;
+        while m.state() != LineState::Running {
+            m.on_cycle(Some(&on(speed)));
+            m.on_traverse(true, Some(speed));
+            traverses += 1;
+            assert!(traverses < 100);
+        }
+        traverses
+    }
+
+    #[test]
+    fn the_loop_closes_after_the_first_discarded_traverse_and_n_valid_ones() {
+        let mut m = LineStateMachine::new(EngageRule::default());
+        assert_eq!(m.state(), LineState::Starting);
+        // The first traverse may have begun before the start: discarded, then three.
+        assert_eq!(engage(&mut m, 180.0), 4);
+        assert_eq!(m.transitions(), 1);
+    }
+
+    #[test]
+    fn each_signal_takes_its_state_and_a_running_line_on_sheet_restarts_the_count() {
+        let mut m = LineStateMachine::new(EngageRule::default());
+        engage(&mut m, 180.0);
+        let cases = [
+            (None, LineState::SignalLost),
+            (
+                Some(LineSignals {
+                    sheet_break: true,
+                    ..on(180.0)
+                }),
+                LineState::SheetBreak,
+            ),
+            (
+                Some(LineSignals {
+                    running: false,
+                    ..on(0.0)
+                }),
+                LineState::Stopped,
+            ),
+            (
+                Some(LineSignals {
+                    gauge_on_sheet: false,
+                    ..on(180.0)
+                }),
+                LineState::GaugeParked,
+            ),
+        ];
+        for (signals, state) in cases {
+            assert_eq!(m.on_cycle(signals.as_ref()), state);
+            // Traverses count for nothing outside `starting`.
+            assert_eq!(m.on_traverse(true, Some(180.0)), state);
+            assert_eq!(m.on_cycle(Some(&on(180.0))), LineState::Starting);
+            assert_eq!(engage(&mut m, 180.0), 4, "after {state:?}");
+        }
+    }
+
+    #[test]
+    fn an_invalid_traverse_or_a_speed_change_starts_the_count_again() {
+        let mut m = LineStateMachine::new(EngageRule::default());
+        m.on_cycle(Some(&on(180.0)));
+        m.on_traverse(true, Some(180.0)); // discarded
+        m.on_traverse(true, Some(180.0));
+        m.on_traverse(true, Some(180.0));
+        m.on_traverse(false, Some(180.0));
+        assert_eq!(m.counted(), 0);
+        m.on_traverse(true, Some(150.0));
+        m.on_traverse(true, Some(150.0));
+        // 3 % faster than the first counted: a new count from here.
+        m.on_traverse(true, Some(154.5));
+        assert_eq!((m.state(), m.counted()), (LineState::Starting, 1));
+        m.on_traverse(true, Some(155.0));
+        m.on_traverse(true, Some(154.0));
+        assert_eq!(m.state(), LineState::Running);
+    }
+
+    #[test]
+    fn codes_and_names_are_distinct_and_round_trip() {
+        for s in LineState::ALL {
+            assert_eq!(LineState::from_code(s.code()), Some(s));
+        }
+        assert_eq!(LineState::from_code(0), None);
+        let mut names: Vec<_> = LineState::ALL.iter().map(|s| s.name()).collect();
+        names.dedup();
+        assert_eq!(names.len(), 6);
+    }
+}
