@@ -275,3 +275,62 @@ fn emergency_messages_decode_the_same_in_dbc_and_rust() {
         assert!(text.contains(name), "{name} missing in {text}");
     }
 }
+
+/// A line whose `[line_signals]` take the PLC's status from the bus: `filmcd dbc` adds its
+/// message, and a DBC tool decodes it as the writer does.
+#[test]
+fn line_plc_status_decodes_the_same_in_dbc_and_rust() {
+    use filmcd_core::wire::line_plc::{LinePlc, LineStatus};
+    let dir = std::env::temp_dir().join(format!("filmcd-dbc-plc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut rt: toml::Table = std::fs::read_to_string(root.join("runtime-config/line.toml"))
+        .unwrap()
+        .parse()
+        .unwrap();
+    let mut ls = toml::Table::new();
+    ls.insert("source".into(), "can".into());
+    ls.insert("plc_node_id".into(), 100.into());
+    rt.insert("line_signals".into(), ls.into());
+    let cfg = dir.join("line.toml");
+    std::fs::write(&cfg, toml::to_string(&rt).unwrap()).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_filmcd"))
+        .args(["dbc", "--config"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let dbc = Dbc::try_from(text.as_str()).unwrap();
+    let plc = LinePlc::new(100).unwrap();
+    let m = message(&dbc, plc.cob_id());
+    assert_eq!(m.size, 8);
+    let status = LineStatus {
+        speed_m_min: Some(181.7),
+        draw: Some(3.2),
+        running: true,
+        sheet_break: false,
+        gauge_on_sheet: true,
+        counter: 77,
+    };
+    let f = plc.encode(&status).unwrap();
+    let got = |name: &str| dbc_value(signal(m, name), f.data());
+    assert!((got("LineSpeed") - 181.7).abs() < 0.051);
+    assert!((got("LineDraw") - 3.2).abs() < 0.0006);
+    assert_eq!(
+        (got("LineRunning"), got("SheetBreak"), got("GaugeOnSheet")),
+        (1.0, 0.0, 1.0)
+    );
+    assert_eq!(got("LineAliveCounter"), 77.0);
+    for s in &m.signals {
+        let v = dbc_value(s, f.data());
+        assert!(v >= num(s.min) && v <= num(s.max), "{} = {v}", s.name);
+    }
+    // The heaters' messages are all still there beside it.
+    assert_eq!(dbc.messages.len(), 1 + 7 * 3 + 13 + 1, "{text}");
+}

@@ -81,6 +81,7 @@ fn every_shipped_scenario_parses() {
         "scan-gap",
         "gauge-reboot",
         "heater-fault",
+        "line-events",
     ];
     for name in names {
         let s = Scenario::load(runtime_config(&format!("scenarios/{name}.toml"))).unwrap();
@@ -139,6 +140,22 @@ fn malformed_scenario_is_refused_with_file_key_and_reason() {
         (
             "[[event]]\nkind = \"gauge-traverse-reset\"\nstart_s = 5.0\nend_s = 6.0\n",
             "event[0].end_s",
+        ),
+        (
+            "[[event]]\nkind = \"line-stop\"\nstart_s = 5.0\n",
+            "event[0].end_s",
+        ),
+        (
+            "[[event]]\nkind = \"line-stop\"\nend_s = 6.0\nspeed_pct = 80.0\n",
+            "event[0].speed_pct",
+        ),
+        (
+            "[[event]]\nkind = \"speed-ramp\"\nend_s = 6.0\namplitude_pct = 0.0\n",
+            "event[0].amplitude_pct",
+        ),
+        (
+            "[[event]]\nkind = \"sheet-break\"\nend_s = 6.0\nspeed_pct = 1.0\n",
+            "event[0].speed_pct",
         ),
     ];
     for (body, want) in bad {
@@ -240,4 +257,23 @@ fn shipped_first_principles_configs_build_their_presets() {
     assert_eq!(key, "line.fp.preset");
     let (_, key, _) = invalid("[line]\nmodel = \"first-principles\"\n");
     assert_eq!(key, "line.fp");
+}
+
+#[test]
+fn line_events_set_the_plcs_picture_and_speed_changes_outlast_their_event() {
+    let s = Scenario::load(runtime_config("scenarios/line-events.toml")).unwrap();
+    let at = |t: f64| s.active_at(t);
+    let a = at(100.0);
+    assert!(a.line_running && !a.sheet_break && !a.gauge_parked);
+    assert_eq!(a.speed_multiplier, 1.0);
+    assert!(!at(400.0).line_running);
+    // The restart is 10 % faster, for ever after.
+    assert!((at(600.0).speed_multiplier - 1.1).abs() < 1e-12);
+    assert!(at(850.0).sheet_break && at(850.0).line_running);
+    assert!(at(1150.0).gauge_parked);
+    // The ramp: halfway at 1350 s, −20 % from 1400 s on, on top of the restart's +10 %.
+    assert!((at(1350.0).speed_multiplier - 1.1 * 0.9).abs() < 1e-12);
+    assert!((at(1800.0).speed_multiplier - 1.1 * 0.8).abs() < 1e-12);
+    assert_eq!(at(1575.0).silent_nodes, [112]);
+    assert!(at(1700.0).silent_nodes.is_empty());
 }

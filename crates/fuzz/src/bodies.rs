@@ -11,6 +11,7 @@ use filmcd_core::wire::diebolt::{DieBoltMessage, EmcyTarget, ZoneMap};
 use filmcd_core::wire::gauge::{
     GaugeSample, MAX_FRAME_LEN, MAX_SAMPLES_PER_FRAME, decode_frame_info, encode_frame,
 };
+use filmcd_core::wire::line_plc::LinePlc;
 use filmcd_plant::scenario::Scenario;
 
 /// A gauge datagram. What the decoder accepts, the encoder writes back byte for byte (so no
@@ -87,7 +88,7 @@ pub fn fuzz_cannelloni_stream(data: &[u8]) {
 /// A CAN frame for a zone map, both from the bytes: zones (2 bytes), zones per node, first
 /// node id, then the Linux `can_id` word (4 bytes, little-endian), the length and the payload.
 /// Decoding never panics; a die-bolt message it decodes re-encodes to the same frame (the
-/// bytes the layout reserves or leaves unused excepted).
+/// bytes the layout reserves or leaves unused excepted), and so does a line PLC status message.
 pub fn fuzz_can_frame(data: &[u8]) {
     let Some((head, payload)) = data.split_first_chunk::<9>() else {
         return;
@@ -101,6 +102,13 @@ pub fn fuzz_can_frame(data: &[u8]) {
         return;
     };
     assert!(frame.data().len() <= 8);
+    // The same frame as the line PLC's status message, for a PLC at a node id from the bytes.
+    if let Ok(plc) = LinePlc::new(head[3] % 127 + 1)
+        && plc.is_status(&frame)
+        && let Ok(s) = plc.decode(&frame)
+    {
+        assert_eq!(plc.encode(&s), Ok(frame), "line status");
+    }
     match map.decode(&frame) {
         Ok(DieBoltMessage::Status(s)) => {
             assert_eq!(map.encode_status(&s), Ok(frame), "status");

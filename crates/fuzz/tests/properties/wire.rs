@@ -311,3 +311,49 @@ proptest! {
         }
     }
 }
+
+proptest! {
+    #![proptest_config(super::config(256))]
+
+    /// The line PLC's status message: every payload of the right length decodes or is refused
+    /// as reserved; what decodes re-encodes to the same bytes; every encodable status round
+    /// trips at the wire's resolution.
+    #[test]
+    fn line_plc_status_decodes_or_refuses_and_round_trips(
+        node in 1u8..=127,
+        data in vec(any::<u8>(), 0..=8),
+        speed in proptest::option::of(0.0f64..6553.0),
+        draw in proptest::option::of(0.0f64..65.0),
+        bits in 0u8..8,
+        counter in any::<u8>(),
+    ) {
+        use filmcd_core::wire::line_plc::{LinePlc, LineStatus, LineStatusError};
+        let plc = LinePlc::new(node).unwrap();
+        let f = CanFrame::new_standard(plc.cob_id(), &data).unwrap();
+        match plc.decode(&f) {
+            Ok(s) => prop_assert_eq!(plc.encode(&s), Ok(f)),
+            Err(LineStatusError::BadLength { got, .. }) => prop_assert_ne!(got, 8),
+            Err(LineStatusError::ReservedBits { .. }) => {
+                prop_assert!(data[4] & 0xF8 != 0 || data[6] != 0 || data[7] != 0)
+            }
+            Err(e) => return Err(TestCaseError::fail(format!("{e}"))),
+        }
+        let s = LineStatus {
+            speed_m_min: speed,
+            draw,
+            running: bits & 1 != 0,
+            sheet_break: bits & 2 != 0,
+            gauge_on_sheet: bits & 4 != 0,
+            counter,
+        };
+        let back = plc.decode(&plc.encode(&s).unwrap()).unwrap();
+        prop_assert_eq!((back.running, back.sheet_break, back.gauge_on_sheet, back.counter), (s.running, s.sheet_break, s.gauge_on_sheet, s.counter));
+        let close = |a: Option<f64>, b: Option<f64>, tol: f64| match (a, b) {
+            (Some(a), Some(b)) => (a - b).abs() <= tol,
+            (None, None) => true,
+            _ => false,
+        };
+        prop_assert!(close(back.speed_m_min, speed, 0.0501));
+        prop_assert!(close(back.draw, draw, 0.000501));
+    }
+}
