@@ -7,6 +7,7 @@ use std::fmt::Write as _;
 use std::sync::Mutex;
 use std::sync::atomic::AtomicU64;
 
+use filmcd_core::line_state::LineState;
 use filmcd_core::zone::ZoneState;
 use prometheus_client::encoding::{EncodeLabelSet, EncodeMetric, MetricEncoder, NoLabelSet};
 use prometheus_client::metrics::counter::Counter;
@@ -64,6 +65,11 @@ impl EncodeMetric for FixedHistogram {
 #[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
 struct TaskLabel {
     task: &'static str,
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct LineStateLabel {
+    state: &'static str,
 }
 
 #[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
@@ -329,6 +335,40 @@ fn alarms(reg: &mut Registry, list: &Value) {
 }
 
 /// The registry of one scrape.
+/// The line's state (1 for the state it is in, 0 for the others) and the PLC's speed, with
+/// `[line_signals]` only.
+fn line(reg: &mut Registry, s: &Snapshot) {
+    let Some(w) = s.writer.as_deref().filter(|w| w.line_signals != 0) else {
+        return;
+    };
+    let states: Family<LineStateLabel, Gauge> = Family::default();
+    for st in LineState::ALL {
+        let on = i64::from(st.code() == w.line_state);
+        states
+            .get_or_create(&LineStateLabel { state: st.name() })
+            .set(on);
+    }
+    reg.register(
+        "line_state",
+        "The line's state from its PLC's signals: 1 for the state it is in",
+        states,
+    );
+    if w.line_speed_m_min >= 0.0 {
+        gauge(
+            reg,
+            "line_speed_m_per_min",
+            "Line speed the line PLC reports, m/min",
+            w.line_speed_m_min,
+        );
+    }
+    counter(
+        reg,
+        "line_state_transitions",
+        "Changes of the line's state since the runtime started",
+        w.line_transitions,
+    );
+}
+
 pub fn registry(s: &Snapshot, alarm_list: &Value, hmi: &HmiCounters, now_utc_ms: u64) -> Registry {
     let mut reg = Registry::with_prefix("filmcd");
     reg.register(
@@ -392,6 +432,7 @@ pub fn registry(s: &Snapshot, alarm_list: &Value, hmi: &HmiCounters, now_utc_ms:
         failed,
     );
     alarms(&mut reg, alarm_list);
+    line(&mut reg, s);
     gauge(
         &mut reg,
         "hmi_streams",
@@ -436,6 +477,42 @@ pub fn encode(reg: &Registry, accept: &str) -> (&'static str, String) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_line_state_is_one_gauge_per_state_with_the_speed_beside_it() {
+        let mut s = Snapshot::default();
+        let mut w: Box<crate::shm::WriterStatus> = Box::default();
+        s.writer = Some(w.clone());
+        let dropped = AtomicU64::new(0);
+        let hmi = HmiCounters {
+            streams: 0,
+            dropped_frames: &dropped,
+        };
+        let (_, text) = encode(&registry(&s, &Value::Array(vec![]), &hmi, 0), "text/plain");
+        assert!(
+            !text.contains("filmcd_line_state"),
+            "no signals, no metric: {text}"
+        );
+        w.line_signals = 1;
+        w.line_state = LineState::SheetBreak.code();
+        w.line_speed_m_min = 181.5;
+        w.line_transitions = 4;
+        s.writer = Some(w);
+        let (_, text) = encode(&registry(&s, &Value::Array(vec![]), &hmi, 0), "text/plain");
+        assert!(
+            text.contains("filmcd_line_state{state=\"sheet-break\"} 1"),
+            "{text}"
+        );
+        assert!(
+            text.contains("filmcd_line_state{state=\"running\"} 0"),
+            "{text}"
+        );
+        assert!(text.contains("filmcd_line_speed_m_per_min 181.5"), "{text}");
+        assert!(
+            text.contains("filmcd_line_state_transitions_total 4"),
+            "{text}"
+        );
+    }
 
     #[test]
     fn publish_errors_are_a_counter_per_topic() {

@@ -301,6 +301,14 @@ function drawHeader() {
   const st = $('line-state');
   st.textContent = s.state;
   st.className = 'pill ' + (s.state === 'running' ? 'ok' : s.state === 'holding' || s.state === 'starting' ? 'warn' : 'bad');
+  const ln = $('line-signals'), l = s.line;
+  ln.hidden = !l;
+  if (l) {
+    const speed = l.speed_m_min == null ? '' : ' · ' + l.speed_m_min.toFixed(1) + ' m/min';
+    const counting = l.state === 'starting' ? ' (' + l.engage_traverses_counted + ' traverses)' : '';
+    ln.textContent = 'line ' + l.state + counting + speed;
+    ln.className = 'pill ' + (l.state === 'running' ? 'ok' : l.state === 'line-signal-lost' ? 'bad' : 'warn');
+  }
   $('controller').textContent = 'controller ' + (s.controller || '–') + (s.controller_held ? ' (held)' : '');
   const p = f.profile;
   const stale = (s.alarms || []).includes('gauge-stale');
