@@ -184,6 +184,41 @@ mod tests {
     }
 
     #[test]
+    fn a_parked_or_stopped_line_suppresses_gauge_stale_and_a_running_one_annunciates_it() {
+        use filmcd_core::line_state::LineState;
+        let mut seen = Vec::new();
+        let stale = |state: LineState, c: u64| {
+            let mut s = snap(c);
+            let w = s.writer.as_mut().unwrap();
+            w.line_signals = 1;
+            w.line_state = state.code();
+            w.stamp.alarms = alarm::GAUGE_STALE.bit;
+            s
+        };
+        for state in [
+            LineState::Stopped,
+            LineState::GaugeParked,
+            LineState::SheetBreak,
+        ] {
+            let mut log = AlarmLog::new(4);
+            log.observe(&stale(state, 1), 100, |t| seen.push((t.def.name, t.to)));
+            assert_eq!(seen, [("gauge-stale", State::Suppressed)], "{state:?}");
+            seen.clear();
+        }
+        let mut log = AlarmLog::new(4);
+        log.observe(&stale(LineState::Running, 1), 100, |t| {
+            seen.push((t.def.name, t.to))
+        });
+        assert_eq!(seen, [("gauge-stale", State::Unacknowledged)]);
+        // Without line signals a stale gauge is itself the sign of a stopped line: annunciated.
+        seen.clear();
+        let mut s = snap(1);
+        s.writer.as_mut().unwrap().stamp.alarms = alarm::GAUGE_STALE.bit;
+        AlarmLog::new(4).observe(&s, 100, |t| seen.push((t.def.name, t.to)));
+        assert_eq!(seen, [("gauge-stale", State::Unacknowledged)]);
+    }
+
+    #[test]
     fn a_condition_overtaken_between_two_polls_still_reaches_the_log() {
         let mut log = AlarmLog::new(4);
         let mut seen = Vec::new();
