@@ -37,4 +37,9 @@ fn the_runtime_does_not_link_the_plant_crate() {
         !has("filmcd-plant"),
         "the runtime's normal dependencies include filmcd-plant:\n{tree}"
     );
+    // The fuzz bodies are run by tests and the fuzzer only (ARCHITECTURE.md's crate table).
+    assert!(
+        !has("filmcd-fuzz"),
+        "the runtime's normal dependencies include filmcd-fuzz:\n{tree}"
+    );
 }
