@@ -178,7 +178,8 @@ pub struct WriterStatus {
     pub line_bits: u8,
     /// Valid traverses counted toward closing the loop (in `starting`).
     pub line_engage_count: u8,
-    pub _pad: u8,
+    /// The recipe in force: its index in the line's recipes + 1; 0 = none loaded.
+    pub recipe: u8,
     /// The PLC's line speed, m/min, and draw; −1 where it has none or nothing was heard.
     pub line_speed_m_min: f64,
     pub line_draw: f64,
@@ -189,6 +190,9 @@ pub struct WriterStatus {
     /// The PLC's status messages taken, and those refused (bad length, undefined bits).
     pub line_frames: u64,
     pub line_malformed: u64,
+    /// The operating setpoint limits in force (the recipe's, else the hard limits), %.
+    pub limit_min_pct: f64,
+    pub limit_max_pct: f64,
     pub sent_pct: [f64; MAX_ZONES],
     pub applied_pct: [f64; MAX_ZONES],
     /// What the operator asked (codes of `ZoneMode`), kept while a stronger fact holds.
@@ -217,7 +221,8 @@ pub struct Command {
     pub zone_first: u32,
     pub zone_last: u32,
     pub _pad: u32,
-    /// Setpoint for `SET_MANUAL_SETPOINT`, controller for `SET_CONTROLLER`.
+    /// Setpoint for `SET_MANUAL_SETPOINT`, controller for `SET_CONTROLLER`, recipe index for
+    /// `LOAD_RECIPE`.
     pub value: f64,
 }
 
@@ -228,6 +233,8 @@ impl Command {
     pub const SET_CONTROLLER: u32 = 4;
     pub const HOLD: u32 = 5;
     pub const RESUME: u32 = 6;
+    /// Load the recipe whose index (in the line's recipes) is `value`.
+    pub const LOAD_RECIPE: u32 = 7;
 
     /// Refusal codes reported in [`WriterStatus::last_command_status`].
     pub const REFUSED_UNKNOWN: u32 = 1;
@@ -236,6 +243,8 @@ impl Command {
     pub const REFUSED_NOT_MANUAL: u32 = 4;
     /// The zone's state refuses operator requests (a disabled zone).
     pub const REFUSED_ZONE_STATE: u32 = 5;
+    /// A recipe whose setpoint limits a manual zone's setpoint lies outside.
+    pub const REFUSED_CONSTRAINT: u32 = 6;
 }
 
 /// One residual generator's latest result (`FddStatus`).
@@ -393,7 +402,7 @@ mod tests {
         assert_eq!(size_of::<Stamp>(), STAMP);
         assert_eq!(
             size_of::<WriterStatus>(),
-            STAMP + 8 * 8 + 4 + 4 + 2 + 6 + 6 * 8 + MAX_ZONES * (8 * 3 + 3 + 2 + 1)
+            STAMP + 8 * 8 + 4 + 4 + 2 + 6 + 8 * 8 + MAX_ZONES * (8 * 3 + 3 + 2 + 1)
         );
         assert_eq!(
             size_of::<Setpoints>(),

@@ -87,6 +87,11 @@ enum Cmd {
         #[arg(long)]
         zone: Option<u64>,
     },
+    /// Product recipes (grades): list them, show one, or load one (engineers)
+    Recipe {
+        #[command(subcommand)]
+        action: RecipeCmd,
+    },
     /// Stream traverse summaries and alarm events (one JSON object per line)
     Subscribe,
     /// Rows kept by the historian in a time window, oldest first, every page fetched in turn.
@@ -236,6 +241,23 @@ fn run(cli: &Cli, path: &std::path::Path, timeout: Duration) -> Result<(), Failu
             &ask(&mut c, json!({"cmd": "set-controller", "controller": name}))?,
             applied,
         ),
+        Cmd::Recipe { action } => match action {
+            RecipeCmd::List => out(&ask(&mut c, json!({"cmd": "recipes"}))?, recipes_table),
+            RecipeCmd::Show { name } => out(
+                &ask(&mut c, json!({"cmd": "recipe", "name": name}))?,
+                recipe_table,
+            ),
+            RecipeCmd::Load { name } => out(
+                &ask(&mut c, json!({"cmd": "load-recipe", "name": name}))?,
+                |v| {
+                    format!(
+                        "recipe {}: applied at cycle {}\n",
+                        text(&v["recipe"]),
+                        text(&v["cycle"])
+                    )
+                },
+            ),
+        },
         Cmd::Hold => out(&ask(&mut c, json!({"cmd": "hold"}))?, applied),
         Cmd::Resume => out(&ask(&mut c, json!({"cmd": "resume"}))?, applied),
         Cmd::Subscribe => {
@@ -279,6 +301,63 @@ fn run(cli: &Cli, path: &std::path::Path, timeout: Duration) -> Result<(), Failu
         }
     }
     Ok(())
+}
+
+#[derive(clap::Subcommand, Debug)]
+enum RecipeCmd {
+    /// The line's recipes and the one in force
+    List,
+    /// One recipe, with its target profile
+    Show { name: String },
+    /// Load a recipe at the next traverse (engineers; audited)
+    Load { name: String },
+}
+
+fn recipes_table(v: &Value) -> String {
+    let loaded = v["loaded"].as_str();
+    let mut s = String::new();
+    for r in v["recipes"].as_array().cloned().unwrap_or_default() {
+        let name = text(&r["name"]);
+        let mark = if loaded == r["name"].as_str() {
+            "*"
+        } else {
+            " "
+        };
+        s += &format!(
+            "{mark} {name}\t{}\tlimits {}–{} %\ttarget {}\t{}\n",
+            text(&r["controller"]),
+            text(&r["setpoint_min_pct"]),
+            text(&r["setpoint_max_pct"]),
+            text(&r["target"]),
+            text(&r["description"]),
+        );
+    }
+    if s.is_empty() {
+        s = "no recipes ([recipes] dir)\n".into();
+    }
+    s
+}
+
+fn recipe_table(v: &Value) -> String {
+    let lanes: Vec<String> = v["target_pct"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .map(|x| format!("{:.3}", x.as_f64().unwrap_or(f64::NAN)))
+                .collect()
+        })
+        .unwrap_or_default();
+    format!(
+        "{}: {}\nfile {}\ncontroller {}\nlimits {}–{} %\ntarget {} (% per lane): {}\n",
+        text(&v["name"]),
+        text(&v["description"]),
+        text(&v["file"]),
+        text(&v["controller"]),
+        text(&v["setpoint_min_pct"]),
+        text(&v["setpoint_max_pct"]),
+        text(&v["target"]),
+        lanes.join(" ")
+    )
 }
 
 #[derive(Clone, Copy, PartialEq)]

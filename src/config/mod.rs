@@ -16,6 +16,7 @@ pub mod historian;
 pub mod hmi;
 pub mod line_signals;
 pub mod raw;
+pub mod recipe;
 pub mod socket;
 pub mod sparkplug;
 pub mod writer;
@@ -147,6 +148,8 @@ pub struct RuntimeConfig {
     pub sparkplug: Option<sparkplug::SparkplugConfig>,
     /// `[line_signals]`: the line PLC's status message, and when the loop closes again.
     pub line_signals: line_signals::LineSignalsConfig,
+    /// `[recipes]`: the product recipes, read and validated at start (docs/operations.md).
+    pub recipes: Vec<recipe::Recipe>,
     pub fdd: FddConfig,
 }
 
@@ -184,11 +187,16 @@ impl RuntimeConfig {
         }
         let source = model_file::apply(path, text, &mut raw)?;
         let raw_fdd = std::mem::take(&mut raw.fdd);
+        let raw_recipes = std::mem::take(&mut raw.recipes);
         let raw_observer = std::mem::take(&mut raw.control.observer);
         let mut cfg =
             validate(path, raw).map_err(|e| model_file::attribute(e, path, source.as_ref()))?;
         cfg.fdd = fdd::validate(raw_fdd, path, cfg.zones, cfg.lanes)?;
         cfg.control.observer = observer::validate(raw_observer, path, &cfg.control.model)?;
+        cfg.recipes = recipe::load(&raw_recipes, cfg.lanes, cfg.writer.bolt.limits)?;
+        if let Some(s) = &mut cfg.socket {
+            s.recipes = cfg.recipes.clone();
+        }
         Ok(cfg)
     }
 }
@@ -254,6 +262,8 @@ fn validate(path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldErr
         historian,
         sparkplug,
         line_signals,
+        // Set by `from_toml`, like `fdd`.
+        recipes: Vec::new(),
         // Set by `from_toml`: its errors name the design file.
         fdd: FddConfig::default(),
     })

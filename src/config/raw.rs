@@ -35,6 +35,9 @@ pub struct RawRuntime {
     /// The line's signals (state, speed); absent = none, the line is taken as running.
     #[serde(default)]
     pub line_signals: super::line_signals::RawLineSignals,
+    /// Product recipes; absent or `dir = ""` = none.
+    #[serde(default)]
+    pub recipes: super::recipe::RawRecipes,
     /// The fault monitor; absent or without `design_file` = no monitor.
     #[serde(default)]
     pub fdd: super::fdd::RawFdd,

@@ -93,6 +93,9 @@ pub struct SocketConfig {
     pub poll_interval: Duration,
     pub persist_path: Option<PathBuf>,
     pub manual_limits: SetpointLimits,
+    /// The line's recipes (`[recipes]`), for `recipes`, `recipe` and `load-recipe`: the index
+    /// of one travels in the load command.
+    pub recipes: Vec<super::recipe::Recipe>,
 }
 
 /// Validates the raw table. Group names are resolved here (getgrnam), so a typo fails at start.
@@ -179,6 +182,8 @@ pub fn validate(raw: RawSocket) -> Result<SocketConfig, FieldError> {
             raw.manual_min_pct,
             raw.manual_max_pct,
         )?,
+        // Set once the recipe folder is read (`RuntimeConfig::from_toml`).
+        recipes: Vec::new(),
     })
 }
 

@@ -75,7 +75,9 @@ pub async fn handle<B: Backend>(
     role: Role,
     req: Request,
 ) -> Result<Value, ProtoError> {
-    let needs = if req.is_change() {
+    let needs = if req.is_engineering() {
+        Permission::Engineering
+    } else if req.is_change() {
         Permission::Operate
     } else {
         Permission::Read
@@ -84,8 +86,13 @@ pub async fn handle<B: Backend>(
         return Err(ProtoError::new(
             ErrorCode::Forbidden,
             format!(
-                "{}s may read but not change; ask for operator access",
-                role.name()
+                "{}s may not make this change; it needs {} access",
+                role.name(),
+                if req.is_engineering() {
+                    "engineer"
+                } else {
+                    "operator"
+                }
             ),
         ));
     }
@@ -99,6 +106,7 @@ pub async fn handle<B: Backend>(
             for (name, r) in &l.services {
                 v["services"][*name] = r.counters.clone();
             }
+            v["recipe"] = json!(views::loaded_recipe(&l.recipes, l.snapshot()));
             Ok(v)
         }
         Request::Stats => {
@@ -131,6 +139,18 @@ pub async fn handle<B: Backend>(
         }
         Request::Subscribe => Ok(json!({"subscribed": ["traverse", "alarm"]})),
         Request::History(h) => history(ctx, h).await,
+        Request::Recipes => {
+            let l = line.borrow();
+            Ok(views::recipes(&l.recipes, l.snapshot()))
+        }
+        Request::Recipe(r) => {
+            let l = line.borrow();
+            let recipe = l.recipes.iter().find(|x| x.name == r.name).ok_or_else(|| {
+                ProtoError::new(ErrorCode::BadArgument, format!("no recipe {:?}", r.name))
+            })?;
+            Ok(views::recipe(recipe))
+        }
+        Request::LoadRecipe(r) => load_recipe(ctx, &audit, &r.name).await,
         Request::AckAlarm(a) => {
             alarm_change(ctx, &audit, "ack-alarm", |l| alarm_requests::ack(l, a))
         }
@@ -377,6 +397,34 @@ async fn send<B: Backend>(
     }
 }
 
+/// `load-recipe`: the writer loads its limits (refusing where a manual zone lies outside them)
+/// and the control task takes its target and controller at the next traverse.
+async fn load_recipe<B: Backend>(
+    ctx: &Ctx<B>,
+    audit: &Auditor<'_, B>,
+    name: &str,
+) -> Result<Value, ProtoError> {
+    let line = &ctx.line;
+    let (index, old) = {
+        let l = line.borrow();
+        let index = l
+            .recipes
+            .iter()
+            .position(|x| x.name == name)
+            .ok_or_else(|| {
+                ProtoError::new(ErrorCode::BadArgument, format!("no recipe {name:?}"))
+            })?;
+        let old = views::loaded_recipe(&l.recipes, l.snapshot()).unwrap_or("none");
+        (index, old.to_string())
+    };
+    let _g = ctx.command_lock.lock().await;
+    let all = ZoneRange { first: 0, last: 0 };
+    let res = send(ctx, Command::LOAD_RECIPE, all, index as f64).await;
+    audit.log("load-recipe", "line", &old, name, outcome(&res));
+    let cycle = res?;
+    Ok(json!({"recipe": name, "cycle": cycle}))
+}
+
 fn refusal(code: u32) -> String {
     let why = match code {
         Command::REFUSED_UNKNOWN => "unknown command",
@@ -384,6 +432,9 @@ fn refusal(code: u32) -> String {
         Command::REFUSED_VALUE => "value out of range",
         Command::REFUSED_NOT_MANUAL => "zone not in manual",
         Command::REFUSED_ZONE_STATE => "zone is disabled",
+        Command::REFUSED_CONSTRAINT => {
+            "a manual zone's setpoint lies outside the recipe's setpoint limits"
+        }
         _ => "unknown reason",
     };
     format!("the bolt-writer refused the command: {why} (code {code})")

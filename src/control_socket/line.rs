@@ -63,6 +63,8 @@ pub struct Line<B: Backend> {
     zone_states: Vec<u8>,
     /// The line's state last seen (`LineState` code; 0 before the first).
     line_state: u8,
+    /// The line's recipes (`[recipes]`), by index.
+    pub recipes: Vec<crate::config::recipe::Recipe>,
     /// The fault monitor's recent evaluations, newest last (the `fdd` request).
     pub fdd_history: std::collections::VecDeque<FddEvaluation>,
     /// Subscribers' stream: one JSON line per event.
@@ -120,6 +122,7 @@ impl<B: Backend> Line<B> {
             backend_failing: false,
             zone_states: vec![0; zones],
             line_state: 0,
+            recipes: Vec::new(),
             fdd_history: std::collections::VecDeque::with_capacity(FDD_HISTORY),
             events: broadcast::channel(EVENT_QUEUE).0,
             polled: watch::channel(0).0,

@@ -200,6 +200,7 @@ where
                 );
                 line.alarms.raise_events(start_events);
                 line.historian = historian;
+                line.recipes = cfg.recipes.clone();
                 let (gateway, gateway_server) =
                     gateway::channel(line.events.clone(), cfg.command_timeout);
                 let ctx = Rc::new(handler::Ctx {

@@ -274,6 +274,13 @@ pub struct History {
     pub limit: Option<u64>,
 }
 
+/// `recipe`, `load-recipe`: a recipe by name.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecipeName {
+    pub name: String,
+}
+
 /// A parsed request.
 #[derive(Debug)]
 pub enum Request {
@@ -294,6 +301,10 @@ pub enum Request {
     Fdd,
     Subscribe,
     History(History),
+    Recipes,
+    Recipe(RecipeName),
+    /// Engineers only.
+    LoadRecipe(RecipeName),
 }
 
 impl Request {
@@ -309,7 +320,14 @@ impl Request {
                 | Request::AckAlarm(_)
                 | Request::ShelveAlarm(_)
                 | Request::UnshelveAlarm(_)
+                | Request::LoadRecipe(_)
         )
+    }
+
+    /// True for the engineering changes (engineers only): a recipe changes the grade's limits,
+    /// target and controller.
+    pub fn is_engineering(&self) -> bool {
+        matches!(self, Request::LoadRecipe(_))
     }
 }
 
@@ -390,6 +408,9 @@ fn request(cmd: &str, args: Value) -> Result<Request, ProtoError> {
         "shelve-alarm" => typed(cmd, args).map(Request::ShelveAlarm),
         "unshelve-alarm" => typed(cmd, args).map(Request::UnshelveAlarm),
         "history" => typed(cmd, args).map(Request::History),
+        "recipes" => no_args(cmd, &args, Request::Recipes),
+        "recipe" => typed(cmd, args).map(Request::Recipe),
+        "load-recipe" => typed(cmd, args).map(Request::LoadRecipe),
         other => Err(ProtoError::new(
             ErrorCode::UnknownCommand,
             format!("unknown command {other:?}"),
@@ -422,6 +443,20 @@ pub fn error_line(id: Option<Value>, e: &ProtoError) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn recipe_requests_parse_and_loading_one_is_an_engineers_change() {
+        let (_, r) = parse(br#"{"cmd":"load-recipe","name":"edges-thin"}"#);
+        let r = r.unwrap();
+        assert!(matches!(&r, Request::LoadRecipe(n) if n.name == "edges-thin"));
+        assert!(r.is_change() && r.is_engineering());
+        let (_, r) = parse(br#"{"cmd":"recipes"}"#);
+        assert!(!r.unwrap().is_change());
+        let (_, r) = parse(br#"{"cmd":"recipe","name":"flat","x":1}"#);
+        assert_eq!(r.unwrap_err().code, ErrorCode::BadArgument);
+        let (_, r) = parse(br#"{"cmd":"set-controller","controller":"imc"}"#);
+        assert!(!r.unwrap().is_engineering());
+    }
 
     #[test]
     fn zone_lists_fold_into_zero_based_ranges() {

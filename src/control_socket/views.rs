@@ -10,6 +10,7 @@ use serde_json::{Value, json};
 use super::alarms::AlarmLog;
 use super::backend::Snapshot;
 use crate::alarm::{self, Instance, State, Transition};
+use crate::config::recipe::Recipe;
 use crate::config::writer::SetpointLimits;
 use crate::ids::TaskId;
 use crate::shm::{TimingSummary, ZONE_MANUAL};
@@ -67,6 +68,7 @@ pub fn status(
             "completed_utc_ms": utc_ms(p.completed_utc_ns),
         })),
         "line": line_signals(s),
+        "limits": s.writer.as_ref().map(|w| json!({"min_pct": w.limit_min_pct, "max_pct": w.limit_max_pct})),
         "alarms": alarm_names(s.alarm_bits()),
         "unacknowledged_alarms": log.unacknowledged_names(),
     })
@@ -317,4 +319,37 @@ pub fn traverse_event(s: &Snapshot) -> Value {
         "predicted_2sigma_pct": s.setpoints.as_ref().map(|x| x.predicted_2sigma_pct),
         "alarms": alarm_names(s.alarm_bits()),
     })
+}
+
+/// The name of the recipe the writer has loaded, if any.
+pub fn loaded_recipe<'a>(recipes: &'a [Recipe], s: &Snapshot) -> Option<&'a str> {
+    let w = s.writer.as_deref()?;
+    recipes
+        .get(usize::from(w.recipe).checked_sub(1)?)
+        .map(|r| r.name.as_str())
+}
+
+fn recipe_summary(r: &Recipe) -> Value {
+    json!({
+        "name": r.name, "description": r.description,
+        "controller": r.controller.map(|k| k.name()),
+        "setpoint_min_pct": r.limits.min_pct, "setpoint_max_pct": r.limits.max_pct,
+        "target": if r.flat() { "flat" } else { "shaped" },
+    })
+}
+
+/// `recipes`: the line's recipes and the one in force.
+pub fn recipes(list: &[Recipe], s: &Snapshot) -> Value {
+    json!({
+        "loaded": loaded_recipe(list, s),
+        "recipes": list.iter().map(recipe_summary).collect::<Vec<_>>(),
+    })
+}
+
+/// `recipe`: one recipe with its target profile.
+pub fn recipe(r: &Recipe) -> Value {
+    let mut v = recipe_summary(r);
+    v["file"] = json!(r.file.display().to_string());
+    v["target_pct"] = json!(r.target_pct);
+    v
 }

@@ -26,7 +26,7 @@ use crate::record::{Player, Recorder, RecordingError, SharedPlayer};
 use crate::scheduler::{CycleInputs, Scheduler};
 use crate::shm::{Stats, topic};
 use crate::tasks::busrec::{RecordingBus, ReplayBus, Unrecorded};
-use crate::tasks::control::{ControlSettings, ControlTask};
+use crate::tasks::control::{ControlSettings, ControlTask, RecipeSettings};
 use crate::tasks::ingest::{
     AllowedSender, GaugeSource, IngestTask, MalformedRate, ReplayGauge, UdpGauge,
 };
@@ -224,6 +224,14 @@ fn build<C: Clock>(
             // Where every result must arrive, a failed worker ends the run.
             stop_on_failure: (replay || lockstep.is_some()).then(|| sched.stop_handle()),
             fdd: cfg.fdd.design.clone(),
+            recipes: cfg
+                .recipes
+                .iter()
+                .map(|r| RecipeSettings {
+                    controller: r.controller,
+                    target_pct: r.target_pct.clone(),
+                })
+                .collect(),
         };
         let fdd_out = match &cfg.fdd.design {
             Some(_) => Some(ipc.publisher(topic::FDD)?),
@@ -286,6 +294,12 @@ fn build<C: Clock>(
             }
             _ => t,
         };
+        let t = t.with_recipes(
+            cfg.recipes
+                .iter()
+                .map(|r| (r.limits.min_pct, r.limits.max_pct))
+                .collect(),
+        );
         let t = match cfg.line_signals.plc {
             Some(_) => t.with_line_interlock(LineInterlock::new(
                 LineSettings {

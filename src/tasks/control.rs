@@ -36,6 +36,18 @@ pub struct ControlSettings {
     pub stop_on_failure: Option<Arc<AtomicBool>>,
     /// The fault monitor's design (evaluated on the worker with each step), if any.
     pub fdd: Option<Arc<FddDesign>>,
+    /// The line's recipes, by index: what the control task takes of one when the writer has
+    /// loaded it (`WriterStatus::recipe`).
+    pub recipes: Vec<RecipeSettings>,
+}
+
+/// A recipe's part for the control task.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecipeSettings {
+    /// The controller to switch to; `None` keeps the one in force.
+    pub controller: Option<ControllerKind>,
+    /// The lane profile to hold, % deviation per lane (mean zero), `lanes` long.
+    pub target_pct: Vec<f64>,
 }
 
 pub struct ControlTask {
@@ -62,6 +74,9 @@ pub struct ControlTask {
     /// The fault monitor's output, with a design.
     fdd_out: Option<Pub<FddStatus>>,
     fdd_msg: Box<FddStatus>,
+    /// The target lane profile in force (a recipe's; zero = flat), and the recipe taken + 1.
+    target_pct: Vec<f64>,
+    recipe: u8,
 }
 
 /// The setpoints that stand for the model's u(k) with a traverse: what the writer sends, or an
@@ -92,6 +107,7 @@ impl ControlTask {
         msg.predicted_2sigma_pct = f64::NAN;
         let fdd_msg = fdd_status(s.fdd.as_deref(), s.zones);
         let fdd_out = fdd_out.filter(|_| s.fdd.is_some());
+        let target_pct = vec![0.0; s.lanes];
         Self {
             s,
             profile_in,
@@ -112,6 +128,30 @@ impl ControlTask {
             failures_seen: 0,
             fdd_out,
             fdd_msg,
+            target_pct,
+            recipe: 0,
+        }
+    }
+
+    /// Takes the recipe the writer loaded: its target from the next traverse posted (a
+    /// traverse boundary), its controller by a bumpless switch.
+    fn take_recipe(&mut self) {
+        if self.writer.recipe == self.recipe {
+            return;
+        }
+        self.recipe = self.writer.recipe;
+        let Some(r) = self.s.recipes.get(usize::from(self.recipe).wrapping_sub(1)) else {
+            return;
+        };
+        if r.target_pct.len() == self.target_pct.len() {
+            self.target_pct.copy_from_slice(&r.target_pct);
+        }
+        if let Some(k) = r.controller
+            && k != self.s.controller
+        {
+            self.s.controller = k;
+            self.msg.controller = k as u8;
+            self.reset_next = true;
         }
     }
 
@@ -159,7 +199,16 @@ impl ControlTask {
     fn fill(&self, job: &mut Job) {
         let (m, n) = (self.s.lanes, self.s.zones);
         job.controller = self.s.controller;
-        job.lane_pct.copy_from_slice(&self.profile.lane_pct[..m]);
+        // The controllers hold their input flat: with a target, that input is the deviation
+        // from it.
+        for ((j, &p), &t) in job
+            .lane_pct
+            .iter_mut()
+            .zip(&self.profile.lane_pct[..m])
+            .zip(&self.target_pct)
+        {
+            *j = p - t;
+        }
         for (v, &f) in job.lane_valid.iter_mut().zip(&self.profile.lane_valid[..m]) {
             *v = f != 0;
         }
@@ -344,6 +393,7 @@ impl Task for ControlTask {
         }
         let _ = self.profile_in.latest(&mut self.profile);
         self.apply_commands(cx);
+        self.take_recipe();
         self.supervise();
         self.collect(cx.cycle);
         self.supervise();

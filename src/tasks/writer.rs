@@ -59,6 +59,9 @@ pub struct WriterTask {
     emcy_logged: Vec<u16>,
     /// The line interlock, with `[line_signals]`: only a running line takes the targets.
     line: Option<LineInterlock>,
+    /// Each recipe's operating setpoint limits (min, max), by index; and the one in force + 1.
+    recipe_limits: Vec<(f64, f64)>,
+    recipe: u8,
 }
 
 impl WriterTask {
@@ -103,7 +106,36 @@ impl WriterTask {
             excluded: vec![false; zones],
             emcy_logged: vec![0; zones],
             line: None,
+            recipe_limits: Vec::new(),
+            recipe: 0,
         }
+    }
+
+    /// The line's recipes' setpoint limits, by index (`LOAD_RECIPE` names one).
+    pub fn with_recipes(mut self, limits: Vec<(f64, f64)>) -> Self {
+        self.recipe_limits = limits;
+        self
+    }
+
+    /// Loads a recipe's limits, unless a manual zone's setpoint lies outside them: the writer
+    /// would otherwise have to move a zone the operator holds.
+    fn load_recipe(&mut self, value: f64) -> u32 {
+        let index = value as usize;
+        let Some(&(lo, hi)) = self
+            .recipe_limits
+            .get(index)
+            .filter(|_| value.is_finite() && value >= 0.0 && value.fract() == 0.0 && index < 255)
+        else {
+            return Command::REFUSED_VALUE;
+        };
+        if self.manual.iter().flatten().any(|&v| v < lo || v > hi) {
+            return Command::REFUSED_CONSTRAINT;
+        }
+        if !self.writer.set_operating_limits(lo, hi) {
+            return Command::REFUSED_VALUE;
+        }
+        self.recipe = index as u8 + 1;
+        0
     }
 
     /// Holds every auto zone unless the line runs (`[line_signals]`, docs/operations.md).
@@ -190,6 +222,7 @@ impl WriterTask {
             Command::RESUME => self.operator_hold = false,
             Command::SET_CONTROLLER if ControllerKind::from_value(c.value).is_some() => {}
             Command::SET_CONTROLLER => return Command::REFUSED_VALUE,
+            Command::LOAD_RECIPE => return self.load_recipe(c.value),
             _ => return Command::REFUSED_UNKNOWN,
         }
         0
@@ -259,6 +292,9 @@ impl WriterTask {
         m.bus_offs = c.bus_offs;
         m.bus_state = r.bus_state.code();
         m.holding = holding as u8;
+        m.recipe = self.recipe;
+        let limits = self.writer.limits();
+        (m.limit_min_pct, m.limit_max_pct) = (limits.min_pct, limits.max_pct);
         m.started = r.started as u8;
         let a = &r.alarms;
         let mut bits = 0;

@@ -110,6 +110,8 @@ pub struct BoltWriter {
     backoff: u32,
     /// The line PLC whose status messages this bus carries, if any.
     plc: Option<LinePlc>,
+    /// Limits of targets and manual values (a recipe's), within `cfg.limits`.
+    operating: SetpointLimits,
     report: WriterReport,
 }
 
@@ -154,6 +156,7 @@ impl BoltWriter {
             next_reconnect: 0,
             backoff: cfg.reconnect_backoff_min_cycles,
             plc: None,
+            operating: cfg.limits,
             report: WriterReport {
                 cycle: 0,
                 started: false,
@@ -192,9 +195,28 @@ impl BoltWriter {
         &self.map
     }
 
-    /// The hard setpoint limits: nothing outside them is ever sent.
+    /// The operating setpoint limits: the recipe's where one is loaded, else the hard ones.
     pub fn limits(&self) -> SetpointLimits {
+        self.operating
+    }
+
+    /// The hard setpoint limits: nothing outside them is ever sent.
+    pub fn hard_limits(&self) -> SetpointLimits {
         self.cfg.limits
+    }
+
+    /// Narrows (or widens back) the limits targets and manual values are held to, within the
+    /// hard limits; `false` (nothing changed) otherwise. A zone outside the new limits moves
+    /// in by the move limit per write, never in a jump.
+    pub fn set_operating_limits(&mut self, min_pct: f64, max_pct: f64) -> bool {
+        let l = SetpointLimits { min_pct, max_pct };
+        let ok = min_pct.is_finite() && max_pct.is_finite() && min_pct < max_pct;
+        if ok && self.cfg.limits.contains_range(&l) {
+            self.operating = l;
+            true
+        } else {
+            false
+        }
     }
 
     pub fn report(&self) -> &WriterReport {
@@ -292,7 +314,7 @@ impl BoltWriter {
                 r.counters.bad_targets += 1;
                 continue;
             }
-            let goal = v.clamp(self.cfg.limits.min_pct, self.cfg.limits.max_pct);
+            let goal = v.clamp(self.operating.min_pct, self.operating.max_pct);
             let next = last + (goal - last).clamp(-max_move, max_move);
             // Rounding cannot leave the limits from in-range operands, clamp anyway: the
             // encoder rejects anything outside 0–100 and a rejected write is a lost write.

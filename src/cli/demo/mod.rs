@@ -326,6 +326,16 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     if a.line_signals {
         set(&mut rt, &["line_signals", "source"], "can".into())?;
     }
+    // The shipped recipes, for `filmcdctl recipe load` against the demo.
+    let recipes = a.config_dir.join("recipes");
+    if recipes.is_dir() {
+        let dir = std::fs::canonicalize(&recipes)?;
+        set(
+            &mut rt,
+            &["recipes", "dir"],
+            dir.display().to_string().into(),
+        )?;
+    }
     if let Some(d) = &a.fdd_design {
         let d =
             std::fs::canonicalize(d).with_context(|| format!("--fdd-design {}", d.display()))?;
