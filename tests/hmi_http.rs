@@ -430,3 +430,52 @@ fn a_bad_users_file_fails_the_start_with_its_name() {
         "{err}"
     );
 }
+
+#[test]
+fn the_hmi_offers_the_recipes_and_only_an_engineer_may_load_one() {
+    let mut hil = Hil::new("hmirecipe", 10.0, 10.0);
+    set(
+        &mut hil.rt,
+        "recipes.dir",
+        repo().join("runtime-config/recipes").display().to_string(),
+    );
+    let base = enable_hmi(&mut hil);
+    let engineer = ("eve", "eve's long passphrase");
+    add_user(
+        &hil.path("hmi-users.toml"),
+        engineer.0,
+        "engineer",
+        engineer.1,
+    );
+    let _plant = hil.start_plant(&[]);
+    let _rt = hil.start_runtime(&["run"], "runtime");
+    wait_ready(&hil, &base);
+    let mut op = Http::new(&base);
+    assert_eq!(op.login(OPERATOR.0, OPERATOR.1).0, 200);
+    let (s, frame) = op.get_json("/api/frame");
+    assert_eq!(s, 200);
+    assert_eq!(
+        frame["line"]["recipes"],
+        json!(["edges-thin", "flat"]),
+        "{frame}"
+    );
+    let load = json!({"cmd": "load-recipe", "name": "edges-thin"});
+    let (s, v) = op.command(load.clone());
+    assert_eq!(
+        (s, v["error"]["code"].as_str()),
+        (403, Some("forbidden")),
+        "{v}"
+    );
+    let mut eng = Http::new(&base);
+    assert_eq!(eng.login(engineer.0, engineer.1).0, 200);
+    let (s, v) = eng.command(load);
+    assert_eq!(s, 200, "{v}");
+    assert_eq!(v["result"]["recipe"], "edges-thin");
+    assert_eq!(ctl(&hil, &["status"])["recipe"], "edges-thin");
+    let (s, v) = eng.command(json!({"cmd": "load-recipe", "name": "no-such"}));
+    assert_eq!(
+        (s, v["error"]["code"].as_str()),
+        (400, Some("bad-argument")),
+        "{v}"
+    );
+}

@@ -216,6 +216,7 @@ fn line_facts(cfg: &RuntimeConfig) -> filmcd::hmi::LineFacts {
             .iter()
             .map(|k| k.name())
             .collect(),
+        recipes: cfg.recipes.iter().map(|r| r.name.clone()).collect(),
     }
 }
 

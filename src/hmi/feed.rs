@@ -31,6 +31,8 @@ pub struct LineFacts {
     pub setpoint_max_pct: f64,
     /// The controllers an operator may choose.
     pub controllers: Vec<&'static str>,
+    /// The line's recipes an engineer may load (docs/operations.md).
+    pub recipes: Vec<String>,
 }
 
 /// One published frame: a sequence number and its JSON text.
@@ -237,6 +239,7 @@ mod tests {
             setpoint_min_pct: 0.0,
             setpoint_max_pct: 100.0,
             controllers: vec!["imc"],
+            recipes: vec![],
         }
     }
 

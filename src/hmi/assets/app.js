@@ -329,6 +329,11 @@ function drawHeader() {
   ac.className = 'pill ' + (unack ? 'bad' : active ? 'warn' : 'ok');
   const sel = $('act-controller');
   if (!sel.options.length) for (const c of f.line.controllers) sel.add(new Option(c, c));
+  const recipes = f.line.recipes || [];
+  $('recipe-set').hidden = !recipes.length;
+  const rs = $('act-recipe');
+  if (!rs.options.length) for (const r of recipes) rs.add(new Option(r, r));
+  $('recipe-loaded').textContent = 'loaded: ' + ((f.status && f.status.recipe) || 'none');
 }
 
 function draw() {
@@ -407,6 +412,7 @@ function wire() {
     if (needZones()) act('zones ' + zoneText() + ' manual setpoint ' + v + ' %', { cmd: 'set-zone-setpoint', zones: zoneText(), setpoint_pct: v });
   });
   $('act-switch').addEventListener('click', () => act('switch to the ' + $('act-controller').value + ' controller', { cmd: 'set-controller', controller: $('act-controller').value }));
+  $('act-load-recipe').addEventListener('click', () => act('load the recipe ' + $('act-recipe').value, { cmd: 'load-recipe', name: $('act-recipe').value }));
   $('act-hold').addEventListener('click', () => act('hold all setpoints', { cmd: 'hold' }));
   $('act-resume').addEventListener('click', () => act('resume control', { cmd: 'resume' }));
   $('ack-all').addEventListener('click', () => act('acknowledge all alarms', { cmd: 'ack-alarm', alarm: 'all' }));
