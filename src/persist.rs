@@ -62,6 +62,10 @@ pub struct PersistedState {
     /// Absent in files written before shelving existed.
     #[serde(default)]
     pub shelved_alarms: Vec<PersistedShelve>,
+    /// The recipe loaded (docs/operations.md); absent when none is, and in files written before
+    /// recipes existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recipe: Option<String>,
 }
 
 #[derive(Debug, thiserror::Error)]

@@ -89,7 +89,7 @@ fn an_engineer_loads_a_recipe_whose_limits_and_edge_target_the_line_then_holds()
     hil.write();
     let truth = hil.path("truth.jsonl");
     let _plant = hil.start_plant(&["--truth-log", truth.to_str().unwrap()]);
-    let _rt = hil.start_runtime(&["run"], "runtime");
+    let mut rt = hil.start_runtime(&["run"], "runtime");
     let err = || hil.read("runtime.err");
     // Settled on the flat target (the shipped line's).
     wait_for(Duration::from_secs(40), || {
@@ -212,4 +212,21 @@ fn an_engineer_loads_a_recipe_whose_limits_and_edge_target_the_line_then_holds()
     assert_eq!(loads[1]["outcome"], "applied");
     assert_eq!(loads[1]["new"], "edges-thin");
     assert_eq!(loads[1]["role"], "engineer");
+
+    // Kept across a restart, with the operator state.
+    let state = hil.path("state.json");
+    wait_for(Duration::from_secs(5), || {
+        std::fs::read_to_string(&state)
+            .ok()
+            .filter(|t| t.contains("edges-thin"))
+    })
+    .expect("the recipe in the operator state file");
+    rt.term();
+    let _rt = hil.start_runtime(&["run"], "runtime2");
+    let back = wait_for(Duration::from_secs(20), || {
+        let s = ctl(&hil, &["status"]).1;
+        (s["limits"]["min_pct"] == 20.0).then_some(s)
+    })
+    .unwrap_or_else(|| panic!("{}", hil.read("runtime2.err")));
+    assert_eq!(back["recipe"], "edges-thin", "{back}");
 }

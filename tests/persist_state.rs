@@ -34,6 +34,7 @@ fn state(manual7: f64) -> PersistedState {
             zone: Some(7),
             until_unix_ms: 1_700_000_600_000,
         }],
+        recipe: Some("edges-thin".into()),
     }
 }
 

@@ -299,6 +299,13 @@ fn restore(cfg: &RuntimeConfig, opts: &mut RunOptions) -> u64 {
         .map(|(m, v)| (*m == ZoneMode::Manual).then_some(*v))
         .collect();
     opts.start.controller = Some(state.controller);
+    opts.start.recipe = state.recipe.as_ref().and_then(|name| {
+        let i = cfg.recipes.iter().position(|r| &r.name == name);
+        if i.is_none() {
+            tracing::warn!(recipe = %name, "the recipe in force before the restart is gone from [recipes] dir: none loaded");
+        }
+        i
+    });
     let manual = opts
         .start
         .zones

@@ -12,6 +12,7 @@ use super::backend::{Backend, Snapshot};
 use super::views;
 use crate::alarm::{At, State, Transition};
 use crate::clock::Clock;
+use crate::config::recipe::Recipe;
 use crate::config::writer::SetpointLimits;
 use crate::historian::{AlarmRow, AuditRow, Link, Row};
 use crate::identity::{AuditRecord, Identity, Role};
@@ -64,7 +65,7 @@ pub struct Line<B: Backend> {
     /// The line's state last seen (`LineState` code; 0 before the first).
     line_state: u8,
     /// The line's recipes (`[recipes]`), by index.
-    pub recipes: Vec<crate::config::recipe::Recipe>,
+    pub recipes: Vec<Recipe>,
     /// The fault monitor's recent evaluations, newest last (the `fdd` request).
     pub fdd_history: std::collections::VecDeque<FddEvaluation>,
     /// Subscribers' stream: one JSON line per event.
@@ -243,6 +244,7 @@ impl<B: Backend> Line<B> {
                 self.zones,
                 self.backend.snapshot(),
                 &self.alarms,
+                &self.recipes,
             );
         }
         self.polled.send_modify(|n| *n += 1);
@@ -348,6 +350,7 @@ impl<B: Backend> Line<B> {
                 self.zones,
                 self.backend.snapshot(),
                 &self.alarms,
+                &self.recipes,
             );
         }
     }
@@ -362,7 +365,14 @@ struct Persister {
 }
 
 impl Persister {
-    fn observe(&mut self, line_id: &str, zones: usize, snap: &Snapshot, alarms: &AlarmLog) {
+    fn observe(
+        &mut self,
+        line_id: &str,
+        zones: usize,
+        snap: &Snapshot,
+        alarms: &AlarmLog,
+        recipes: &[Recipe],
+    ) {
         // Before the writer has started, its arrays are not the line's state: writing them
         // would replace the saved state with zeros before the runtime could apply it.
         let Some(w) = snap
@@ -378,7 +388,11 @@ impl Persister {
             .and_then(|s| ControllerKind::from_code(s.controller))
             .or(self.last.as_ref().map(|s| s.controller))
             .unwrap_or(ControllerKind::Industrial);
-        let state = state_of(line_id, w, controller, alarms);
+        let mut state = state_of(line_id, w, controller, alarms);
+        state.recipe = usize::from(w.recipe)
+            .checked_sub(1)
+            .and_then(|i| recipes.get(i))
+            .map(|r| r.name.clone());
         if let Err(reason) = state.check() {
             // The writer never publishes such values; saving them would make a file the
             // runtime refuses at start, so keep the last good one.
@@ -416,6 +430,7 @@ fn same_but_sent(a: &PersistedState, b: &PersistedState) -> bool {
         && a.controller == b.controller
         && a.unacknowledged_alarms == b.unacknowledged_alarms
         && a.shelved_alarms == b.shelved_alarms
+        && a.recipe == b.recipe
 }
 
 /// Puts back the alarms a previous run left unacknowledged or shelved. Entries the model does
@@ -487,5 +502,6 @@ fn state_of(
                 })
             })
             .collect(),
+        recipe: None,
     }
 }

@@ -87,6 +87,8 @@ pub struct RunOptions {
 pub struct Start {
     pub zones: ZoneStart,
     pub controller: Option<ControllerKind>,
+    /// The recipe in force when the runtime stopped (its index), restored.
+    pub recipe: Option<usize>,
 }
 
 /// Where a task's external input comes from.
@@ -299,6 +301,7 @@ fn build<C: Clock>(
                 .iter()
                 .map(|r| (r.limits.min_pct, r.limits.max_pct))
                 .collect(),
+            opts.start.recipe,
         );
         let t = match cfg.line_signals.plc {
             Some(_) => t.with_line_interlock(LineInterlock::new(

@@ -111,9 +111,17 @@ impl WriterTask {
         }
     }
 
-    /// The line's recipes' setpoint limits, by index (`LOAD_RECIPE` names one).
-    pub fn with_recipes(mut self, limits: Vec<(f64, f64)>) -> Self {
+    /// The line's recipes' setpoint limits, by index (`LOAD_RECIPE` names one), and the one
+    /// in force at start (restored from the operator state).
+    pub fn with_recipes(mut self, limits: Vec<(f64, f64)>, start: Option<usize>) -> Self {
         self.recipe_limits = limits;
+        if let Some(i) = start
+            && let Some(&(lo, hi)) = self.recipe_limits.get(i)
+            && i < 255
+            && self.writer.set_operating_limits(lo, hi)
+        {
+            self.recipe = i as u8 + 1;
+        }
         self
     }
 

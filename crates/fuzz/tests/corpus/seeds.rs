@@ -267,6 +267,7 @@ delta = 0.0
             zone: Some(3),
             until_unix_ms: 1_797_199_943_756,
         }],
+        recipe: None,
     };
     write(
         "state_file",

@@ -100,6 +100,7 @@ fn state() -> impl Strategy<Value = PersistedState> {
                 sent_pct: s.iter().map(|&r| f64::from(r) / 100.0).collect(),
                 unacknowledged_alarms: vec![],
                 shelved_alarms: vec![],
+                recipe: imc.then(|| "edges-thin".into()),
             })
     })
 }
