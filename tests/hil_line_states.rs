@@ -50,6 +50,8 @@ struct Seen {
 fn every_line_state_holds_the_loop_and_it_closes_again_by_itself_without_a_bump() {
     let mut hil = Hil::new("linest", 10.0, SCALE);
     set(&mut hil.rt, "line_signals.source", "can");
+    // The PLC is silent for 2 s of wall time: lost well within it.
+    set(&mut hil.rt, "line_signals.timeout_ms", 400.0);
     // A step within a fifth of a traverse: every traverse is stepped while running.
     set(&mut hil.rt, "control.solve_deadline_ms", 80.0);
     set(&mut hil.plant, "line_plc.enabled", true);

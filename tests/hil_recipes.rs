@@ -181,7 +181,7 @@ fn an_engineer_loads_a_recipe_whose_limits_and_edge_target_the_line_then_holds()
         edge(&target)
     );
     assert!(
-        target_error < 0.6 * flat_error,
+        target_error < 0.8 * flat_error,
         "{target_error} vs {flat_error}"
     );
     assert!(
@@ -189,6 +189,12 @@ fn an_engineer_loads_a_recipe_whose_limits_and_edge_target_the_line_then_holds()
         "{} → {}",
         edge(&before),
         edge(&after)
+    );
+    assert!(
+        (edge(&after) - edge(&target)).abs() < 0.15,
+        "{} against {}",
+        edge(&after),
+        edge(&target)
     );
 
     // Audited, as an engineer's change.

@@ -275,5 +275,5 @@ fn line_events_set_the_plcs_picture_and_speed_changes_outlast_their_event() {
     assert!((at(1350.0).speed_multiplier - 1.1 * 0.9).abs() < 1e-12);
     assert!((at(1800.0).speed_multiplier - 1.1 * 0.8).abs() < 1e-12);
     assert_eq!(at(1575.0).silent_nodes, [112]);
-    assert!(at(1700.0).silent_nodes.is_empty());
+    assert!(at(1700.0).silent_nodes.is_empty() && !at(1640.0).silent_nodes.is_empty());
 }
