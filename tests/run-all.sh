@@ -9,13 +9,16 @@ if [ ! -x tests/interop/.venv/bin/python ]; then
 fi
 # The HMI's browser test drives Debian's chromium through chromedriver, and its metrics test
 # checks with promtool (package prometheus); curl and openssl serve the HTTPS test; the
-# Sparkplug test starts its own mosquitto (an MQTT broker, installed in /usr/sbin). Installed
-# here when missing and we may (root with apt-get); otherwise those tests say SKIPPED.
+# Sparkplug test starts its own mosquitto (an MQTT broker, installed in /usr/sbin); the
+# historian's server test starts its own PostgreSQL (Debian keeps its binaries off PATH, in
+# /usr/lib/postgresql/<version>/bin; the package's own cluster is not used). Installed here when
+# missing and we may (root with apt-get); otherwise those tests say SKIPPED.
 need=""
 for p in chromium:chromium chromedriver:chromium-driver promtool:prometheus curl:curl openssl:openssl; do
     command -v "${p%%:*}" >/dev/null || need="$need ${p#*:}"
 done
 [ -x /usr/sbin/mosquitto ] || command -v mosquitto >/dev/null || need="$need mosquitto"
+compgen -G '/usr/lib/postgresql/*/bin/postgres' >/dev/null || need="$need postgresql"
 if [ -n "$need" ] && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
     apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $need \
         || echo "could not install$need: the tests that use them will say SKIPPED"

@@ -134,28 +134,43 @@ fn plant_files_show_every_key_with_its_default() {
 #[test]
 fn sections_shipped_off_show_their_defaults_when_turned_on() {
     let text = std::fs::read_to_string(repo().join("runtime-config/line.toml")).unwrap();
-    let mut table: toml::Table = toml::from_str(&text).unwrap();
-    let section = "sparkplug";
-    let shipped = table[section].as_table().unwrap().clone();
-    assert!(shipped.len() > 5, "{section}: only {} keys", shipped.len());
-    let load = |t: &toml::Table| {
+    let table: toml::Table = toml::from_str(&text).unwrap();
+    let load = |t: &toml::Table, section: &str| {
         let c = filmcd::config::RuntimeConfig::from_toml(
             Path::new("line.toml"),
             &toml::to_string(t).unwrap(),
         )
         .unwrap_or_else(|e| panic!("{e}"));
-        format!("{:?}", c.sparkplug.expect("turned on"))
+        match section {
+            "sparkplug" => format!("{:?}", c.sparkplug.expect("turned on")),
+            _ => format!(
+                "{:?}",
+                c.historian
+                    .and_then(|h| h.postgres)
+                    .expect("turned on")
+            ),
+        }
     };
-    let mut on = shipped.clone();
-    on.insert("enabled".into(), true.into());
-    table.insert(section.into(), on.into());
-    let whole = load(&table);
-    let mut bare = toml::Table::new();
-    bare.insert("enabled".into(), true.into());
-    table.insert(section.into(), bare.into());
-    assert_eq!(
-        load(&table),
-        whole,
-        "[{section}]: a shipped value is not its default"
-    );
+    for section in ["sparkplug", "historian.postgres"] {
+        let path: Vec<&str> = section.split('.').collect();
+        // The section's table inside a copy of the file.
+        fn at<'a>(t: &'a mut toml::Table, path: &[&str]) -> &'a mut toml::Table {
+            path.iter().fold(t, |t, k| t[*k].as_table_mut().unwrap())
+        }
+        let mut file = table.clone();
+        let shipped = at(&mut file, &path).clone();
+        assert!(shipped.len() > 5, "{section}: only {} keys", shipped.len());
+        let mut on = shipped.clone();
+        on.insert("enabled".into(), true.into());
+        *at(&mut file, &path) = on;
+        let whole = load(&file, section);
+        let mut bare = toml::Table::new();
+        bare.insert("enabled".into(), true.into());
+        *at(&mut file, &path) = bare;
+        assert_eq!(
+            load(&file, section),
+            whole,
+            "[{section}]: a shipped value is not its default"
+        );
+    }
 }

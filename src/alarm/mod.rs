@@ -210,9 +210,16 @@ pub const CAN_BUS_OFF: Definition = Definition {
 /// the plant's collection misses this line's traverses (dropped and counted), the line runs on.
 pub const SPARKPLUG_DISCONNECTED: Definition = line(23, "sparkplug-disconnected", Low);
 
+/// The historian's PostgreSQL server has been unreachable for
+/// `historian.postgres.unreachable_alarm_s`, or refuses the replicator (a newer schema, a
+/// failed login): the rows wait in SQLite and are sent when it is back, the line runs on.
+pub const HISTORIAN_SERVER_UNREACHABLE: Definition =
+    line(24, "historian-server-unreachable", Low);
+
 /// Conditions the services around the cycle report to the control socket (not bits of a
 /// payload): the socket takes only these from them.
-pub const SERVICE_CONDITIONS: u64 = HISTORIAN_LAGGING.bit | SPARKPLUG_DISCONNECTED.bit;
+pub const SERVICE_CONDITIONS: u64 =
+    HISTORIAN_LAGGING.bit | SPARKPLUG_DISCONNECTED.bit | HISTORIAN_SERVER_UNREACHABLE.bit;
 
 /// Alarms the control socket raises itself, once, at start (events of the start-up, not
 /// conditions of a payload); each stands until acknowledged.
@@ -244,6 +251,7 @@ pub const ALL: &[Definition] = &[
     HEATER_EMCY,
     CAN_BUS_OFF,
     SPARKPLUG_DISCONNECTED,
+    HISTORIAN_SERVER_UNREACHABLE,
 ];
 
 /// Names of the alarms set in `bits`, in bit order, without allocating.

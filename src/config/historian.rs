@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use serde::Deserialize;
 
+use crate::config::postgres::{PostgresConfig, RawPostgres};
 use crate::config::{FieldError, check};
 
 /// The `[historian]` table as written; every key has a default.
@@ -28,6 +29,8 @@ pub struct RawHistorian {
     pub retention_every_s: f64,
     /// Most rows one `history` page answers (profile pages are capped lower, see docs).
     pub page_rows: i64,
+    /// `[historian.postgres]`: the same rows replicated to a PostgreSQL server.
+    pub postgres: RawPostgres,
 }
 
 impl Default for RawHistorian {
@@ -40,6 +43,7 @@ impl Default for RawHistorian {
             max_size_mb: 4096.0,
             retention_every_s: 60.0,
             page_rows: 500,
+            postgres: RawPostgres::default(),
         }
     }
 }
@@ -53,6 +57,8 @@ pub struct HistorianConfig {
     pub max_size_bytes: u64,
     pub retention_every: Duration,
     pub page_rows: usize,
+    /// Replication to PostgreSQL; `None` when off.
+    pub postgres: Option<PostgresConfig>,
 }
 
 /// Validates the raw table; `None` when the historian is off.
@@ -81,6 +87,7 @@ pub fn validate(raw: RawHistorian) -> Result<Option<HistorianConfig>, FieldError
         86_400.0,
     )?;
     let page_rows = check::int_in_range("historian.page_rows", raw.page_rows, 1, 10_000)?;
+    let postgres = crate::config::postgres::validate(raw.postgres)?;
     Ok(Some(HistorianConfig {
         path: PathBuf::from(raw.path),
         queue_rows: queue_rows as usize,
@@ -88,6 +95,7 @@ pub fn validate(raw: RawHistorian) -> Result<Option<HistorianConfig>, FieldError
         max_size_bytes: (mb * 1024.0 * 1024.0) as u64,
         retention_every: Duration::from_secs_f64(every),
         page_rows: page_rows as usize,
+        postgres,
     }))
 }
 

@@ -5,6 +5,7 @@ mod error;
 pub mod fdd;
 mod model_file;
 pub mod observer;
+pub mod postgres;
 mod sections;
 pub use fdd::{FaultResponse, FddConfig, load_design, parse_design};
 pub use model_file::{load_state_space, parse_control_model, parse_state_space};

@@ -99,6 +99,9 @@ pub async fn handle<B: Backend>(
             for (name, r) in &l.services {
                 v["services"][*name] = r.counters.clone();
             }
+            if let Some(h) = &l.historian {
+                v["services"]["historian"] = h.journal.counters();
+            }
             Ok(v)
         }
         Request::Stats => {

@@ -7,9 +7,14 @@
 //! them, and between the control socket and the writer (alarm transitions, audit records), is one
 //! bounded queue: a full queue drops the row, counts it and raises `historian-lagging` (see
 //! [`Health`]), so a slow disk costs history, never a cycle or an operator's request.
+//!
+//! With `[historian.postgres]` a third thread, `historian-pg` ([`pg`]), replicates the file's
+//! rows to a PostgreSQL server; SQLite stays the source of truth and holds what the server
+//! has not taken yet.
 
 pub mod blob;
 pub mod export;
+pub mod pg;
 pub mod query;
 mod rows;
 pub mod schema;
@@ -117,6 +122,8 @@ impl Health {
 pub struct Journal {
     tx: SyncSender<Row>,
     health: Arc<Health>,
+    /// The PostgreSQL replicator's, when `[historian.postgres]` is on.
+    server: Option<Arc<pg::Health>>,
 }
 
 impl Journal {
@@ -136,13 +143,31 @@ impl Journal {
         }
     }
 
-    /// `alarm::HISTORIAN_LAGGING`'s bit while the historian loses rows, else 0.
+    /// `alarm::HISTORIAN_LAGGING`'s bit while the historian loses rows, and
+    /// `alarm::HISTORIAN_SERVER_UNREACHABLE`'s while its PostgreSQL server is away too long.
     pub fn condition_bits(&self) -> u64 {
+        let mut bits = 0;
         if self.health.lagging() {
-            crate::alarm::HISTORIAN_LAGGING.bit
-        } else {
-            0
+            bits |= crate::alarm::HISTORIAN_LAGGING.bit;
         }
+        if self.server.as_ref().is_some_and(|s| s.unreachable()) {
+            bits |= crate::alarm::HISTORIAN_SERVER_UNREACHABLE.bit;
+        }
+        bits
+    }
+
+    /// The historian's counters for `status` (`services.historian`).
+    pub fn counters(&self) -> serde_json::Value {
+        let h = &self.health;
+        let n = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        serde_json::json!({
+            "written": n(&h.written),
+            "dropped": n(&h.dropped),
+            "missed_traverses": n(&h.missed),
+            "failed_writes": n(&h.failed_writes),
+            "broken": h.broken.load(Ordering::Relaxed),
+            "postgres": self.server.as_ref().map(|s| s.counters()),
+        })
     }
 }
 
@@ -162,6 +187,7 @@ pub struct Historian {
     link: Link,
     topics: Option<JoinHandle<()>>,
     writer: Option<JoinHandle<()>>,
+    server: Option<pg::Replicator>,
     path: PathBuf,
 }
 
@@ -188,6 +214,8 @@ impl Historian {
         if let Some(w) = self.writer.take() {
             let _ = w.join();
         }
+        // Last: its final pass sends what the writer committed last.
+        drop(self.server.take());
     }
 }
 
@@ -203,9 +231,14 @@ pub fn spawn(cfg: &HistorianConfig, line_id: &str) -> Result<Historian, Historia
     use crate::clock::Clock;
     let health = Arc::new(Health::default());
     let (tx, rx) = std::sync::mpsc::sync_channel::<Row>(cfg.queue_rows);
+    let server_health = cfg
+        .postgres
+        .as_ref()
+        .map(|p| Arc::new(pg::Health::new(p.unreachable_alarm)));
     let journal = Journal {
         tx,
         health: health.clone(),
+        server: server_health.clone(),
     };
     // One runtime process is one run: its profile sequence starts again at 1.
     let run_id = crate::clock::MonotonicClock.utc();
@@ -227,9 +260,16 @@ pub fn spawn(cfg: &HistorianConfig, line_id: &str) -> Result<Historian, Historia
             .spawn(move || topics::run(&line_id, run_id, &journal, &stop))
             .map_err(thread_err)?
     };
+    let server = match (&cfg.postgres, server_health) {
+        (Some(p), Some(h)) => {
+            Some(pg::spawn(p, line_id, cfg.path.clone(), h).map_err(thread_err)?)
+        }
+        _ => None,
+    };
     Ok(Historian {
         stop,
         writer_stop,
+        server,
         link: Link {
             journal,
             reader: query::Reader::new(cfg.path.clone(), cfg.page_rows),
@@ -325,6 +365,7 @@ mod tests {
         let j = Journal {
             tx,
             health: Arc::new(Health::default()),
+            server: None,
         };
         let row = || {
             Row::Audit(AuditRow {

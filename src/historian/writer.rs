@@ -211,11 +211,19 @@ pub fn used_bytes(c: &Connection) -> rusqlite::Result<u64> {
 
 /// Deletes what is older than `max_age`, then the oldest traverses until the rows fit in
 /// `max_size_bytes`, and gives the freed pages back to the file system. Returns rows deleted.
+/// The newest row of each table is kept whatever its age (see the loop).
 pub fn retention(c: &Connection, cfg: &HistorianConfig, now_utc_ns: u64) -> rusqlite::Result<u64> {
     let cutoff = now_utc_ns.saturating_sub(cfg.max_age.as_nanos() as u64) as i64;
     let mut deleted = 0u64;
+    // Each table's newest row stays, so row ids never start again from 1 (SQLite takes the
+    // largest id plus one): the PostgreSQL replicator's position is a row id.
     for table in ["traverse", "alarm", "audit"] {
-        deleted += c.execute(&format!("DELETE FROM {table} WHERE utc_ns < ?1"), [cutoff])? as u64;
+        deleted += c.execute(
+            &format!(
+                "DELETE FROM {table} WHERE utc_ns < ?1 AND id < (SELECT max(id) FROM {table})"
+            ),
+            [cutoff],
+        )? as u64;
     }
     loop {
         let used = used_bytes(c)?;
@@ -234,7 +242,8 @@ pub fn retention(c: &Connection, cfg: &HistorianConfig, now_utc_ns: u64) -> rusq
         let avg = (total / rows).max(1) as u64;
         let n = (used - cfg.max_size_bytes).div_ceil(avg).max(1) as i64;
         let gone = c.execute(
-            "DELETE FROM traverse WHERE id IN (SELECT id FROM traverse ORDER BY utc_ns, id LIMIT ?1)",
+            "DELETE FROM traverse WHERE id IN (SELECT id FROM traverse
+                WHERE id < (SELECT max(id) FROM traverse) ORDER BY utc_ns, id LIMIT ?1)",
             [n],
         )?;
         deleted += gone as u64;
@@ -280,6 +289,7 @@ mod tests {
             max_size_bytes,
             retention_every: Duration::from_secs(60),
             page_rows: 100,
+            postgres: None,
         }
     }
 
@@ -312,5 +322,24 @@ mod tests {
             .unwrap();
         assert_eq!(newest, 400, "the newest rows stay");
         assert!(oldest > 100);
+    }
+
+    #[test]
+    fn retention_keeps_each_tables_newest_row_so_row_ids_go_on() {
+        let p = tmp("newest");
+        let mut c = open(&p, "l", 1).unwrap();
+        let rows: Vec<Row> = (1..=5).map(|i| row(i, i * 1_000, 16)).collect();
+        write(&mut c, 1, &rows).unwrap();
+        let n = retention(&c, &cfg(&p, u64::MAX), u64::MAX).unwrap();
+        assert_eq!(n, 4, "all are older than an hour, the newest stays");
+        write(&mut c, 1, &[row(6, 7_000, 16)]).unwrap();
+        let ids: Vec<i64> = c
+            .prepare("SELECT id FROM traverse ORDER BY id")
+            .unwrap()
+            .query_map([], |r| r.get(0))
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        assert_eq!(ids, [5, 6], "the next row takes the next id, not 1");
     }
 }

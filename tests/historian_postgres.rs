@@ -1,0 +1,454 @@
+//! HIL test of the historian's server option: a real PostgreSQL server (Debian's `postgresql`
+//! package, initdb as a non-root user, its own data folder, socket folder and TCP port) started
+//! by the test, plant and runtime as separate processes, the server stopped and started again
+//! twice mid-run (a fast shutdown, then an immediate one, which is a crash to the clients), and
+//! at the end the server's rows compared with the SQLite file's: the same rows, keys and
+//! values (floats by their bits, arrays byte for byte), none missing, none twice. Where the
+//! server's binaries are not installed the test says SKIPPED with the reason.
+
+mod common;
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use common::*;
+use serde_json::Value;
+
+const PASSWORD: &str = "s3cret-for-the-test";
+const SUPERUSER: &str = "filmcd";
+
+/// The newest installed server's binaries folder (they are not on PATH in Debian).
+fn server_bin() -> Option<PathBuf> {
+    let mut found: Vec<(u32, PathBuf)> = std::fs::read_dir("/usr/lib/postgresql")
+        .ok()?
+        .flatten()
+        .filter_map(|e| {
+            let v = e.file_name().to_string_lossy().parse::<u32>().ok()?;
+            let bin = e.path().join("bin");
+            ["initdb", "pg_ctl", "postgres"]
+                .iter()
+                .all(|b| bin.join(b).is_file())
+                .then_some((v, bin))
+        })
+        .collect();
+    found.sort();
+    found.pop().map(|(_, b)| b)
+}
+
+/// A PostgreSQL server of the test's own, run by `nobody` when the test is root (initdb and
+/// the server refuse root). Dropping it stops the server and removes its folder, also when the
+/// test failed.
+struct PgServer {
+    bin: PathBuf,
+    dir: PathBuf,
+    port: u16,
+    as_nobody: bool,
+}
+
+impl PgServer {
+    fn new(bin: PathBuf) -> Self {
+        let dir = std::env::temp_dir().join(format!("filmcd-{}", unique("pgsrv")));
+        std::fs::create_dir_all(&dir).unwrap();
+        let as_nobody = unsafe { libc::geteuid() } == 0;
+        let s = Self {
+            bin,
+            dir,
+            port: free_tcp(),
+            as_nobody,
+        };
+        let pw = s.dir.join("pwfile");
+        std::fs::write(&pw, format!("{PASSWORD}\n")).unwrap();
+        if as_nobody {
+            for p in [&s.dir, &pw] {
+                std::os::unix::fs::chown(p, Some(65534), Some(65534)).unwrap();
+            }
+        }
+        let out = s
+            .cmd("initdb")
+            .arg("-D")
+            .arg(s.data())
+            .args(["-U", SUPERUSER, "-E", "UTF8", "--no-sync"])
+            .args(["--auth-local=trust", "--auth-host=scram-sha-256"])
+            .arg(format!("--pwfile={}", pw.display()))
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "initdb: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        s
+    }
+
+    fn data(&self) -> PathBuf {
+        self.dir.join("data")
+    }
+
+    /// One of the server's programs, run as the server's user.
+    fn cmd(&self, prog: &str) -> Command {
+        let mut c = if self.as_nobody {
+            let mut c = Command::new("setpriv");
+            c.args(["--reuid=65534", "--regid=65534", "--clear-groups"])
+                .arg(self.bin.join(prog));
+            c
+        } else {
+            Command::new(self.bin.join(prog))
+        };
+        c.env("HOME", &self.dir).stdin(Stdio::null());
+        c
+    }
+
+    fn start(&self) {
+        // Loopback TCP on the test's port, the Unix socket in the test's folder, dynamic shared
+        // memory as files in the data folder (nothing left in /dev/shm).
+        let opts = format!(
+            "-p {} -k {} -c listen_addresses=127.0.0.1 -c fsync=off \
+             -c dynamic_shared_memory_type=mmap",
+            self.port,
+            self.dir.display()
+        );
+        let out = self
+            .cmd("pg_ctl")
+            .arg("-D")
+            .arg(self.data())
+            .arg("-l")
+            .arg(self.dir.join("server.log"))
+            .args(["-w", "-t", "60", "-o", &opts, "start"])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "pg_ctl start: {}{}",
+            String::from_utf8_lossy(&out.stderr),
+            std::fs::read_to_string(self.dir.join("server.log")).unwrap_or_default()
+        );
+    }
+
+    fn stop(&self, mode: &str) -> bool {
+        self.cmd("pg_ctl")
+            .arg("-D")
+            .arg(self.data())
+            .args(["-w", "-t", "60", "-m", mode, "stop"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success())
+    }
+
+    /// A query on a fresh connection (the server may have restarted since the last one).
+    fn query(&self, sql: &str) -> Result<Vec<tokio_postgres::Row>, String> {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async {
+            let (client, conn) = tokio_postgres::Config::new()
+                .host("127.0.0.1")
+                .port(self.port)
+                .user(SUPERUSER)
+                .password(PASSWORD)
+                .dbname("postgres")
+                .connect_timeout(Duration::from_secs(5))
+                .connect(tokio_postgres::NoTls)
+                .await
+                .map_err(|e| e.to_string())?;
+            let conn = tokio::spawn(conn);
+            let rows = client.query(sql, &[]).await.map_err(|e| e.to_string());
+            drop(client);
+            let _ = conn.await;
+            rows
+        })
+    }
+
+    fn count(&self, table: &str) -> i64 {
+        self.query(&format!("SELECT count(*) FROM filmcd.{table}"))
+            .ok()
+            .and_then(|r| r.first().map(|r| r.get(0)))
+            .unwrap_or(0)
+    }
+}
+
+impl Drop for PgServer {
+    fn drop(&mut self) {
+        if !self.stop("immediate") {
+            // The server's pid is the first line of postmaster.pid.
+            if let Some(pid) = std::fs::read_to_string(self.data().join("postmaster.pid"))
+                .ok()
+                .and_then(|t| t.lines().next().and_then(|l| l.trim().parse::<i32>().ok()))
+            {
+                unsafe { libc::kill(pid, libc::SIGKILL) };
+            }
+        }
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// One value, compared exactly: floats by their bits.
+#[derive(Debug, Clone, PartialEq)]
+enum V {
+    I(Option<i64>),
+    R(Option<u64>),
+    T(Option<String>),
+    B(Option<Vec<u8>>),
+}
+
+/// A table's columns as SQLite declares them (the row id left out for traverses, whose key is
+/// `(run_id, seq)`), read from the file itself rather than from the product's lists.
+fn columns(c: &rusqlite::Connection, table: &str) -> Vec<(String, String)> {
+    let mut st = c
+        .prepare(&format!("SELECT name, type FROM pragma_table_info('{table}')"))
+        .unwrap();
+    st.query_map([], |r| Ok((r.get(0)?, r.get(1)?)))
+        .unwrap()
+        .collect::<Result<Vec<(String, String)>, _>>()
+        .unwrap()
+        .into_iter()
+        .filter(|(n, _)| !(table == "traverse" && n == "id"))
+        .collect()
+}
+
+fn order(table: &str) -> &'static str {
+    if table == "traverse" {
+        "run_id, seq"
+    } else {
+        "run_id, id"
+    }
+}
+
+fn sqlite_rows(c: &rusqlite::Connection, table: &str) -> Vec<Vec<V>> {
+    let cols = columns(c, table);
+    let list: Vec<String> = cols.iter().map(|(n, _)| format!("t.{n}")).collect();
+    let sql = format!(
+        "SELECT r.line_id, {} FROM {table} t JOIN run r ON r.run_id = t.run_id ORDER BY {}",
+        list.join(", "),
+        order(table)
+            .split(", ")
+            .map(|k| format!("t.{k}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let mut st = c.prepare(&sql).unwrap();
+    st.query_map([], |r| {
+        let mut v = vec![V::T(r.get(0)?)];
+        for (i, (_, ty)) in cols.iter().enumerate() {
+            v.push(match ty.as_str() {
+                "INTEGER" => V::I(r.get(i + 1)?),
+                "REAL" => V::R(r.get::<_, Option<f64>>(i + 1)?.map(f64::to_bits)),
+                "TEXT" => V::T(r.get(i + 1)?),
+                "BLOB" => V::B(r.get(i + 1)?),
+                other => panic!("{table}: a column of type {other}"),
+            });
+        }
+        Ok(v)
+    })
+    .unwrap()
+    .collect::<Result<_, _>>()
+    .unwrap()
+}
+
+fn server_rows(pg: &PgServer, c: &rusqlite::Connection, table: &str) -> Vec<Vec<V>> {
+    let cols = columns(c, table);
+    let list: Vec<&str> = cols.iter().map(|(n, _)| n.as_str()).collect();
+    let sql = format!(
+        "SELECT line_id, {} FROM filmcd.{table} ORDER BY {}",
+        list.join(", "),
+        order(table)
+    );
+    pg.query(&sql)
+        .unwrap_or_else(|e| panic!("{sql}: {e}"))
+        .iter()
+        .map(|r| {
+            let mut v = vec![V::T(r.get(0))];
+            for (i, (_, ty)) in cols.iter().enumerate() {
+                v.push(match ty.as_str() {
+                    "INTEGER" => V::I(r.get(i + 1)),
+                    "REAL" => V::R(r.get::<_, Option<f64>>(i + 1).map(f64::to_bits)),
+                    "TEXT" => V::T(r.get(i + 1)),
+                    _ => V::B(r.get(i + 1)),
+                });
+            }
+            v
+        })
+        .collect()
+}
+
+fn status(hil: &Hil) -> Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_filmcdctl"))
+        .arg("--socket")
+        .arg(hil.path("control.sock"))
+        .args(["--json", "status"])
+        .output()
+        .unwrap();
+    serde_json::from_slice(&out.stdout).unwrap_or(Value::Null)
+}
+
+fn sqlite_count(hil: &Hil, table: &str) -> i64 {
+    rusqlite::Connection::open(hil.path("history.sqlite"))
+        .ok()
+        .and_then(|c| {
+            c.query_row(&format!("SELECT count(*) FROM {table}"), [], |r| r.get(0))
+                .ok()
+        })
+        .unwrap_or(0)
+}
+
+/// Waits until the server holds at least `n` traverses.
+fn wait_server(pg: &PgServer, hil: &Hil, n: i64, what: &str) {
+    wait_for(Duration::from_secs(60), || {
+        std::thread::sleep(Duration::from_millis(200));
+        (pg.count("traverse") >= n).then_some(())
+    })
+        .unwrap_or_else(|| {
+            panic!(
+                "{what}: the server never held {n} traverses (has {}, SQLite {}): {}",
+                pg.count("traverse"),
+                sqlite_count(hil, "traverse"),
+                hil.read("runtime.err")
+            )
+        });
+}
+
+fn postgres_counters(hil: &Hil) -> Value {
+    status(hil)["services"]["historian"]["postgres"].clone()
+}
+
+#[test]
+fn rows_reach_postgresql_across_server_restarts_none_lost_none_doubled() {
+    let Some(bin) = server_bin() else {
+        println!(
+            "SKIPPED historian to PostgreSQL: no server binaries in /usr/lib/postgresql/*/bin \
+             (apt-get install postgresql)"
+        );
+        return;
+    };
+    let pg = PgServer::new(bin);
+    pg.start();
+
+    let mut hil = Hil::new("pg", 10.0, 50.0);
+    let pw = hil.path("pg-password");
+    std::fs::write(&pw, format!("{PASSWORD}\n")).unwrap();
+    for (k, v) in [
+        ("historian.postgres.host", Value::from("127.0.0.1")),
+        ("historian.postgres.port", Value::from(pg.port)),
+        ("historian.postgres.user", Value::from(SUPERUSER)),
+        ("historian.postgres.dbname", Value::from("postgres")),
+        (
+            "historian.postgres.password_file",
+            Value::from(pw.display().to_string()),
+        ),
+        // Small batches, so a restart falls between and inside batches.
+        ("historian.postgres.batch_rows", Value::from(4)),
+        ("historian.postgres.poll_s", Value::from(0.1)),
+        ("historian.postgres.reconnect_min_s", Value::from(0.1)),
+        ("historian.postgres.reconnect_max_s", Value::from(0.8)),
+        ("historian.postgres.unreachable_alarm_s", Value::from(1.0)),
+    ] {
+        let v: toml::Value = match v {
+            Value::String(s) => s.into(),
+            Value::Number(n) if n.is_f64() => n.as_f64().unwrap().into(),
+            Value::Number(n) => n.as_i64().unwrap().into(),
+            _ => unreachable!(),
+        };
+        set(&mut hil.rt, k, v);
+    }
+    set(&mut hil.rt, "historian.postgres.enabled", true);
+    hil.write();
+    let _plant = hil.start_plant(&[]);
+    let mut rt = hil.start_runtime(&["run"], "runtime");
+    wait_server(&pg, &hil, 10, "start");
+    let before = postgres_counters(&hil);
+    assert_eq!(before["connected"], true, "{before}");
+    assert!(
+        hil.read("runtime.err").find(PASSWORD).is_none()
+            && hil.read("runtime.log").find(PASSWORD).is_none(),
+        "the password never reaches the log"
+    );
+
+    // An operator change, so the audit trail has a row to carry.
+    let out = Command::new(env!("CARGO_BIN_EXE_filmcdctl"))
+        .arg("--socket")
+        .arg(hil.path("control.sock"))
+        .args(["manual", "2", "--setpoint", "35"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{out:?}");
+
+    for mode in ["fast", "immediate"] {
+        assert!(pg.stop(mode), "pg_ctl stop -m {mode}");
+        let at_stop = sqlite_count(&hil, "traverse");
+        // The line runs on and SQLite keeps every traverse; the replicator sees the server away,
+        // raises historian-server-unreachable after its second and counts the backlog.
+        let away = wait_for(Duration::from_secs(60), || {
+            std::thread::sleep(Duration::from_millis(200));
+            let c = postgres_counters(&hil);
+            (c["connected"] == false
+                && sqlite_count(&hil, "traverse") >= at_stop + 3
+                && c["backlog"].as_u64().is_some_and(|b| b > 0)
+                && c["disconnected_ms"].as_u64().is_some_and(|ms| ms > 1500))
+            .then_some(c)
+        })
+        .unwrap_or_else(|| panic!("-m {mode}: never away: {}", postgres_counters(&hil)));
+        assert!(away["failures"].as_u64().unwrap() > 0, "{away}");
+        pg.start();
+        let n = sqlite_count(&hil, "traverse");
+        wait_server(&pg, &hil, n, &format!("after the {mode} restart"));
+    }
+    let after = postgres_counters(&hil);
+    assert!(after["reconnects"].as_u64().unwrap() >= 2, "{after}");
+    assert_eq!(after["connected"], true, "{after}");
+
+    // A stop: the last rows the writer commits (the socket's last alarm transitions) go in the
+    // replicator's final pass.
+    let exit = rt.term().expect("the runtime stops on SIGTERM");
+    assert!(exit.success(), "{exit}: {}", hil.read("runtime.err"));
+
+    let c = rusqlite::Connection::open(hil.path("history.sqlite")).unwrap();
+    for table in ["traverse", "alarm", "audit"] {
+        let ours = sqlite_rows(&c, table);
+        let theirs = server_rows(&pg, &c, table);
+        if let Some(i) = (0..ours.len().min(theirs.len())).find(|&i| ours[i] != theirs[i]) {
+            panic!(
+                "{table}: row {i} differs\n sqlite: {:?}\n server: {:?}",
+                ours[i], theirs[i]
+            );
+        }
+        assert_eq!(
+            ours.len(),
+            theirs.len(),
+            "{table}: {} rows in SQLite, {} on the server",
+            ours.len(),
+            theirs.len()
+        );
+        // Keys in strictly increasing order: none twice.
+        let key = |r: &Vec<V>| (r[1].clone(), r[2].clone());
+        let keys: Vec<_> = theirs.iter().map(key).collect();
+        assert!(
+            keys.windows(2).all(|w| w[0] != w[1]),
+            "{table}: a key twice"
+        );
+        println!("{table}: {} rows equal on both", ours.len());
+    }
+    let alarms = server_rows(&pg, &c, "alarm");
+    let names: Vec<String> = alarms
+        .iter()
+        .filter_map(|r| match &r[5] {
+            V::T(Some(s)) => Some(s.clone()),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        names.iter().any(|n| n == "historian-server-unreachable"),
+        "the outage is in the alarm journal on the server too: {names:?}"
+    );
+    assert!(
+        sqlite_rows(&c, "traverse").len() > 30,
+        "a run long enough to mean something"
+    );
+    assert!(!sqlite_rows(&c, "audit").is_empty());
+    let version = pg
+        .query("SELECT version FROM filmcd.schema_version")
+        .unwrap();
+    assert_eq!(version.len(), 1);
+    assert_eq!(version[0].get::<_, i32>(0), 1);
+}
