@@ -395,6 +395,7 @@ fn rows_reach_postgresql_across_server_restarts_none_lost_none_doubled() {
         wait_server(&pg, &hil, n, &format!("after the {mode} restart"));
     }
     let after = postgres_counters(&hil);
+    println!("replicator after two restarts: {after}");
     assert!(after["reconnects"].as_u64().unwrap() >= 2, "{after}");
     assert_eq!(after["connected"], true, "{after}");
 
@@ -441,14 +442,144 @@ fn rows_reach_postgresql_across_server_restarts_none_lost_none_doubled() {
         names.iter().any(|n| n == "historian-server-unreachable"),
         "the outage is in the alarm journal on the server too: {names:?}"
     );
-    assert!(
-        sqlite_rows(&c, "traverse").len() > 30,
-        "a run long enough to mean something"
-    );
+    // Ten before the first stop, and at least three written during each outage.
+    assert!(sqlite_rows(&c, "traverse").len() >= 16);
     assert!(!sqlite_rows(&c, "audit").is_empty());
     let version = pg
         .query("SELECT version FROM filmcd.schema_version")
         .unwrap();
     assert_eq!(version.len(), 1);
     assert_eq!(version[0].get::<_, i32>(0), 1);
+}
+
+fn replicate(pg: &PgServer, db: &std::path::Path) -> filmcd::config::postgres::PostgresConfig {
+    let pw = db.with_file_name("pw");
+    std::fs::write(&pw, format!("{PASSWORD}\n")).unwrap();
+    filmcd::config::postgres::PostgresConfig {
+        host: "127.0.0.1".into(),
+        port: pg.port,
+        user: SUPERUSER.into(),
+        dbname: "postgres".into(),
+        password_file: Some(pw),
+        batch_rows: 3,
+        poll: Duration::from_millis(50),
+        timeout: Duration::from_secs(10),
+        reconnect_min: Duration::from_millis(50),
+        reconnect_max: Duration::from_millis(200),
+        unreachable_alarm: Duration::from_secs(3600),
+    }
+}
+
+fn audit_rows(n: usize, what: &str) -> Vec<filmcd::historian::Row> {
+    (0..n)
+        .map(|i| {
+            filmcd::historian::Row::Audit(filmcd::historian::AuditRow {
+                utc_ns: 1_000 + i as u64,
+                who: "uid 0".into(),
+                role: "operator",
+                change: "hold".into(),
+                what: what.into(),
+                old: String::new(),
+                new: i.to_string(),
+                outcome: "applied".into(),
+            })
+        })
+        .collect()
+}
+
+fn traverse_rows(seqs: std::ops::RangeInclusive<u64>) -> Vec<filmcd::historian::Row> {
+    seqs.map(|seq| {
+        let mut p: Box<filmcd::shm::LaneProfile> = Box::default();
+        p.profiles = seq;
+        p.completed_utc_ns = seq * 1_000_000_000;
+        p.lanes = 245;
+        p.zones = 49;
+        for (i, x) in p.lane_pct[..245].iter_mut().enumerate() {
+            *x = (seq as f64 * 0.37 + i as f64 * 0.011).sin();
+        }
+        filmcd::historian::Row::Traverse(Box::new(filmcd::historian::TraverseRow::from_payloads(
+            &p, None, None, 0,
+        )))
+    })
+    .collect()
+}
+
+/// The replicator on its own against the test's server: a position lost on the server (as
+/// after a commit whose answer never came) makes it send rows again, which the keys keep from
+/// being doubled; a file's second run follows; a server schema newer than this filmcd's is
+/// refused and written nothing.
+#[test]
+fn rows_sent_again_are_not_doubled_and_a_newer_server_schema_is_refused() {
+    let Some(bin) = server_bin() else {
+        println!(
+            "SKIPPED historian replicator against PostgreSQL: no server binaries in \
+             /usr/lib/postgresql/*/bin (apt-get install postgresql)"
+        );
+        return;
+    };
+    let pg = PgServer::new(bin);
+    pg.start();
+    let dir = WorkDir::new("pgrepl");
+    let db = dir.join("h.sqlite");
+    let mut first = traverse_rows(1..=7);
+    first.extend(audit_rows(4, "line"));
+    filmcd::historian::append(&db, "line-r", 5, &first).unwrap();
+    let cfg = replicate(&pg, &db);
+    let health = |h: &filmcd::historian::pg::Health, key: &str| -> u64 {
+        h.counters()[key].as_u64().unwrap_or(u64::MAX)
+    };
+    let run = |h: Arc<filmcd::historian::pg::Health>| {
+        filmcd::historian::pg::spawn(&cfg, "line-r", db.clone(), h).unwrap()
+    };
+    use std::sync::Arc;
+    let new_health = || Arc::new(filmcd::historian::pg::Health::new(Duration::from_secs(3600)));
+
+    let h = new_health();
+    let r = run(h.clone());
+    wait_for(Duration::from_secs(60), || (health(&h, "sent") == 11).then_some(()))
+        .unwrap_or_else(|| panic!("never sent: {}", h.counters()));
+    drop(r);
+    assert_eq!(pg.count("traverse"), 7);
+    assert_eq!(pg.count("audit"), 4);
+
+    // The server forgets how far it got: everything is sent again, nothing doubled.
+    pg.query("UPDATE filmcd.position SET last_id = 0").unwrap();
+    let h = new_health();
+    let r = run(h.clone());
+    wait_for(Duration::from_secs(60), || {
+        (health(&h, "already_there") == 11 && health(&h, "backlog") == 0).then_some(())
+    })
+    .unwrap_or_else(|| panic!("never sent again: {}", h.counters()));
+    assert_eq!(health(&h, "sent"), 0, "{}", h.counters());
+    assert_eq!((pg.count("traverse"), pg.count("audit")), (7, 4));
+
+    // A second run in the same file, while the replicator runs: its rows and its run follow.
+    let mut second = traverse_rows(1..=5);
+    second.extend(audit_rows(2, "zones 1-3"));
+    filmcd::historian::append(&db, "line-r", 6, &second).unwrap();
+    wait_for(Duration::from_secs(60), || (health(&h, "sent") == 7).then_some(()))
+        .unwrap_or_else(|| panic!("second run never sent: {}", h.counters()));
+    drop(r);
+    assert_eq!((pg.count("traverse"), pg.count("audit")), (12, 6));
+    assert_eq!(pg.count("run"), 2);
+    let c = rusqlite::Connection::open(&db).unwrap();
+    for table in ["traverse", "audit"] {
+        assert_eq!(sqlite_rows(&c, table), server_rows(&pg, &c, table), "{table}");
+    }
+
+    // A newer schema on the server: refused, nothing written, the reason told.
+    pg.query("UPDATE filmcd.schema_version SET version = version + 1")
+        .unwrap();
+    filmcd::historian::append(&db, "line-r", 6, &audit_rows(1, "line")).unwrap();
+    let h = new_health();
+    let r = run(h.clone());
+    let why = wait_for(Duration::from_secs(60), || {
+        let e = h.counters()["last_error"].as_str().unwrap_or("").to_string();
+        e.contains("newer").then_some(e)
+    })
+    .unwrap_or_else(|| panic!("a newer schema was not refused: {}", h.counters()));
+    assert!(why.contains("version 2"), "{why}");
+    assert_eq!(h.counters()["connected"], false);
+    drop(r);
+    assert_eq!(pg.count("audit"), 6, "nothing written to a newer schema");
 }

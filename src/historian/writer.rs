@@ -330,7 +330,8 @@ mod tests {
         let mut c = open(&p, "l", 1).unwrap();
         let rows: Vec<Row> = (1..=5).map(|i| row(i, i * 1_000, 16)).collect();
         write(&mut c, 1, &rows).unwrap();
-        let n = retention(&c, &cfg(&p, u64::MAX), u64::MAX).unwrap();
+        let two_hours = 7_200_000_000_000;
+        let n = retention(&c, &cfg(&p, u64::MAX), two_hours).unwrap();
         assert_eq!(n, 4, "all are older than an hour, the newest stays");
         write(&mut c, 1, &[row(6, 7_000, 16)]).unwrap();
         let ids: Vec<i64> = c

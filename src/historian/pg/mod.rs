@@ -44,6 +44,8 @@ pub struct Health {
     pub failures: AtomicU64,
     /// Rows in SQLite the server does not have yet; `u64::MAX` = not known yet.
     pub backlog: AtomicU64,
+    /// Sessions made, the first included.
+    sessions: AtomicU64,
     /// Milliseconds after `start` since when no session stands, plus one (0 = connected).
     away_since_ms: AtomicU64,
     last_error: Mutex<String>,
@@ -60,6 +62,7 @@ impl Health {
             reconnects: AtomicU64::new(0),
             failures: AtomicU64::new(0),
             backlog: AtomicU64::new(u64::MAX),
+            sessions: AtomicU64::new(0),
             // Not connected at start: the alarm's time runs from here.
             away_since_ms: AtomicU64::new(1),
             last_error: Mutex::new(String::new()),
@@ -71,8 +74,11 @@ impl Health {
     }
 
     fn set_connected(&self, up: bool) {
-        self.connected.store(up, Ordering::Relaxed);
+        let was = self.connected.swap(up, Ordering::Relaxed);
         if up {
+            if !was && self.sessions.fetch_add(1, Ordering::Relaxed) > 0 {
+                self.reconnects.fetch_add(1, Ordering::Relaxed);
+            }
             self.away_since_ms.store(0, Ordering::Relaxed);
         } else if self.away_since_ms.load(Ordering::Relaxed) == 0 {
             self.away_since_ms.store(self.now_ms(), Ordering::Relaxed);
@@ -82,7 +88,7 @@ impl Health {
     fn failed(&self, e: &str) {
         self.failures.fetch_add(1, Ordering::Relaxed);
         if let Ok(mut l) = self.last_error.lock() {
-            e.clone_into(&mut l);
+            *l = e.to_string();
         }
     }
 
@@ -207,14 +213,14 @@ async fn run(
         match Source::open(path) {
             Ok(Some(s)) => break s,
             Ok(None) => {}
-            Err(e) => health.failed(&e.to_string()),
+            // Not migrated yet by the writer, or no history at all (`historian-lagging` then).
+            Err(e) => tracing::debug!(error = %e, "historian: SQLite file not ready to replicate"),
         }
         if nap(cfg.poll, stop).await {
             return;
         }
     };
     let mut backoff = cfg.reconnect_min;
-    let mut sessions = 0u64;
     // The server's positions as last known: the backlog is counted from them while it is away.
     let mut known: Option<[i64; 3]> = None;
     loop {
@@ -236,8 +242,6 @@ async fn run(
             }
         };
         if was_up {
-            sessions += 1;
-            health.reconnects.store(sessions, Ordering::Relaxed);
             backoff = cfg.reconnect_min;
         }
         if let Some(at) = known {
@@ -417,5 +421,9 @@ mod tests {
         h.set_connected(false);
         assert!(h.away_for().unwrap() >= first, "the same outage goes on");
         assert!(h.unreachable());
+        assert_eq!(h.reconnects.load(Ordering::Relaxed), 0);
+        h.set_connected(true);
+        h.set_connected(true);
+        assert_eq!(h.reconnects.load(Ordering::Relaxed), 1, "one new session");
     }
 }
