@@ -197,7 +197,9 @@ enum V {
 /// `(run_id, seq)`), read from the file itself rather than from the product's lists.
 fn columns(c: &rusqlite::Connection, table: &str) -> Vec<(String, String)> {
     let mut st = c
-        .prepare(&format!("SELECT name, type FROM pragma_table_info('{table}')"))
+        .prepare(&format!(
+            "SELECT name, type FROM pragma_table_info('{table}')"
+        ))
         .unwrap();
     st.query_map([], |r| Ok((r.get(0)?, r.get(1)?)))
         .unwrap()
@@ -299,14 +301,14 @@ fn wait_server(pg: &PgServer, hil: &Hil, n: i64, what: &str) {
         std::thread::sleep(Duration::from_millis(200));
         (pg.count("traverse") >= n).then_some(())
     })
-        .unwrap_or_else(|| {
-            panic!(
-                "{what}: the server never held {n} traverses (has {}, SQLite {}): {}",
-                pg.count("traverse"),
-                sqlite_count(hil, "traverse"),
-                hil.read("runtime.err")
-            )
-        });
+    .unwrap_or_else(|| {
+        panic!(
+            "{what}: the server never held {n} traverses (has {}, SQLite {}): {}",
+            pg.count("traverse"),
+            sqlite_count(hil, "traverse"),
+            hil.read("runtime.err")
+        )
+    });
 }
 
 fn postgres_counters(hil: &Hil) -> Value {
@@ -532,12 +534,18 @@ fn rows_sent_again_are_not_doubled_and_a_newer_server_schema_is_refused() {
         filmcd::historian::pg::spawn(&cfg, "line-r", db.clone(), h).unwrap()
     };
     use std::sync::Arc;
-    let new_health = || Arc::new(filmcd::historian::pg::Health::new(Duration::from_secs(3600)));
+    let new_health = || {
+        Arc::new(filmcd::historian::pg::Health::new(Duration::from_secs(
+            3600,
+        )))
+    };
 
     let h = new_health();
     let r = run(h.clone());
-    wait_for(Duration::from_secs(60), || (health(&h, "sent") == 11).then_some(()))
-        .unwrap_or_else(|| panic!("never sent: {}", h.counters()));
+    wait_for(Duration::from_secs(60), || {
+        (health(&h, "sent") == 11).then_some(())
+    })
+    .unwrap_or_else(|| panic!("never sent: {}", h.counters()));
     drop(r);
     assert_eq!(pg.count("traverse"), 7);
     assert_eq!(pg.count("audit"), 4);
@@ -557,14 +565,20 @@ fn rows_sent_again_are_not_doubled_and_a_newer_server_schema_is_refused() {
     let mut second = traverse_rows(1..=5);
     second.extend(audit_rows(2, "zones 1-3"));
     filmcd::historian::append(&db, "line-r", 6, &second).unwrap();
-    wait_for(Duration::from_secs(60), || (health(&h, "sent") == 7).then_some(()))
-        .unwrap_or_else(|| panic!("second run never sent: {}", h.counters()));
+    wait_for(Duration::from_secs(60), || {
+        (health(&h, "sent") == 7).then_some(())
+    })
+    .unwrap_or_else(|| panic!("second run never sent: {}", h.counters()));
     drop(r);
     assert_eq!((pg.count("traverse"), pg.count("audit")), (12, 6));
     assert_eq!(pg.count("run"), 2);
     let c = rusqlite::Connection::open(&db).unwrap();
     for table in ["traverse", "audit"] {
-        assert_eq!(sqlite_rows(&c, table), server_rows(&pg, &c, table), "{table}");
+        assert_eq!(
+            sqlite_rows(&c, table),
+            server_rows(&pg, &c, table),
+            "{table}"
+        );
     }
 
     // A newer schema on the server: refused, nothing written, the reason told.
@@ -574,7 +588,10 @@ fn rows_sent_again_are_not_doubled_and_a_newer_server_schema_is_refused() {
     let h = new_health();
     let r = run(h.clone());
     let why = wait_for(Duration::from_secs(60), || {
-        let e = h.counters()["last_error"].as_str().unwrap_or("").to_string();
+        let e = h.counters()["last_error"]
+            .as_str()
+            .unwrap_or("")
+            .to_string();
         e.contains("newer").then_some(e)
     })
     .unwrap_or_else(|| panic!("a newer schema was not refused: {}", h.counters()));

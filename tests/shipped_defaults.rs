@@ -145,9 +145,7 @@ fn sections_shipped_off_show_their_defaults_when_turned_on() {
             "sparkplug" => format!("{:?}", c.sparkplug.expect("turned on")),
             _ => format!(
                 "{:?}",
-                c.historian
-                    .and_then(|h| h.postgres)
-                    .expect("turned on")
+                c.historian.and_then(|h| h.postgres).expect("turned on")
             ),
         }
     };

@@ -213,8 +213,7 @@ pub const SPARKPLUG_DISCONNECTED: Definition = line(23, "sparkplug-disconnected"
 /// The historian's PostgreSQL server has been unreachable for
 /// `historian.postgres.unreachable_alarm_s`, or refuses the replicator (a newer schema, a
 /// failed login): the rows wait in SQLite and are sent when it is back, the line runs on.
-pub const HISTORIAN_SERVER_UNREACHABLE: Definition =
-    line(24, "historian-server-unreachable", Low);
+pub const HISTORIAN_SERVER_UNREACHABLE: Definition = line(24, "historian-server-unreachable", Low);
 
 /// Conditions the services around the cycle report to the control socket (not bits of a
 /// payload): the socket takes only these from them.

@@ -101,12 +101,7 @@ pub fn validate(raw: RawPostgres) -> Result<Option<PostgresConfig>, FieldError> 
     let dbname = name("historian.postgres.dbname", &raw.dbname)?;
     let batch = check::int_in_range("historian.postgres.batch_rows", raw.batch_rows, 1, 10_000)?;
     let poll = check::in_range("historian.postgres.poll_s", raw.poll_s, 0.01, 3600.0)?;
-    let timeout = check::in_range(
-        "historian.postgres.timeout_s",
-        raw.timeout_s,
-        0.1,
-        600.0,
-    )?;
+    let timeout = check::in_range("historian.postgres.timeout_s", raw.timeout_s, 0.1, 600.0)?;
     let min = check::in_range(
         "historian.postgres.reconnect_min_s",
         raw.reconnect_min_s,
@@ -174,10 +169,7 @@ mod tests {
                 },
                 "historian.postgres.host",
             ),
-            (
-                RawPostgres { port: 0, ..on() },
-                "historian.postgres.port",
-            ),
+            (RawPostgres { port: 0, ..on() }, "historian.postgres.port"),
             (
                 RawPostgres {
                     user: "a b".into(),

@@ -261,9 +261,7 @@ pub fn spawn(cfg: &HistorianConfig, line_id: &str) -> Result<Historian, Historia
             .map_err(thread_err)?
     };
     let server = match (&cfg.postgres, server_health) {
-        (Some(p), Some(h)) => {
-            Some(pg::spawn(p, line_id, cfg.path.clone(), h).map_err(thread_err)?)
-        }
+        (Some(p), Some(h)) => Some(pg::spawn(p, line_id, cfg.path.clone(), h).map_err(thread_err)?),
         _ => None,
     };
     Ok(Historian {

@@ -244,7 +244,10 @@ mod tests {
         assert_eq!(v[2], Value::Int(Some(2)), "the row id is part of the key");
         assert_eq!(v[7], Value::Int(None), "a line-wide alarm's zone");
         assert_eq!(s.backlog(&super::super::schema::ALARM, 1).unwrap(), 2);
-        assert_eq!(s.batch(&super::super::schema::ALARM, 0, 1).unwrap().len(), 1);
+        assert_eq!(
+            s.batch(&super::super::schema::ALARM, 0, 1).unwrap().len(),
+            1
+        );
         assert_eq!(s.runs().unwrap().len(), 1);
     }
 }

@@ -245,7 +245,9 @@ async fn run(
             backoff = cfg.reconnect_min;
         }
         if let Some(at) = known {
-            health.backlog.store(backlog(&source, &at), Ordering::Relaxed);
+            health
+                .backlog
+                .store(backlog(&source, &at), Ordering::Relaxed);
         }
         // At a stop with the server away the rows stay in SQLite, sent at the next start.
         if nap(backoff, stop).await {

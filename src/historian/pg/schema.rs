@@ -247,7 +247,11 @@ pub async fn migrate(c: &mut Client) -> Result<i32, SchemaError> {
             &[&VERSION],
         )
         .await?;
-        tracing::info!(from = found, to = VERSION, "historian: server schema migrated");
+        tracing::info!(
+            from = found,
+            to = VERSION,
+            "historian: server schema migrated"
+        );
     }
     tx.commit().await?;
     Ok(found)
@@ -317,7 +321,8 @@ mod tests {
                     .and_then(|s| s.split(");").next())
                     .unwrap();
                 assert!(
-                    ddl.lines().any(|l| l.trim().starts_with(&format!("{n} {ty}"))),
+                    ddl.lines()
+                        .any(|l| l.trim().starts_with(&format!("{n} {ty}"))),
                     "{}.{n} {ty}",
                     t.name
                 );
