@@ -392,6 +392,11 @@ fn rows_reach_postgresql_across_server_restarts_none_lost_none_doubled() {
         })
         .unwrap_or_else(|| panic!("-m {mode}: never away: {}", postgres_counters(&hil)));
         assert!(away["failures"].as_u64().unwrap() > 0, "{away}");
+        let why = away["last_error"].as_str().unwrap_or("");
+        assert!(
+            why.contains("connect") || why.contains("closed") || why.contains("terminat"),
+            "the reason is told: {away}"
+        );
         pg.start();
         let n = sqlite_count(&hil, "traverse");
         wait_server(&pg, &hil, n, &format!("after the {mode} restart"));

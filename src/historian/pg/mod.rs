@@ -174,7 +174,7 @@ pub fn spawn(
 /// Why a session ended.
 #[derive(Debug, thiserror::Error)]
 enum SessionError {
-    #[error("{0}")]
+    #[error("{}", causes(.0))]
     Server(#[from] tokio_postgres::Error),
     #[error("{0}")]
     Schema(#[from] schema::SchemaError),
@@ -186,6 +186,19 @@ enum SessionError {
     Timeout(Duration),
     #[error("the server closed the connection")]
     Closed,
+}
+
+/// An error with its causes: tokio-postgres says "error connecting to server" and puts the
+/// why (refused, a failed login) in its source.
+pub(crate) fn causes(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut at = e.source();
+    while let Some(c) = at {
+        text.push_str(": ");
+        text.push_str(&c.to_string());
+        at = c.source();
+    }
+    text
 }
 
 /// Sleeps `d`, or less when a stop is asked for; true when it was.

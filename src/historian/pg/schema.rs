@@ -209,7 +209,7 @@ const MIGRATION_LOCK: i64 = 0x66_696c_6d63_6400; // "filmcd"
 pub enum SchemaError {
     #[error("the server's filmcd schema is version {found}, newer than this filmcd's {known}")]
     Newer { found: i32, known: i32 },
-    #[error(transparent)]
+    #[error("{}", super::causes(.0))]
     Db(#[from] tokio_postgres::Error),
 }
 
