@@ -330,30 +330,22 @@ fn rows_reach_postgresql_across_server_restarts_none_lost_none_doubled() {
     let mut hil = Hil::new("pg", 10.0, 50.0);
     let pw = hil.path("pg-password");
     std::fs::write(&pw, format!("{PASSWORD}\n")).unwrap();
-    for (k, v) in [
-        ("historian.postgres.host", Value::from("127.0.0.1")),
-        ("historian.postgres.port", Value::from(pg.port)),
-        ("historian.postgres.user", Value::from(SUPERUSER)),
-        ("historian.postgres.dbname", Value::from("postgres")),
-        (
-            "historian.postgres.password_file",
-            Value::from(pw.display().to_string()),
-        ),
-        // Small batches, so a restart falls between and inside batches.
-        ("historian.postgres.batch_rows", Value::from(4)),
-        ("historian.postgres.poll_s", Value::from(0.1)),
-        ("historian.postgres.reconnect_min_s", Value::from(0.1)),
-        ("historian.postgres.reconnect_max_s", Value::from(0.8)),
-        ("historian.postgres.unreachable_alarm_s", Value::from(1.0)),
-    ] {
-        let v: toml::Value = match v {
-            Value::String(s) => s.into(),
-            Value::Number(n) if n.is_f64() => n.as_f64().unwrap().into(),
-            Value::Number(n) => n.as_i64().unwrap().into(),
-            _ => unreachable!(),
-        };
-        set(&mut hil.rt, k, v);
-    }
+    let pg_key = |k: &str| format!("historian.postgres.{k}");
+    set(&mut hil.rt, &pg_key("host"), "127.0.0.1");
+    set(&mut hil.rt, &pg_key("port"), i64::from(pg.port));
+    set(&mut hil.rt, &pg_key("user"), SUPERUSER);
+    set(&mut hil.rt, &pg_key("dbname"), "postgres");
+    set(
+        &mut hil.rt,
+        &pg_key("password_file"),
+        pw.display().to_string(),
+    );
+    // Small batches, so a restart falls between and inside batches.
+    set(&mut hil.rt, &pg_key("batch_rows"), 4);
+    set(&mut hil.rt, &pg_key("poll_s"), 0.1);
+    set(&mut hil.rt, &pg_key("reconnect_min_s"), 0.1);
+    set(&mut hil.rt, &pg_key("reconnect_max_s"), 0.8);
+    set(&mut hil.rt, &pg_key("unreachable_alarm_s"), 1.0);
     set(&mut hil.rt, "historian.postgres.enabled", true);
     hil.write();
     let _plant = hil.start_plant(&[]);
