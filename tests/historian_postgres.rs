@@ -597,3 +597,106 @@ fn rows_sent_again_are_not_doubled_and_a_newer_server_schema_is_refused() {
     drop(r);
     assert_eq!(pg.count("audit"), 6, "nothing written to a newer schema");
 }
+
+/// A full traverse row as the runtime writes one (writer and controller parts included), with
+/// values that do not compress to nothing (a measured profile's noise).
+fn full_row(i: u64, lanes: usize, zones: usize) -> filmcd::historian::Row {
+    use filmcd::shm::{LaneProfile, Setpoints, WriterStatus};
+    let mut p: Box<LaneProfile> = Box::default();
+    p.profiles = i;
+    p.completed_utc_ns = 1_797_000_000_000_000_000 + i * 10_000_000_000;
+    p.lanes = lanes as u32;
+    p.zones = zones as u32;
+    p.valid = 1;
+    for l in 0..lanes {
+        p.lane_pct[l] = ((i * 7919 + l as u64 * 104_729) % 1000) as f64 / 997.0 - 0.5;
+        p.lane_valid[l] = 1;
+    }
+    let mut w: Box<WriterStatus> = Box::default();
+    w.zones = zones as u32;
+    w.started = 1;
+    let mut s: Box<Setpoints> = Box::default();
+    s.zones = zones as u32;
+    s.initialised = 1;
+    for z in 0..zones {
+        w.sent_pct[z] = 50.0 + ((i + z as u64) % 13) as f64 / 7.0;
+        w.applied_pct[z] = w.sent_pct[z] - 0.01;
+        s.target_pct[z] = w.sent_pct[z] + 0.02;
+        p.zone_pct[z] = p.lane_pct[z % lanes];
+    }
+    filmcd::historian::Row::Traverse(Box::new(filmcd::historian::TraverseRow::from_payloads(
+        &p,
+        Some(&w),
+        Some(&s),
+        0,
+    )))
+}
+
+/// A backlog (the server away while a line ran) is caught up in full batches at both line
+/// shapes, every row arriving as written. Prints the catch-up rate and the server's bytes per
+/// traverse (table, TOAST and indexes): `cargo test --test historian_postgres -- --nocapture
+/// backlog`.
+#[test]
+fn a_backlog_catches_up_in_full_batches_at_both_line_shapes() {
+    let Some(bin) = server_bin() else {
+        println!(
+            "SKIPPED historian backlog to PostgreSQL: no server binaries in \
+             /usr/lib/postgresql/*/bin (apt-get install postgresql)"
+        );
+        return;
+    };
+    let pg = PgServer::new(bin);
+    pg.start();
+    let dir = WorkDir::new("pgbacklog");
+    // Growth is counted from nothing (an empty table and its index are a few pages).
+    let mut before: i64 = 0;
+    for (line, lanes, zones, n) in [("l245", 245, 49, 1000u64), ("l1500", 1500, 300, 200)] {
+        let db = dir.join(format!("{line}.sqlite"));
+        let rows: Vec<_> = (1..=n).map(|i| full_row(i, lanes, zones)).collect();
+        filmcd::historian::append(&db, line, 1, &rows).unwrap();
+        let mut cfg = replicate(&pg, &db);
+        cfg.batch_rows = 64;
+        let h = std::sync::Arc::new(filmcd::historian::pg::Health::new(Duration::from_secs(
+            3600,
+        )));
+        let t = std::time::Instant::now();
+        let r = filmcd::historian::pg::spawn(&cfg, line, db.clone(), h.clone()).unwrap();
+        wait_for(Duration::from_secs(300), || {
+            (h.counters()["sent"].as_u64() == Some(n)
+                && h.counters()["backlog"].as_u64() == Some(0))
+            .then_some(())
+        })
+        .unwrap_or_else(|| panic!("{line}: backlog never caught up: {}", h.counters()));
+        let took = t.elapsed();
+        drop(r);
+        let c = rusqlite::Connection::open(&db).unwrap();
+        let ours = sqlite_rows(&c, "traverse");
+        let theirs: Vec<_> = server_rows(&pg, &c, "traverse")
+            .into_iter()
+            .filter(|r| r[0] == V::T(Some(line.into())))
+            .collect();
+        assert!(ours == theirs, "{line}: the server's rows differ");
+        let size = || -> i64 {
+            pg.query("SELECT pg_total_relation_size('filmcd.traverse')::bigint")
+                .unwrap()[0]
+                .get(0)
+        };
+        let row: f64 = pg
+            .query(&format!(
+                "SELECT avg(pg_column_size(t.*))::float8 FROM filmcd.traverse t \
+                 WHERE line_id = '{line}'"
+            ))
+            .unwrap()[0]
+            .get(0);
+        let grown = size() - before;
+        before += grown;
+        println!(
+            "{lanes}×{zones}: {n} traverses caught up in {:.2} s ({:.0} traverses/s); on the \
+             server {:.0} bytes per traverse (table, TOAST and index growth), rows {row:.0} \
+             bytes stored",
+            took.as_secs_f64(),
+            n as f64 / took.as_secs_f64(),
+            grown as f64 / n as f64
+        );
+    }
+}
