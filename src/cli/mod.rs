@@ -216,6 +216,7 @@ fn line_facts(cfg: &RuntimeConfig) -> filmcd::hmi::LineFacts {
             .iter()
             .map(|k| k.name())
             .collect(),
+        recipes: cfg.recipes.iter().map(|r| r.name.clone()).collect(),
     }
 }
 
@@ -298,6 +299,13 @@ fn restore(cfg: &RuntimeConfig, opts: &mut RunOptions) -> u64 {
         .map(|(m, v)| (*m == ZoneMode::Manual).then_some(*v))
         .collect();
     opts.start.controller = Some(state.controller);
+    opts.start.recipe = state.recipe.as_ref().and_then(|name| {
+        let i = cfg.recipes.iter().position(|r| &r.name == name);
+        if i.is_none() {
+            tracing::warn!(recipe = %name, "the recipe in force before the restart is gone from [recipes] dir: none loaded");
+        }
+        i
+    });
     let manual = opts
         .start
         .zones
@@ -317,7 +325,7 @@ fn write_dbc(cfg: &RuntimeConfig, out: Option<&std::path::Path>) -> anyhow::Resu
         cfg.can.first_node_id,
     )
     .map_err(|e| anyhow::anyhow!("{}: {}", e.key(), e.reason()))?;
-    let text = filmcd_core::wire::dbc::dbc(&map);
+    let text = filmcd_core::wire::dbc::dbc_for_line(&map, cfg.line_signals.plc);
     match out {
         Some(p) => std::fs::write(p, text)
             .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", p.display())),

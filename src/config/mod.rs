@@ -15,7 +15,9 @@ use sections::{
 };
 pub mod historian;
 pub mod hmi;
+pub mod line_signals;
 pub mod raw;
+pub mod recipe;
 pub mod socket;
 pub mod sparkplug;
 pub mod writer;
@@ -145,6 +147,10 @@ pub struct RuntimeConfig {
     pub hmi: Option<hmi::HmiConfig>,
     pub historian: Option<historian::HistorianConfig>,
     pub sparkplug: Option<sparkplug::SparkplugConfig>,
+    /// `[line_signals]`: the line PLC's status message, and when the loop closes again.
+    pub line_signals: line_signals::LineSignalsConfig,
+    /// `[recipes]`: the product recipes, read and validated at start (docs/operations.md).
+    pub recipes: Vec<recipe::Recipe>,
     pub fdd: FddConfig,
 }
 
@@ -182,11 +188,16 @@ impl RuntimeConfig {
         }
         let source = model_file::apply(path, text, &mut raw)?;
         let raw_fdd = std::mem::take(&mut raw.fdd);
+        let raw_recipes = std::mem::take(&mut raw.recipes);
         let raw_observer = std::mem::take(&mut raw.control.observer);
         let mut cfg =
             validate(path, raw).map_err(|e| model_file::attribute(e, path, source.as_ref()))?;
         cfg.fdd = fdd::validate(raw_fdd, path, cfg.zones, cfg.lanes)?;
         cfg.control.observer = observer::validate(raw_observer, path, &cfg.control.model)?;
+        cfg.recipes = recipe::load(&raw_recipes, cfg.lanes, cfg.writer.bolt.limits)?;
+        if let Some(s) = &mut cfg.socket {
+            s.recipes = cfg.recipes.clone();
+        }
         Ok(cfg)
     }
 }
@@ -233,6 +244,7 @@ fn validate(path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldErr
     let hmi = hmi(raw.hmi, socket.is_some())?;
     let historian = historian(raw.historian)?;
     let sparkplug = sparkplug(raw.sparkplug, socket.is_some())?;
+    let line_signals = line_signals::validate(&raw.line_signals, scheduler.period)?;
     Ok(RuntimeConfig {
         file: path.to_path_buf(),
         line_id,
@@ -250,6 +262,9 @@ fn validate(path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldErr
         hmi,
         historian,
         sparkplug,
+        line_signals,
+        // Set by `from_toml`, like `fdd`.
+        recipes: Vec::new(),
         // Set by `from_toml`: its errors name the design file.
         fdd: FddConfig::default(),
     })

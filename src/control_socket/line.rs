@@ -12,13 +12,16 @@ use super::backend::{Backend, Snapshot};
 use super::views;
 use crate::alarm::{At, State, Transition};
 use crate::clock::Clock;
+use crate::config::recipe::Recipe;
 use crate::config::writer::SetpointLimits;
 use crate::historian::{AlarmRow, AuditRow, Link, Row};
 use crate::identity::{AuditRecord, Identity, Role};
 use crate::persist::{self, PersistedAlarm, PersistedShelve, PersistedState};
 use crate::shm::{FDD_BOLT, FDD_GAUGE, WriterStatus, ZONE_MANUAL};
 use filmcd_core::control::ControllerKind;
+use filmcd_core::line_state::LineState;
 use filmcd_core::zone::{ZoneMode, ZoneState};
+use serde_json::json;
 
 /// Evaluations of the fault monitor the socket keeps for the `fdd` request.
 pub const FDD_HISTORY: usize = 64;
@@ -59,6 +62,10 @@ pub struct Line<B: Backend> {
     backend_failing: bool,
     /// Each zone's state last seen in `WriterStatus`, to audit the fault monitor's exclusions.
     zone_states: Vec<u8>,
+    /// The line's state last seen (`LineState` code; 0 before the first).
+    line_state: u8,
+    /// The line's recipes (`[recipes]`), by index.
+    pub recipes: Vec<Recipe>,
     /// The fault monitor's recent evaluations, newest last (the `fdd` request).
     pub fdd_history: std::collections::VecDeque<FddEvaluation>,
     /// Subscribers' stream: one JSON line per event.
@@ -115,6 +122,8 @@ impl<B: Backend> Line<B> {
             last_advance: None,
             backend_failing: false,
             zone_states: vec![0; zones],
+            line_state: 0,
+            recipes: Vec::new(),
             fdd_history: std::collections::VecDeque::with_capacity(FDD_HISTORY),
             events: broadcast::channel(EVENT_QUEUE).0,
             polled: watch::channel(0).0,
@@ -227,6 +236,7 @@ impl<B: Backend> Line<B> {
             self.emit(&ev);
         }
         self.audit_exclusions();
+        self.audit_line_state();
         self.keep_fdd();
         if let Some(p) = &mut self.persister {
             p.observe(
@@ -234,6 +244,7 @@ impl<B: Backend> Line<B> {
                 self.zones,
                 self.backend.snapshot(),
                 &self.alarms,
+                &self.recipes,
             );
         }
         self.polled.send_modify(|n| *n += 1);
@@ -264,6 +275,34 @@ impl<B: Backend> Line<B> {
             }
             self.zone_states[z] = now;
         }
+    }
+
+    /// A change of the line's state (`[line_signals]`) is audited as a change by the line PLC,
+    /// kept in the historian's audit trail, and sent to subscribers as a `line-state` event.
+    fn audit_line_state(&mut self) {
+        let Some(w) = self.backend.snapshot().writer.as_deref() else {
+            return;
+        };
+        let (was, now, cycle) = (self.line_state, w.line_state, w.stamp.cycle);
+        let speed = (w.line_speed_m_min >= 0.0).then_some(w.line_speed_m_min);
+        if w.line_signals == 0 || was == now {
+            return;
+        }
+        self.line_state = now;
+        let name = |c: u8| LineState::from_code(c).map_or("none", LineState::name);
+        self.audit(&AuditRecord {
+            who: &Identity::Service("line-plc"),
+            role: Role::Operator,
+            change: "line-state",
+            what: "line",
+            old: name(was),
+            new: name(now),
+            outcome: "applied",
+        });
+        self.emit(&json!({
+            "event": "line-state", "cycle": cycle, "from": name(was), "to": name(now),
+            "speed_m_min": speed,
+        }));
     }
 
     /// Keeps the monitor's newest evaluations for the `fdd` request.
@@ -311,6 +350,7 @@ impl<B: Backend> Line<B> {
                 self.zones,
                 self.backend.snapshot(),
                 &self.alarms,
+                &self.recipes,
             );
         }
     }
@@ -325,7 +365,14 @@ struct Persister {
 }
 
 impl Persister {
-    fn observe(&mut self, line_id: &str, zones: usize, snap: &Snapshot, alarms: &AlarmLog) {
+    fn observe(
+        &mut self,
+        line_id: &str,
+        zones: usize,
+        snap: &Snapshot,
+        alarms: &AlarmLog,
+        recipes: &[Recipe],
+    ) {
         // Before the writer has started, its arrays are not the line's state: writing them
         // would replace the saved state with zeros before the runtime could apply it.
         let Some(w) = snap
@@ -341,7 +388,11 @@ impl Persister {
             .and_then(|s| ControllerKind::from_code(s.controller))
             .or(self.last.as_ref().map(|s| s.controller))
             .unwrap_or(ControllerKind::Industrial);
-        let state = state_of(line_id, w, controller, alarms);
+        let mut state = state_of(line_id, w, controller, alarms);
+        state.recipe = usize::from(w.recipe)
+            .checked_sub(1)
+            .and_then(|i| recipes.get(i))
+            .map(|r| r.name.clone());
         if let Err(reason) = state.check() {
             // The writer never publishes such values; saving them would make a file the
             // runtime refuses at start, so keep the last good one.
@@ -379,6 +430,7 @@ fn same_but_sent(a: &PersistedState, b: &PersistedState) -> bool {
         && a.controller == b.controller
         && a.unacknowledged_alarms == b.unacknowledged_alarms
         && a.shelved_alarms == b.shelved_alarms
+        && a.recipe == b.recipe
 }
 
 /// Puts back the alarms a previous run left unacknowledged or shelved. Entries the model does
@@ -450,5 +502,6 @@ fn state_of(
                 })
             })
             .collect(),
+        recipe: None,
     }
 }

@@ -2,12 +2,15 @@
 //! subscribers' traverse event, built from the latest payloads.
 
 use filmcd_core::control::ControllerKind;
+use filmcd_core::line_state::LineState;
+use filmcd_core::wire::line_plc;
 use filmcd_core::zone::ZoneState;
 use serde_json::{Value, json};
 
 use super::alarms::AlarmLog;
 use super::backend::Snapshot;
 use crate::alarm::{self, Instance, State, Transition};
+use crate::config::recipe::Recipe;
 use crate::config::writer::SetpointLimits;
 use crate::ids::TaskId;
 use crate::shm::{TimingSummary, ZONE_MANUAL};
@@ -64,8 +67,31 @@ pub fn status(
             "traverse": p.traverse, "profiles": p.profiles, "valid": p.valid == 1, "cycle": p.stamp.cycle,
             "completed_utc_ms": utc_ms(p.completed_utc_ns),
         })),
+        "line": line_signals(s),
+        "limits": s.writer.as_ref().map(|w| json!({"min_pct": w.limit_min_pct, "max_pct": w.limit_max_pct})),
         "alarms": alarm_names(s.alarm_bits()),
         "unacknowledged_alarms": log.unacknowledged_names(),
+    })
+}
+
+/// The line's state and the PLC's signals (`[line_signals]`); null without them.
+pub fn line_signals(s: &Snapshot) -> Value {
+    let Some(w) = s.writer.as_deref().filter(|w| w.line_signals != 0) else {
+        return Value::Null;
+    };
+    let known = |v: f64| (v >= 0.0).then_some(v);
+    json!({
+        "state": LineState::from_code(w.line_state).map(LineState::name),
+        "running": w.line_bits & line_plc::RUNNING != 0,
+        "sheet_break": w.line_bits & line_plc::SHEET_BREAK != 0,
+        "gauge_on_sheet": w.line_bits & line_plc::GAUGE_ON_SHEET != 0,
+        "speed_m_min": known(w.line_speed_m_min),
+        "draw": known(w.line_draw),
+        "engage_traverses_counted": w.line_engage_count,
+        "signal_age_cycles": (w.line_signal_age_cycles != u64::MAX).then_some(w.line_signal_age_cycles),
+        "transitions": w.line_transitions,
+        "frames": w.line_frames,
+        "malformed_frames": w.line_malformed,
     })
 }
 
@@ -293,4 +319,37 @@ pub fn traverse_event(s: &Snapshot) -> Value {
         "predicted_2sigma_pct": s.setpoints.as_ref().map(|x| x.predicted_2sigma_pct),
         "alarms": alarm_names(s.alarm_bits()),
     })
+}
+
+/// The name of the recipe the writer has loaded, if any.
+pub fn loaded_recipe<'a>(recipes: &'a [Recipe], s: &Snapshot) -> Option<&'a str> {
+    let w = s.writer.as_deref()?;
+    recipes
+        .get(usize::from(w.recipe).checked_sub(1)?)
+        .map(|r| r.name.as_str())
+}
+
+fn recipe_summary(r: &Recipe) -> Value {
+    json!({
+        "name": r.name, "description": r.description,
+        "controller": r.controller.map(|k| k.name()),
+        "setpoint_min_pct": r.limits.min_pct, "setpoint_max_pct": r.limits.max_pct,
+        "target": if r.flat() { "flat" } else { "shaped" },
+    })
+}
+
+/// `recipes`: the line's recipes and the one in force.
+pub fn recipes(list: &[Recipe], s: &Snapshot) -> Value {
+    json!({
+        "loaded": loaded_recipe(list, s),
+        "recipes": list.iter().map(recipe_summary).collect::<Vec<_>>(),
+    })
+}
+
+/// `recipe`: one recipe with its target profile.
+pub fn recipe(r: &Recipe) -> Value {
+    let mut v = recipe_summary(r);
+    v["file"] = json!(r.file.display().to_string());
+    v["target_pct"] = json!(r.target_pct);
+    v
 }

@@ -26,11 +26,12 @@ use crate::record::{Player, Recorder, RecordingError, SharedPlayer};
 use crate::scheduler::{CycleInputs, Scheduler};
 use crate::shm::{Stats, topic};
 use crate::tasks::busrec::{RecordingBus, ReplayBus, Unrecorded};
-use crate::tasks::control::{ControlSettings, ControlTask};
+use crate::tasks::control::{ControlSettings, ControlTask, RecipeSettings};
 use crate::tasks::ingest::{
     AllowedSender, GaugeSource, IngestTask, MalformedRate, ReplayGauge, UdpGauge,
 };
 use crate::tasks::lanemap::{LaneMapSettings, LaneMapTask};
+use crate::tasks::line::{LineInterlock, LineSettings};
 use crate::tasks::solver::{Health, SolverLink};
 use crate::tasks::writer::{WriterTask, ZoneStart};
 use filmcd_core::control::ControllerKind;
@@ -86,6 +87,8 @@ pub struct RunOptions {
 pub struct Start {
     pub zones: ZoneStart,
     pub controller: Option<ControllerKind>,
+    /// The recipe in force when the runtime stopped (its index), restored.
+    pub recipe: Option<usize>,
 }
 
 /// Where a task's external input comes from.
@@ -223,6 +226,14 @@ fn build<C: Clock>(
             // Where every result must arrive, a failed worker ends the run.
             stop_on_failure: (replay || lockstep.is_some()).then(|| sched.stop_handle()),
             fdd: cfg.fdd.design.clone(),
+            recipes: cfg
+                .recipes
+                .iter()
+                .map(|r| RecipeSettings {
+                    controller: r.controller,
+                    target_pct: r.target_pct.clone(),
+                })
+                .collect(),
         };
         let fdd_out = match &cfg.fdd.design {
             Some(_) => Some(ipc.publisher(topic::FDD)?),
@@ -263,8 +274,11 @@ fn build<C: Clock>(
             }
             Inputs::Replay(p) => Box::new(ReplayBus::new(p.clone())),
         };
-        let writer = BoltWriter::new(cfg.writer.bolt.clone())
+        let mut writer = BoltWriter::new(cfg.writer.bolt.clone())
             .map_err(|e| RuntimeError::Build(e.to_string()))?;
+        if let Some(plc) = cfg.line_signals.plc {
+            writer = writer.with_line_plc(plc);
+        }
         let t = WriterTask::new(
             writer,
             bus,
@@ -281,6 +295,23 @@ fn build<C: Clock>(
                 t.exclude_on_fault(ipc.subscriber(topic::FDD)?)
             }
             _ => t,
+        };
+        let t = t.with_recipes(
+            cfg.recipes
+                .iter()
+                .map(|r| (r.limits.min_pct, r.limits.max_pct))
+                .collect(),
+            opts.start.recipe,
+        );
+        let t = match cfg.line_signals.plc {
+            Some(_) => t.with_line_interlock(LineInterlock::new(
+                LineSettings {
+                    timeout_cycles: cfg.line_signals.timeout_cycles,
+                    engage: cfg.line_signals.engage,
+                },
+                ipc.subscriber(topic::LANE_PROFILE)?,
+            )),
+            None => t,
         };
         sched.add(Box::new(t), cfg.task(TaskId::BoltWriter).clone());
     }

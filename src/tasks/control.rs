@@ -18,6 +18,7 @@ use crate::scheduler::{CycleContext, Task};
 use crate::shm::{
     Command, FDD_BOLT, FDD_GAUGE, FDD_NONE, FddStatus, LaneProfile, Setpoints, Stamp, WriterStatus,
 };
+use crate::tasks::line::loop_may_close;
 use crate::tasks::solver::{Job, SolverLink};
 use filmcd_core::control::ControllerKind;
 use filmcd_core::fdd::{FddDesign, Target};
@@ -35,6 +36,18 @@ pub struct ControlSettings {
     pub stop_on_failure: Option<Arc<AtomicBool>>,
     /// The fault monitor's design (evaluated on the worker with each step), if any.
     pub fdd: Option<Arc<FddDesign>>,
+    /// The line's recipes, by index: what the control task takes of one when the writer has
+    /// loaded it (`WriterStatus::recipe`).
+    pub recipes: Vec<RecipeSettings>,
+}
+
+/// A recipe's part for the control task.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecipeSettings {
+    /// The controller to switch to; `None` keeps the one in force.
+    pub controller: Option<ControllerKind>,
+    /// The lane profile to hold, % deviation per lane (mean zero), `lanes` long.
+    pub target_pct: Vec<f64>,
 }
 
 pub struct ControlTask {
@@ -61,6 +74,9 @@ pub struct ControlTask {
     /// The fault monitor's output, with a design.
     fdd_out: Option<Pub<FddStatus>>,
     fdd_msg: Box<FddStatus>,
+    /// The target lane profile in force (a recipe's; zero = flat), and the recipe taken + 1.
+    target_pct: Vec<f64>,
+    recipe: u8,
 }
 
 /// The setpoints that stand for the model's u(k) with a traverse: what the writer sends, or an
@@ -91,6 +107,7 @@ impl ControlTask {
         msg.predicted_2sigma_pct = f64::NAN;
         let fdd_msg = fdd_status(s.fdd.as_deref(), s.zones);
         let fdd_out = fdd_out.filter(|_| s.fdd.is_some());
+        let target_pct = vec![0.0; s.lanes];
         Self {
             s,
             profile_in,
@@ -111,6 +128,30 @@ impl ControlTask {
             failures_seen: 0,
             fdd_out,
             fdd_msg,
+            target_pct,
+            recipe: 0,
+        }
+    }
+
+    /// Takes the recipe the writer loaded: its target from the next traverse posted (a
+    /// traverse boundary), its controller by a bumpless switch.
+    fn take_recipe(&mut self) {
+        if self.writer.recipe == self.recipe {
+            return;
+        }
+        self.recipe = self.writer.recipe;
+        let Some(r) = self.s.recipes.get(usize::from(self.recipe).wrapping_sub(1)) else {
+            return;
+        };
+        if r.target_pct.len() == self.target_pct.len() {
+            self.target_pct.copy_from_slice(&r.target_pct);
+        }
+        if let Some(k) = r.controller
+            && k != self.s.controller
+        {
+            self.s.controller = k;
+            self.msg.controller = k as u8;
+            self.reset_next = true;
         }
     }
 
@@ -158,7 +199,16 @@ impl ControlTask {
     fn fill(&self, job: &mut Job) {
         let (m, n) = (self.s.lanes, self.s.zones);
         job.controller = self.s.controller;
-        job.lane_pct.copy_from_slice(&self.profile.lane_pct[..m]);
+        // The controllers hold their input flat: with a target, that input is the deviation
+        // from it.
+        for ((j, &p), &t) in job
+            .lane_pct
+            .iter_mut()
+            .zip(&self.profile.lane_pct[..m])
+            .zip(&self.target_pct)
+        {
+            *j = p - t;
+        }
         for (v, &f) in job.lane_valid.iter_mut().zip(&self.profile.lane_valid[..m]) {
             *v = f != 0;
         }
@@ -296,6 +346,17 @@ impl ControlTask {
         }
     }
 
+    /// The line is not running (`[line_signals]`): no step, no integration. The targets follow
+    /// what the writer holds, the traverses pass unused, and the step that closes the loop again
+    /// resets the controller from the setpoints and the profile then in force: bumpless.
+    fn open_loop(&mut self) {
+        let n = self.s.zones;
+        self.msg.target_pct[..n].copy_from_slice(&self.writer.sent_pct[..n]);
+        self.last_profiles = self.profile.profiles;
+        self.reset_next = true;
+        self.hold_targets();
+    }
+
     /// The last good targets stay; what the model predicted for them is no longer known to hold.
     fn hold_targets(&mut self) {
         self.msg.held = 1;
@@ -332,6 +393,7 @@ impl Task for ControlTask {
         }
         let _ = self.profile_in.latest(&mut self.profile);
         self.apply_commands(cx);
+        self.take_recipe();
         self.supervise();
         self.collect(cx.cycle);
         self.supervise();
@@ -343,8 +405,15 @@ impl Task for ControlTask {
             self.msg.initialised = 1;
             self.last_profiles = self.profile.profiles;
         }
+        if self.msg.initialised != 0 && !loop_may_close(&self.writer) {
+            self.open_loop();
+        }
         // Nothing is posted to a worker that is down; the restarted one gets the next traverse.
-        if self.msg.initialised != 0 && self.pending.is_none() && !self.link.down() {
+        if self.msg.initialised != 0
+            && self.pending.is_none()
+            && !self.link.down()
+            && loop_may_close(&self.writer)
+        {
             let new_traverse = self.profile.profiles > self.last_profiles;
             if new_traverse {
                 self.last_profiles = self.profile.profiles;

@@ -12,7 +12,9 @@ use crate::ipc::{Pub, Sub};
 use crate::scheduler::{CycleContext, Task};
 use crate::shm::{Command, FDD_BOLT, FddStatus, Setpoints, Stamp, WriterStatus};
 use crate::tasks::busrec::CycleAware;
+use crate::tasks::line::LineInterlock;
 use filmcd_core::control::ControllerKind;
+use filmcd_core::line_state::LineState;
 use filmcd_core::wire::can::ControllerState;
 use filmcd_core::zone::{ZoneLayout, ZoneMode, ZoneState};
 
@@ -55,6 +57,11 @@ pub struct WriterTask {
     excluded: Vec<bool>,
     /// Each zone's emergency code as last logged, so a change is logged once.
     emcy_logged: Vec<u16>,
+    /// The line interlock, with `[line_signals]`: only a running line takes the targets.
+    line: Option<LineInterlock>,
+    /// Each recipe's operating setpoint limits (min, max), by index; and the one in force + 1.
+    recipe_limits: Vec<(f64, f64)>,
+    recipe: u8,
 }
 
 impl WriterTask {
@@ -98,7 +105,51 @@ impl WriterTask {
             last_evaluation: 0,
             excluded: vec![false; zones],
             emcy_logged: vec![0; zones],
+            line: None,
+            recipe_limits: Vec::new(),
+            recipe: 0,
         }
+    }
+
+    /// The line's recipes' setpoint limits, by index (`LOAD_RECIPE` names one), and the one
+    /// in force at start (restored from the operator state).
+    pub fn with_recipes(mut self, limits: Vec<(f64, f64)>, start: Option<usize>) -> Self {
+        self.recipe_limits = limits;
+        if let Some(i) = start
+            && let Some(&(lo, hi)) = self.recipe_limits.get(i)
+            && i < 255
+            && self.writer.set_operating_limits(lo, hi)
+        {
+            self.recipe = i as u8 + 1;
+        }
+        self
+    }
+
+    /// Loads a recipe's limits, unless a manual zone's setpoint lies outside them: the writer
+    /// would otherwise have to move a zone the operator holds.
+    fn load_recipe(&mut self, value: f64) -> u32 {
+        let index = value as usize;
+        let Some(&(lo, hi)) = self
+            .recipe_limits
+            .get(index)
+            .filter(|_| value.is_finite() && value >= 0.0 && value.fract() == 0.0 && index < 255)
+        else {
+            return Command::REFUSED_VALUE;
+        };
+        if self.manual.iter().flatten().any(|&v| v < lo || v > hi) {
+            return Command::REFUSED_CONSTRAINT;
+        }
+        if !self.writer.set_operating_limits(lo, hi) {
+            return Command::REFUSED_VALUE;
+        }
+        self.recipe = index as u8 + 1;
+        0
+    }
+
+    /// Holds every auto zone unless the line runs (`[line_signals]`, docs/operations.md).
+    pub fn with_line_interlock(mut self, line: LineInterlock) -> Self {
+        self.line = Some(line);
+        self
     }
 
     /// An `actuator-fault` excludes its zone from control: the zone state becomes `excluded`,
@@ -179,6 +230,7 @@ impl WriterTask {
             Command::RESUME => self.operator_hold = false,
             Command::SET_CONTROLLER if ControllerKind::from_value(c.value).is_some() => {}
             Command::SET_CONTROLLER => return Command::REFUSED_VALUE,
+            Command::LOAD_RECIPE => return self.load_recipe(c.value),
             _ => return Command::REFUSED_UNKNOWN,
         }
         0
@@ -248,6 +300,9 @@ impl WriterTask {
         m.bus_offs = c.bus_offs;
         m.bus_state = r.bus_state.code();
         m.holding = holding as u8;
+        m.recipe = self.recipe;
+        let limits = self.writer.limits();
+        (m.limit_min_pct, m.limit_max_pct) = (limits.min_pct, limits.max_pct);
         m.started = r.started as u8;
         let a = &r.alarms;
         let mut bits = 0;
@@ -309,7 +364,12 @@ impl Task for WriterTask {
         let control_lost = cx.cycle.saturating_sub(since) > self.control_timeout;
         // The control task is alive but its controller is not trusted: hold as if lost.
         let controller_failed = self.setpoints.stamp.alarms & alarm::CONTROLLER_FAILED.bit != 0;
-        let holding = self.operator_hold || cx.safe_state || control_lost || controller_failed;
+        let line_holds = self
+            .line
+            .as_ref()
+            .is_some_and(|l| l.state() != LineState::Running);
+        let holding =
+            self.operator_hold || cx.safe_state || control_lost || controller_failed || line_holds;
         let target = (!control_lost
             && !controller_failed
             && self.setpoints.initialised != 0
@@ -319,7 +379,13 @@ impl Task for WriterTask {
         self.writer
             .on_cycle(cx.cycle, target, &self.manual, holding, self.bus.as_mut());
         self.log_emergencies(cx.cycle);
+        if let Some(l) = &mut self.line {
+            l.update(cx.cycle, self.writer.report());
+        }
         self.fill_status(cx.cycle, control_lost, holding);
+        if let Some(l) = &self.line {
+            self.msg.stamp.alarms |= l.fill(cx.cycle, self.writer.report(), &mut self.msg);
+        }
         // Counted by the publisher; the next status carries the count.
         let _ = self.out.publish(&self.msg);
     }
