@@ -107,6 +107,9 @@ pub async fn handle<B: Backend>(
                 v["services"][*name] = r.counters.clone();
             }
             v["recipe"] = json!(views::loaded_recipe(&l.recipes, l.snapshot()));
+            if let Some(h) = &l.historian {
+                v["services"]["historian"] = h.journal.counters();
+            }
             Ok(v)
         }
         Request::Stats => {
