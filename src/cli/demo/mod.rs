@@ -3,6 +3,7 @@
 //! actuators can reach.
 
 mod alarms;
+mod deadline;
 mod pace;
 mod setpoints;
 mod summary;
@@ -53,7 +54,9 @@ pub struct DemoArgs {
     /// Print the summary as one JSON object.
     #[arg(long)]
     pub json: bool,
-    /// Process seconds per wall second.
+    /// Process seconds per wall second. Refused (before anything starts) where the controller's
+    /// step, timed at start, would not meet its deadline of a quarter traverse of wall time; the
+    /// refusal names the largest scale that fits.
     #[arg(long, default_value_t = 15.0)]
     pub time_scale: f64,
     /// Traverses run open loop before the loop is closed.
@@ -349,14 +352,13 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     // traverse is not stepped while one is pending. Sped up, a traverse can be shorter than the
     // shipped 500 ms, and the loop would act on every second or third traverse only, against a
     // model whose α and d count every traverse. Keep the deadline within a quarter traverse.
-    let traverse_wall_ms =
-        traverse_s(&a.config_dir, first_principles_plant(&a), a.zones)? / a.time_scale * 1e3;
-    let deadline_ms = rt
+    let traverse = traverse_s(&a.config_dir, first_principles_plant(&a), a.zones)?;
+    let configured_deadline_ms = rt
         .get("control")
         .and_then(|c| c.get("solve_deadline_ms"))
         .and_then(|v| v.as_float())
-        .unwrap_or(500.0)
-        .min(traverse_wall_ms / 4.0);
+        .unwrap_or(500.0);
+    let deadline_ms = deadline::deadline_ms(configured_deadline_ms, traverse, a.time_scale);
     set(
         &mut rt,
         &["control", "solve_deadline_ms"],
@@ -379,6 +381,46 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         std::fs::write(&rt_path, toml::to_string(&rt)?)?;
         cfg = filmcd::config::RuntimeConfig::load(&rt_path).map_err(|e| anyhow::anyhow!("{e}"))?;
     }
+    // Before anything starts: a scale at which the step cannot meet its deadline would hold
+    // late steps and raise `solver-failure` in a fault-free run. In lockstep the control task
+    // waits for every step, so no deadline applies.
+    let step_check = if a.lockstep {
+        None
+    } else {
+        let mut kinds = vec![cfg.control.controller];
+        for &(_, k) in &a.switches {
+            if !kinds.contains(&k) {
+                kinds.push(k);
+            }
+        }
+        let worst = deadline::measure(&cfg, &kinds)?;
+        let check = deadline::decide(
+            worst,
+            cfg.scheduler.period.as_secs_f64() * 1e3,
+            configured_deadline_ms,
+            traverse,
+            a.time_scale,
+        )
+        .inspect_err(|_| {
+            // A refused argument: nothing in the folder to look into.
+            scratch.passed = true;
+        })?;
+        let said = format!(
+            "controller step: {:.2} ms at worst, deadline {:.1} ms at --time-scale {} (fits up to {})",
+            check.worst_step_ms,
+            check.deadline_ms,
+            a.time_scale,
+            check
+                .largest_scale
+                .map_or("none".to_string(), |s| format!("{s:.0}"))
+        );
+        if a.json {
+            eprintln!("{said}");
+        } else {
+            println!("{said}");
+        }
+        Some(check)
+    };
 
     let first_principles = first_principles_plant(&a);
     let plant_file = plant_file(first_principles);
@@ -627,6 +669,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     summary.history_db = Some(history_db.display().to_string());
     summary.history_traverses = history_traverses(&history_db);
     summary.alarms = alarms.runs;
+    summary.controller_step = step_check;
     if a.json {
         println!("{}", serde_json::to_string(&summary)?);
     } else {

@@ -49,6 +49,9 @@ pub struct Summary {
     pub hmi_url: Option<String>,
     /// How far the plant fell behind wall time (none in lockstep, where it owns time).
     pub plant_timing: Option<filmcd_core::truth::PlantTiming>,
+    /// The controller step's check against its deadline at the run's time scale (none in
+    /// lockstep, where no deadline applies).
+    pub controller_step: Option<super::deadline::StepCheck>,
     /// The run's historian database, and the traverses it kept.
     pub history_db: Option<String>,
     pub history_traverses: Option<u64>,
@@ -190,6 +193,7 @@ impl Summary {
             optimal_2sigma_controller_model_pct: None,
             hmi_url: None,
             plant_timing: None,
+            controller_step: None,
             history_db: None,
             history_traverses: None,
             alarms: Vec::new(),

@@ -1,0 +1,85 @@
+//! `filmcd demo` refuses, before it starts anything, a time scale at which the controller's
+//! step cannot meet its deadline (a quarter traverse of wall time), naming the scale, the
+//! measured step, the deadline and the largest scale that fits; that largest scale is then
+//! accepted. (The fault-free runs at accepted scales are `hil_demo_litter.rs`.)
+
+mod common;
+
+use std::process::Command;
+
+fn demo(scale: &str, tmp: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    Command::new(common::filmcd_bin())
+        .args(["demo", "--json", "--time-scale", scale])
+        .args(extra)
+        .arg("--config-dir")
+        .arg(common::repo().join("runtime-config"))
+        .env("TMPDIR", tmp)
+        .output()
+        .unwrap()
+}
+
+/// The number after `prefix` in `text`.
+fn number_after(text: &str, prefix: &str) -> f64 {
+    let at = text.find(prefix).unwrap_or_else(|| panic!("{prefix:?} in {text}")) + prefix.len();
+    text[at..]
+        .split(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .next()
+        .and_then(|n| n.trim_end_matches('.').parse().ok())
+        .unwrap_or_else(|| panic!("no number after {prefix:?} in {text}"))
+}
+
+#[test]
+fn an_absurd_time_scale_is_refused_before_anything_starts_and_the_largest_that_fits_is_taken() {
+    common::plant_bin();
+    let tmp = std::env::temp_dir().join(common::unique("scale"));
+    std::fs::create_dir_all(&tmp).unwrap();
+    // 49 zones at 1000×: a 21.4 ms traverse, a 5.35 ms deadline, shorter than one 10 ms cycle
+    // on any host however fast its steps.
+    let out = demo("1000", &tmp, &["--duration", "60"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "accepted: {stderr}");
+    for part in [
+        "--time-scale 1000",
+        "cannot meet its deadline",
+        "ms at worst",
+        "deadline of 5.35 ms",
+        "the largest time scale that fits is",
+    ] {
+        assert!(stderr.contains(part), "{part:?} missing: {stderr}");
+    }
+    assert!(out.stdout.is_empty(), "a summary was printed");
+    // Refused before the plant or the runtime was started: no work folder is left either.
+    let left: Vec<_> = std::fs::read_dir(&tmp).unwrap().flatten().collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
+
+    // Half the scale it names is accepted (the step is measured again, on a host whose load
+    // varies): the demo starts and completes, about 8 s of wall time.
+    let largest = number_after(&stderr, "the largest time scale that fits is ");
+    assert!(largest > 2.0 && largest < 1000.0, "{largest}");
+    let scale = (largest / 2.0).floor();
+    let duration = format!("{}", scale * 8.0);
+    let out = demo(
+        &format!("{scale}"),
+        &tmp,
+        &["--duration", &duration, "--open-loop-traverses", "1"],
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "--time-scale {scale} refused: {stderr}");
+    let summary: serde_json::Value = serde_json::from_str(
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .last()
+            .unwrap_or_default(),
+    )
+    .unwrap();
+    let step = &summary["controller_step"];
+    assert!(
+        step["worst_step_ms"].as_f64() > Some(0.0) && step["required_ms"].as_f64() > Some(0.0),
+        "{summary}"
+    );
+    assert!(
+        step["deadline_ms"].as_f64() >= step["required_ms"].as_f64(),
+        "{step}"
+    );
+    let _ = std::fs::remove_dir_all(&tmp);
+}

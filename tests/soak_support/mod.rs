@@ -1,0 +1,10 @@
+//! The soak and chaos run's parts (tests/soak.rs): the fault schedule, the bus observer, the
+//! alarm watcher, the socket churn, the resource probe and the truth-log judge.
+#![allow(dead_code)]
+
+pub mod alarms;
+pub mod churn;
+pub mod observer;
+pub mod probe;
+pub mod schedule;
+pub mod truth;
