@@ -20,7 +20,10 @@ fn demo(scale: &str, tmp: &std::path::Path, extra: &[&str]) -> std::process::Out
 
 /// The number after `prefix` in `text`.
 fn number_after(text: &str, prefix: &str) -> f64 {
-    let at = text.find(prefix).unwrap_or_else(|| panic!("{prefix:?} in {text}")) + prefix.len();
+    let at = text
+        .find(prefix)
+        .unwrap_or_else(|| panic!("{prefix:?} in {text}"))
+        + prefix.len();
     text[at..]
         .split(|c: char| !(c.is_ascii_digit() || c == '.'))
         .next()
@@ -64,7 +67,10 @@ fn an_absurd_time_scale_is_refused_before_anything_starts_and_the_largest_that_f
         &["--duration", &duration, "--open-loop-traverses", "1"],
     );
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "--time-scale {scale} refused: {stderr}");
+    assert!(
+        out.status.success(),
+        "--time-scale {scale} refused: {stderr}"
+    );
     let summary: serde_json::Value = serde_json::from_str(
         String::from_utf8_lossy(&out.stdout)
             .lines()

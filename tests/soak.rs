@@ -233,8 +233,16 @@ fn config(hil: &mut Hil, scale: f64) -> Limits {
         limits.setpoint_max_pct,
     );
     set(&mut hil.rt, "writer.max_move_pct", limits.max_move_pct);
-    set(&mut hil.rt, "socket.manual_min_pct", limits.setpoint_min_pct);
-    set(&mut hil.rt, "socket.manual_max_pct", limits.setpoint_max_pct);
+    set(
+        &mut hil.rt,
+        "socket.manual_min_pct",
+        limits.setpoint_min_pct,
+    );
+    set(
+        &mut hil.rt,
+        "socket.manual_max_pct",
+        limits.setpoint_max_pct,
+    );
     hil.write();
     limits
 }
@@ -415,8 +423,11 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
             t0 + Duration::from_secs_f64((slot.end_s() + 1.0).min(slot.next_s)),
             &mut run,
         );
-        if let Err(e) = request(&run.socket(), &json!({"cmd": "ack-alarm", "alarm": "all"}), 6)
-            && !e.starts_with("not-raised")
+        if let Err(e) = request(
+            &run.socket(),
+            &json!({"cmd": "ack-alarm", "alarm": "all"}),
+            6,
+        ) && !e.starts_with("not-raised")
         {
             failures.push(format!(
                 "round {} {}: operator's ack-alarm failed: {e}",
@@ -538,7 +549,10 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
             .unwrap_or_default(),
     );
     let settled = truth::median(window(-0.3 * settle_s, 0.0));
-    assert!(settled.is_finite(), "no truth records before the first fault");
+    assert!(
+        settled.is_finite(),
+        "no truth records before the first fault"
+    );
     let bound = (settled * RECOVERY_FACTOR).max(settled + RECOVERY_ABS_PCT);
     let mut recoveries = Vec::new();
     for slot in &slots {
@@ -556,8 +570,17 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
                 v.len()
             ));
         }
+        // The alarms raised in the fault's window, as the watcher saw them.
+        let (from, to) = (at(slot.start_s - 0.5), at(slot.end_s() + CLEAR_GRACE_S));
+        let mut raised: Vec<&str> = events
+            .iter()
+            .filter(|e| e.state == "raised" && e.at >= from && e.at <= to)
+            .map(|e| e.alarm.as_str())
+            .collect();
+        raised.sort_unstable();
+        raised.dedup();
         recoveries.push(json!({
-            "round": slot.round, "fault": slot.fault.name(),
+            "round": slot.round, "fault": slot.fault.name(), "alarms_raised": raised,
             "worst_2sigma_pct": worst, "back_after_traverses": back,
         }));
     }

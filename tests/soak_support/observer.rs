@@ -210,7 +210,11 @@ fn run(hub: std::net::SocketAddr, shared: &Mutex<Check>, stop: &AtomicBool) {
             }
             last_try = Instant::now();
             if bus.reconnect().is_ok() {
-                shared.lock().unwrap_or_else(|p| p.into_inner()).report.connects += 1;
+                shared
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .report
+                    .connects += 1;
             }
             continue;
         }
@@ -225,7 +229,11 @@ fn run(hub: std::net::SocketAddr, shared: &Mutex<Check>, stop: &AtomicBool) {
                 Ok(None) => break,
                 Err(_) => {
                     if bus.reconnect().is_ok() {
-                        shared.lock().unwrap_or_else(|p| p.into_inner()).report.connects += 1;
+                        shared
+                            .lock()
+                            .unwrap_or_else(|p| p.into_inner())
+                            .report
+                            .connects += 1;
                     }
                     break;
                 }

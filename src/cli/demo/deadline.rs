@@ -134,7 +134,10 @@ fn step(
             link.give_back(job);
             return match status {
                 Some(StepStatus::Updated) | Some(StepStatus::Held(_)) => Ok(ms),
-                None => bail!("the {} controller failed while timing its step", kind.name()),
+                None => bail!(
+                    "the {} controller failed while timing its step",
+                    kind.name()
+                ),
             };
         }
         if t.elapsed() > STEP_WAIT_LIMIT {
