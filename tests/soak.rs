@@ -6,7 +6,8 @@
 //! independent observer on the bus decodes every frame. It asserts:
 //! - no frame undecodable or out of range, no setpoint jump beyond the writer's move limit
 //!   (at any restart or elsewhere);
-//! - every fault raises its alarm and clears it; no other alarm but the load-driven ones;
+//! - every fault raises its alarm and clears it; no alarm raised but in a fault's window (its
+//!   span and a grace after it) or one of the load-driven ones;
 //! - operators get through the churn (every acknowledgement after a fault answered);
 //! - each process incarnation's file descriptors and resident memory stay within a bound of
 //!   their level after warm-up;
@@ -444,6 +445,7 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
     let churn = churn.finish();
     term(&mut run.control);
     term(&mut run.runtime);
+    let (subscriptions, lagged) = (watch.subscriptions(), watch.lagged());
     let events = watch.finish();
     let bus = observer.finish();
     term(&mut run.plant);
@@ -452,10 +454,13 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
     for slot in &slots {
         failures.extend(slot_alarms(slot, t0, &events));
     }
+    if lagged > 0 {
+        failures.push(format!("the alarm watcher missed {lagged} events"));
+    }
     let explained = |e: &AlarmEvent| {
         slots.iter().any(|s| {
             let from = t0 + Duration::from_secs_f64((s.start_s - 0.5).max(0.0));
-            let to = t0 + Duration::from_secs_f64(s.end_s() + CLEAR_GRACE_S);
+            let to = t0 + Duration::from_secs_f64(s.end_s() + RAISE_GRACE_S);
             e.at >= from && e.at <= to
         })
     };
@@ -571,7 +576,7 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
             ));
         }
         // The alarms raised in the fault's window, as the watcher saw them.
-        let (from, to) = (at(slot.start_s - 0.5), at(slot.end_s() + CLEAR_GRACE_S));
+        let (from, to) = (at(slot.start_s - 0.5), at(slot.end_s() + RAISE_GRACE_S));
         let mut raised: Vec<&str> = events
             .iter()
             .filter(|e| e.state == "raised" && e.at >= from && e.at <= to)
@@ -607,6 +612,7 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
             "largest_move_pct": bus.largest_move_pct, "connects": bus.connects,
         },
         "alarm_events": events.len(),
+        "alarm_subscriptions": subscriptions,
         "load_driven_alarms": load_driven,
         "socket_churn": {
             "requests_ok": churn.requests_ok.load(std::sync::atomic::Ordering::Relaxed),

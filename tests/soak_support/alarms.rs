@@ -24,6 +24,7 @@ struct Seen {
     events: Vec<AlarmEvent>,
     traverse_events: u64,
     subscriptions: u64,
+    lagged: u64,
 }
 
 pub struct AlarmWatch {
@@ -53,6 +54,11 @@ impl AlarmWatch {
         self.lock().traverse_events
     }
 
+    /// Events the socket said this watcher missed (it read too slowly).
+    pub fn lagged(&self) -> u64 {
+        self.lock().lagged
+    }
+
     pub fn subscriptions(&self) -> u64 {
         self.lock().subscriptions
     }
@@ -78,7 +84,10 @@ impl Drop for AlarmWatch {
 
 fn run(socket: &std::path::Path, seen: &Mutex<Seen>, stop: &AtomicBool) {
     while !stop.load(Ordering::Relaxed) {
-        let Ok(mut c) = Client::connect(socket, Duration::from_secs(2)) else {
+        // A long read timeout: a runtime that dies closes the socket (end of file at once),
+        // while a quiet stretch (a scan gap: no traverse events) must not end the stream and
+        // lose the events that follow while it reconnects.
+        let Ok(mut c) = Client::connect(socket, Duration::from_secs(60)) else {
             std::thread::sleep(Duration::from_millis(50));
             continue;
         };
@@ -99,6 +108,7 @@ fn run(socket: &std::path::Path, seen: &Mutex<Seen>, stop: &AtomicBool) {
                     state: v["state"].as_str().unwrap_or_default().to_string(),
                 }),
                 Some("traverse") => s.traverse_events += 1,
+                Some("lagged") => s.lagged += v["missed"].as_u64().unwrap_or(1),
                 _ => {}
             }
         }
