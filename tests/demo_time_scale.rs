@@ -55,11 +55,13 @@ fn an_absurd_time_scale_is_refused_before_anything_starts_and_the_largest_that_f
     let left: Vec<_> = std::fs::read_dir(&tmp).unwrap().flatten().collect();
     assert!(left.is_empty(), "left behind: {left:?}");
 
-    // Half the scale it names is accepted (the step is measured again, on a host whose load
-    // varies): the demo starts and completes, about 8 s of wall time.
+    // A scale under the one it names is accepted: the demo starts and completes (about 8 s of
+    // wall time). The step is timed again, on a host whose load varies (the worst step measured
+    // under the suite's load has ranged from 2 to 8 ms), so not the named scale itself: at most
+    // half of it, at most 60× (a deadline of 89 ms).
     let largest = number_after(&stderr, "the largest time scale that fits is ");
     assert!(largest > 2.0 && largest < 1000.0, "{largest}");
-    let scale = (largest / 2.0).floor();
+    let scale = (largest / 2.0).min(60.0).floor();
     let duration = format!("{}", scale * 8.0);
     let out = demo(
         &format!("{scale}"),
