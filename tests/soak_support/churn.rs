@@ -77,14 +77,14 @@ fn run(socket: &std::path::Path, c: &ChurnCounts, stop: &AtomicBool) {
         // Idle connections live 3 s, deaf subscribers 8 s, then make way for new ones.
         idle.retain(|(t, _)| t.elapsed() < Duration::from_secs(3));
         deaf.retain(|(t, _)| t.elapsed() < Duration::from_secs(8));
-        if n % 10 == 0
+        if n.is_multiple_of(10)
             && idle.len() < IDLE
             && let Ok(s) = UnixStream::connect(socket)
         {
             c.idle_opened.fetch_add(1, Ordering::Relaxed);
             idle.push((Instant::now(), s));
         }
-        if n % 40 == 0
+        if n.is_multiple_of(40)
             && deaf.len() < DEAF
             && let Ok(mut cl) = Client::connect(socket, Duration::from_secs(2))
             && cl.send_raw(b"{\"cmd\":\"subscribe\"}\n").is_ok()

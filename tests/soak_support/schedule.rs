@@ -86,10 +86,10 @@ pub fn round(r: usize) -> Vec<Fault> {
         Fault::GaugeReset,
         Fault::ControlKill,
     ];
-    if r % 4 == 0 {
+    if r.is_multiple_of(4) {
         v.push(Fault::RuntimeKill);
     }
-    if r % 4 == 0 || r % 4 == 2 {
+    if r.is_multiple_of(2) {
         v.push(Fault::PlantRestart);
     }
     v
