@@ -479,3 +479,68 @@ fn the_hmi_offers_the_recipes_and_only_an_engineer_may_load_one() {
         "{v}"
     );
 }
+
+#[test]
+fn the_trend_reads_the_historians_rows_for_a_longer_window() {
+    let (hil, base, _plant, _rt) = bench("hmitrend");
+    let mut viewer = Http::new(&base);
+    assert_eq!(viewer.login(VIEWER.0, VIEWER.1).0, 200);
+    assert_eq!(
+        Http::new(&base).get("/api/trend?from=-1h").0,
+        401,
+        "no session, no rows"
+    );
+    // A few traverses in the history first.
+    let rows = wait_for(Duration::from_secs(60), || {
+        let (s, v) = viewer.get_json("/api/trend?from=-1h");
+        assert_eq!(s, 200, "{v}");
+        (v["rows"].as_array().map_or(0, |r| r.len()) >= 3).then_some(v)
+    })
+    .unwrap_or_else(|| panic!("no history rows: {}", hil.read("runtime.err")));
+    assert_eq!(rows["source"], "historian");
+    let cols: Vec<&str> = rows["columns"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(Value::as_str)
+        .collect();
+    for c in [
+        "utc_ns",
+        "raw_2sigma_pct",
+        "filtered_2sigma_pct",
+        "mean_um",
+        "md_2sigma_pct",
+    ] {
+        assert!(cols.contains(&c), "{c} missing from {cols:?}");
+    }
+    // The same rows `filmcdctl history` reads: its first row's filtered 2σ is the trend's.
+    let col = |name: &str| cols.iter().position(|c| *c == name).unwrap();
+    let first = &rows["rows"][0];
+    let out = Proc::new(env!("CARGO_BIN_EXE_filmcdctl"))
+        .arg("--socket")
+        .arg(hil.path("control.sock"))
+        .args([
+            "--json",
+            "history",
+            "--from",
+            "-1h",
+            "--what",
+            "stats",
+            "--max-rows",
+            "1",
+        ])
+        .output()
+        .unwrap();
+    let ctl: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(ctl["utc_ns"], first[col("utc_ns")]);
+    assert_eq!(
+        ctl["filtered_2sigma_pct"],
+        first[col("filtered_2sigma_pct")]
+    );
+    let (s, v) = viewer.get_json(&format!("/api/trend?from={}", "x".repeat(41)));
+    assert_eq!(
+        (s, v["error"]["code"].as_str()),
+        (400, Some("bad-argument")),
+        "{v}"
+    );
+}

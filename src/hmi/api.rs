@@ -12,12 +12,13 @@ use std::time::Duration;
 
 use axum::Router;
 use axum::body::Bytes;
-use axum::extract::{ConnectInfo, Path, State};
+use axum::extract::{ConnectInfo, Path, Query, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
-use serde_json::json;
+use serde::Deserialize;
+use serde_json::{Value, json};
 
 use super::assets;
 use super::feed::Feed;
@@ -25,7 +26,7 @@ use super::metrics;
 use super::session::{self, Session, Sessions};
 use super::users::Users;
 use crate::control_socket::Gateway;
-use crate::control_socket::protocol::{self, ErrorCode, ProtoError};
+use crate::control_socket::protocol::{self, ErrorCode, History, ProtoError, Request, TimeSpec};
 use crate::identity::{self, Accounting, AuditRecord, Identity, Role, UserPeer};
 
 #[derive(Clone)]
@@ -47,6 +48,7 @@ pub fn router(app: App) -> Router {
         .route("/api/me", get(me))
         .route("/api/frame", get(frame))
         .route("/api/history", get(history))
+        .route("/api/trend", get(trend))
         .route("/api/events", get(events))
         .route("/api/command", post(command))
         .route("/metrics", get(metrics_route))
@@ -338,6 +340,77 @@ async fn command(
         Ok(v) => (no_store(), axum::Json(json!({"ok": true, "result": v}))).into_response(),
         Err(e) => proto_refusal(&e),
     }
+}
+
+// `GET /api/trend?from=-8h`: the trend screen's longer windows, read from the historian with the
+// same `history` query (`stats`) as `filmcdctl history` — through the control socket's gateway,
+// so its paging, its bounded query slots and its errors apply — a page at a time up to
+// `TREND_MAX_ROWS` rows. Without `[historian]` the socket answers `unavailable` and the page
+// keeps its in-memory trend.
+/// Most traverses one trend answer carries (24 h at one traverse per 20 s is 4 320).
+pub const TREND_MAX_ROWS: usize = 5_000;
+/// Longest `from` text taken.
+const MAX_FROM_LEN: usize = 40;
+
+#[derive(Debug, Deserialize)]
+pub struct TrendQuery {
+    /// RFC 3339 text, `-8h` …, or ms since 1970 as text (the `history` request's forms).
+    from: String,
+}
+
+pub async fn trend(
+    State(app): State<App>,
+    ConnectInfo(remote): ConnectInfo<SocketAddr>,
+    h: HeaderMap,
+    Query(q): Query<TrendQuery>,
+) -> Response {
+    let Some((_, s)) = session_of(&app, &h) else {
+        return login_needed();
+    };
+    if q.from.len() > MAX_FROM_LEN {
+        return proto_refusal(&ProtoError::new(
+            ErrorCode::BadArgument,
+            format!("from: at most {MAX_FROM_LEN} characters"),
+        ));
+    }
+    let from = match q.from.parse::<u64>() {
+        Ok(ms) => TimeSpec::UnixMs(ms),
+        Err(_) => TimeSpec::Text(q.from.clone()),
+    };
+    let mut columns: Value;
+    let (mut rows, mut after) = (Vec::new(), None::<String>);
+    let truncated = loop {
+        let req = Request::History(History {
+            from: from.clone(),
+            to: TimeSpec::Text("now".into()),
+            what: "stats".into(),
+            zone: None,
+            after: after.take(),
+            limit: None,
+        });
+        let page = match app
+            .gateway
+            .request(user_identity(&s, remote), s.role, req)
+            .await
+        {
+            Ok(p) => p,
+            Err(e) => return proto_refusal(&e),
+        };
+        columns = page["columns"].clone();
+        if let Some(r) = page["rows"].as_array() {
+            rows.extend(r.iter().cloned());
+        }
+        match page["next"].as_str() {
+            Some(_) if rows.len() >= TREND_MAX_ROWS => break true,
+            Some(next) => after = Some(next.to_string()),
+            None => break false,
+        }
+    };
+    rows.truncate(TREND_MAX_ROWS);
+    json_text(
+        json!({"source": "historian", "columns": columns, "rows": rows, "truncated": truncated})
+            .to_string(),
+    )
 }
 
 async fn metrics_route(State(app): State<App>, h: HeaderMap) -> Response {

@@ -236,7 +236,37 @@ function drawContour() {
   $('contour-scale').textContent = 'blue −' + range.toFixed(2) + ' % · white 0 · red +' + range.toFixed(2) + ' % · ' + rows.length + ' traverses';
 }
 
+// A window of the in-memory trend (a traverse count), or of the historian's (`-8h`: fetched
+// from /api/trend, refreshed every 30 s while shown), whose x is minutes before now.
+function historyWindow() {
+  const v = $('trend-window').value;
+  return v.startsWith('-') ? v : null;
+}
+
+async function fetchTrend() {
+  const from = historyWindow();
+  if (!from) return;
+  const r = await api('/api/trend?from=' + encodeURIComponent(from));
+  const src = $('trend-source');
+  if (!r.body || !r.body.columns) {
+    hmi.histTrend = null;
+    src.textContent = 'history unavailable: ' + ((r.body && r.body.error && r.body.error.message) || r.status);
+    drawTrends();
+    return;
+  }
+  const col = {};
+  r.body.columns.forEach((c, i) => { col[c] = i; });
+  const now = Date.now() * 1e6;
+  hmi.histTrend = r.body.rows.map((row) => ({
+    x: (row[col.utc_ns] - now) / 60e9, raw_2sigma_pct: row[col.raw_2sigma_pct], filtered_2sigma_pct: row[col.filtered_2sigma_pct],
+    predicted_2sigma_pct: null, mean_um: row[col.mean_um], md_2sigma_pct: row[col.md_2sigma_pct],
+    cd_2sigma_pct: row[col.cd_2sigma_pct], residual_2sigma_pct: row[col.residual_2sigma_pct] }));
+  src.textContent = 'from the historian: ' + hmi.histTrend.length + ' traverses' + (r.body.truncated ? ' (the oldest left out)' : '');
+  drawTrends();
+}
+
 function trendWindow() {
+  if (historyWindow()) return hmi.histTrend || [];
   const n = Number($('trend-window').value);
   return n > 0 ? hmi.trend.slice(-n) : hmi.trend;
 }
@@ -244,11 +274,18 @@ function trendWindow() {
 function drawTrends() {
   const pts = trendWindow();
   const el = $('trend-chart'), el2 = $('partition-chart');
-  const x = pts.map((p) => p.traverse);
+  const xLabel = historyWindow() ? 'minutes before now' : 'traverse';
+  const x = pts.map((p) => (historyWindow() ? p.x : p.traverse));
+  if (hmi.trendPlot && hmi.trendXLabel !== xLabel) {
+    hmi.trendPlot.destroy(); hmi.partitionPlot.destroy();
+    hmi.trendPlot = null; hmi.partitionPlot = null;
+  }
+  if (historyWindow() === null) $('trend-source').textContent = 'kept in memory since the page opened';
   if (!hmi.trendPlot) {
+    hmi.trendXLabel = xLabel;
     hmi.trendPlot = new uPlot({
       width: width(el), height: 260, scales: { x: { time: false }, um: {} },
-      axes: [{ label: 'traverse' }, { label: '2σ %' }, { side: 1, scale: 'um', label: 'mean µm', grid: { show: false } }],
+      axes: [{ label: xLabel }, { label: '2σ %' }, { side: 1, scale: 'um', label: 'mean µm', grid: { show: false } }],
       series: [{ label: 'traverse' },
         { label: 'raw 2σ %', stroke: '#9e9e9e' },
         { label: 'filtered 2σ %', stroke: '#1565c0', width: 2 },
@@ -258,8 +295,8 @@ function drawTrends() {
     }, [[], [], [], [], []], el);
     hmi.partitionPlot = new uPlot({
       width: width(el2), height: 220, scales: { x: { time: false } },
-      axes: [{ label: 'traverse' }, { label: '2σ %' }],
-      series: [{ label: 'traverse' },
+      axes: [{ label: xLabel }, { label: '2σ %' }],
+      series: [{ label: xLabel },
         { label: 'MD 2σ %', stroke: '#6a1b9a' }, { label: 'CD 2σ %', stroke: '#ef6c00' }, { label: 'residual 2σ %', stroke: '#00838f' }],
     }, [[], [], [], []], el2);
   }
@@ -403,7 +440,8 @@ function wire() {
   $('logout').addEventListener('click', logout);
   document.querySelectorAll('#tabs button').forEach((b) => b.addEventListener('click', () => selectScreen(b.dataset.screen)));
   document.querySelectorAll('input[name=around]').forEach((r) => r.addEventListener('change', drawProfile));
-  $('trend-window').addEventListener('change', drawTrends);
+  $('trend-window').addEventListener('change', () => { drawTrends(); fetchTrend(); });
+  setInterval(fetchTrend, 30000);
   $('actuator-canvas').addEventListener('click', clickZone);
   $('act-manual').addEventListener('click', () => needZones() && act('zones ' + zoneText() + ' to manual', { cmd: 'set-zone-mode', zones: zoneText(), mode: 'manual' }));
   $('act-auto').addEventListener('click', () => needZones() && act('zones ' + zoneText() + ' to auto', { cmd: 'set-zone-mode', zones: zoneText(), mode: 'auto' }));
