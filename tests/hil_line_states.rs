@@ -7,7 +7,6 @@
 
 mod common;
 
-use std::process::Command as Proc;
 use std::time::Duration;
 
 use common::*;
@@ -23,14 +22,7 @@ const DURATION_S: f64 = 1900.0;
 const ZONES: usize = 49;
 
 fn ctl_json(hil: &Hil, args: &[&str]) -> serde_json::Value {
-    let out = Proc::new(env!("CARGO_BIN_EXE_filmcdctl"))
-        .arg("--socket")
-        .arg(hil.path("control.sock"))
-        .arg("--json")
-        .args(args)
-        .output()
-        .unwrap();
-    serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null)
+    serde_json::from_slice(&hil.ctl(args).stdout).unwrap_or(serde_json::Value::Null)
 }
 
 /// One poll of the runtime's outputs.
@@ -211,17 +203,7 @@ fn every_line_state_holds_the_loop_and_it_closes_again_by_itself_without_a_bump(
     }
 
     // Every transition is in the audit trail, kept by the historian.
-    let out = Proc::new(env!("CARGO_BIN_EXE_filmcdctl"))
-        .arg("--socket")
-        .arg(hil.path("control.sock"))
-        .args(["--json", "history", "--from", "-1h", "--what", "audit"])
-        .output()
-        .unwrap();
-    let audit = String::from_utf8_lossy(&out.stdout).to_string();
-    let rows: Vec<serde_json::Value> = audit
-        .lines()
-        .filter_map(|l| serde_json::from_str(l).ok())
-        .collect();
+    let rows = hil.audit_rows();
     let line: Vec<(String, String)> = rows
         .iter()
         .filter(|r| r["change"] == "line-state")
@@ -237,5 +219,5 @@ fn every_line_state_holds_the_loop_and_it_closes_again_by_itself_without_a_bump(
         .windows(2)
         .map(|w| (w[0].to_string(), w[1].to_string()))
         .collect();
-    assert_eq!(line[line.len() - pairs.len()..], pairs[..], "{audit}");
+    assert_eq!(line[line.len() - pairs.len()..], pairs[..], "{rows:?}");
 }

@@ -6,7 +6,6 @@
 
 mod common;
 
-use std::process::Command as Proc;
 use std::time::Duration;
 
 use common::*;
@@ -20,13 +19,7 @@ const ZONES: usize = 49;
 const LANES: usize = 245;
 
 fn ctl(hil: &Hil, args: &[&str]) -> (bool, serde_json::Value, String) {
-    let out = Proc::new(env!("CARGO_BIN_EXE_filmcdctl"))
-        .arg("--socket")
-        .arg(hil.path("control.sock"))
-        .arg("--json")
-        .args(args)
-        .output()
-        .unwrap();
+    let out = hil.ctl(args);
     let v = serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null);
     (
         out.status.success(),
@@ -198,19 +191,12 @@ fn an_engineer_loads_a_recipe_whose_limits_and_edge_target_the_line_then_holds()
     );
 
     // Audited, as an engineer's change.
-    let out = Proc::new(env!("CARGO_BIN_EXE_filmcdctl"))
-        .arg("--socket")
-        .arg(hil.path("control.sock"))
-        .args(["--json", "history", "--from", "-1h", "--what", "audit"])
-        .output()
-        .unwrap();
-    let audit = String::from_utf8_lossy(&out.stdout).to_string();
-    let loads: Vec<serde_json::Value> = audit
-        .lines()
-        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+    let audit = hil.audit_rows();
+    let loads: Vec<&serde_json::Value> = audit
+        .iter()
         .filter(|r| r["change"] == "load-recipe")
         .collect();
-    assert_eq!(loads.len(), 2, "{audit}");
+    assert_eq!(loads.len(), 2, "{audit:?}");
     assert_eq!(
         loads[0]["outcome"].as_str().map(|o| o != "applied"),
         Some(true)

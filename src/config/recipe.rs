@@ -315,8 +315,7 @@ mod tests {
         }
         let mut lanes = vec![0.0; 20];
         lanes[3] = f64::INFINITY;
-        let text = format!("name = \"x\"\n[target]\nshape = \"lanes\"\nlanes = {lanes:?}\n")
-            .replace("inf", "inf");
+        let text = format!("name = \"x\"\n[target]\nshape = \"lanes\"\nlanes = {lanes:?}\n");
         let e = parse(&text).unwrap_err();
         assert_eq!(e.key, "target.lanes[3]", "{e:?}");
     }

@@ -214,6 +214,27 @@ impl Hil {
         }
     }
 
+    /// `filmcdctl --json <args>` against this bench's control socket.
+    pub fn ctl(&self, args: &[&str]) -> std::process::Output {
+        Command::new(env!("CARGO_BIN_EXE_filmcdctl"))
+            .arg("--socket")
+            .arg(self.path("control.sock"))
+            .arg("--json")
+            .args(args)
+            .output()
+            .unwrap()
+    }
+
+    /// The historian's audit trail of the last hour (`filmcdctl history --what audit`), a JSON
+    /// object per record.
+    pub fn audit_rows(&self) -> Vec<serde_json::Value> {
+        let out = self.ctl(&["history", "--from", "-1h", "--what", "audit"]);
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .filter_map(|l| serde_json::from_str(l).ok())
+            .collect()
+    }
+
     pub fn read(&self, name: &str) -> String {
         std::fs::read_to_string(self.path(name)).unwrap_or_default()
     }
