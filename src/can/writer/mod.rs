@@ -292,7 +292,8 @@ impl BoltWriter {
         r.alarms.startup_incomplete = r.alarms.started_from_safe.iter().any(|&b| b);
     }
 
-    /// Moves each zone's setpoint toward its target by at most the per-write limit.
+    /// Moves each zone's setpoint toward its target by at most the per-write limit; a zone that
+    /// is not available keeps its last sent value (unless the operator set it by hand).
     fn step_setpoints(&mut self, target_pct: Option<&[f64]>, manual: &[Option<f64>], hold: bool) {
         let n = self.report.sent_pct.len();
         let max_move = self.cfg.max_move_pct_per_write;
@@ -301,7 +302,9 @@ impl BoltWriter {
             let last = r.sent_pct[z];
             let wanted = match manual.get(z).copied().flatten() {
                 Some(v) => Some(v),
-                None if hold => None,
+                // A zone whose node is silent, not operational or in emergency is held here
+                // whatever the controller asks: the writer is the last stage before the bus.
+                None if hold || !r.zone_available[z] => None,
                 None => match target_pct {
                     Some(t) if t.len() == n => Some(t[z]),
                     Some(_) => Some(f64::NAN),

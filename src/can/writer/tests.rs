@@ -207,12 +207,13 @@ fn started() -> (BoltWriter, MemoryBus, Nodes) {
 
 #[test]
 fn limits_and_max_move_per_write_are_applied() {
-    let (mut w, mut bus, _nodes) = started();
+    let (mut w, mut bus, mut nodes) = started();
     let mut target = vec![150.0; 10];
     target[1] = -20.0;
     target[2] = 50.5;
     let mut seen = Vec::new();
     for c in 1..=40 {
+        all_alive(&mut nodes);
         seen.push(
             w.on_cycle(c, Some(&target), &none(10), false, &mut bus)
                 .sent_pct
@@ -249,6 +250,7 @@ fn configured_setpoint_limits_bound_every_setpoint_sent() {
     let mut manual = none(10);
     manual[2] = Some(95.0);
     for c in 1..=40 {
+        all_alive(&mut nodes);
         w.on_cycle(c, Some(&target), &manual, false, &mut bus);
     }
     let sent = &w.report().sent_pct;
@@ -451,6 +453,32 @@ fn a_node_that_boots_pre_operational_is_started_and_becomes_available() {
 fn all_alive(nodes: &mut Nodes) {
     for node in 5..=7 {
         nodes.heartbeat(node, NmtState::Operational);
+    }
+}
+
+/// Regression: a controller that still moves an unavailable zone (seen in the HIL EMCY test)
+/// cannot move it on the bus; the writer holds it at its last sent value.
+#[test]
+fn an_unavailable_zone_keeps_its_last_setpoint_whatever_the_target_asks() {
+    let (mut w, mut bus, mut nodes) = started();
+    all_alive(&mut nodes);
+    let held = w
+        .on_cycle(1, Some(&[50.0; 10]), &none(10), false, &mut bus)
+        .sent_pct[5];
+    nodes.emcy(6, EmcyCode::OVER_TEMPERATURE, EmcyTarget::Zone(5));
+    for c in 2..=20 {
+        all_alive(&mut nodes);
+        let target: Vec<f64> = (0..10).map(|z| 50.0 + (c % 2) as f64 + z as f64).collect();
+        let r = w.on_cycle(c, Some(&target), &none(10), false, &mut bus);
+        assert!(!r.zone_available[5], "cycle {c}: zone 6 in emergency");
+        assert_eq!(
+            r.sent_pct[5], held,
+            "cycle {c}: zone 6 moved while unavailable"
+        );
+        assert_ne!(
+            r.sent_pct[4], 50.0,
+            "cycle {c}: an available zone follows its target"
+        );
     }
 }
 
