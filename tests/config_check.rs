@@ -148,3 +148,94 @@ fn gauge_source_and_traverse_keys_are_checked_naming_the_key() {
         check(&shipped().replace("source = \"127.0.0.1\"", "source = \"192.0.2.7:5000\""));
     assert_eq!(code, 0, "address and port: {err}");
 }
+
+#[test]
+fn a_speed_schedule_is_checked_naming_the_point_and_needs_the_line_speed() {
+    let centres = |shift: f64| {
+        (0..49)
+            .map(|z| format!("{:.2}", 5.0 * z as f64 + 2.0 + shift))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let with = |points: &str, signals: &str| {
+        shipped()
+            .replace("# points = [", &format!("points = [{points}]\n# ["))
+            .replace("source = \"none\"", signals)
+    };
+    let good = format!(
+        "{{ speed_m_min = 120.0, delay = 3, zone_centre_lanes = [{}] }}, \
+         {{ speed_m_min = 150.0, delay = 2, zone_centre_lanes = [{}] }}",
+        centres(-0.5),
+        centres(0.0)
+    );
+    let (code, out, err) = check(&with(&good, "source = \"can\""));
+    assert_eq!((code, out.trim()), (0, "ok"), "{err}");
+    // The schedule follows the PLC's speed: without line signals it is refused.
+    let (code, _, err) = check(&with(&good, "source = \"none\""));
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("control.schedule.points: needs the line speed"),
+        "{err}"
+    );
+    // Speeds must increase from point to point; the key names the point.
+    let (code, _, err) = check(&with(&good.replace("150.0", "100.0"), "source = \"can\""));
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("control.schedule.points[1].speed_m_min"),
+        "{err}"
+    );
+    let short = good.replace(
+        &format!(", {}]", centres(0.0).rsplit(", ").next().unwrap()),
+        "]",
+    );
+    let (code, _, err) = check(&with(&short, "source = \"can\""));
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("control.schedule.points[1].zone_centre_lanes") && err.contains("got 48"),
+        "{err}"
+    );
+}
+
+#[test]
+fn the_first_principles_grade_recipes_load_with_their_measured_models() {
+    let dir = common::WorkDir::new("grades");
+    let text = shipped().replace(
+        "\ndir = \"\"\n",
+        &format!(
+            "\ndir = \"{}\"\n",
+            common::repo().join("runtime-config/recipes-fp").display()
+        ),
+    );
+    let f = dir.join("line.toml");
+    std::fs::write(&f, text).unwrap();
+    let cfg = filmcd::config::RuntimeConfig::load(&f).unwrap_or_else(|e| panic!("{e}"));
+    let grades: Vec<(&str, usize, f64)> = cfg
+        .recipes
+        .iter()
+        .map(|r| {
+            let m = r
+                .controllers
+                .model
+                .as_ref()
+                .expect("a grade carries its model");
+            (
+                r.name.as_str(),
+                m.delay,
+                r.controllers.operating_mean_pct.unwrap(),
+            )
+        })
+        .collect();
+    // SC2's slower line: a delay three times SC1's, from its own bump tests.
+    assert_eq!(grades, [("sc1", 2, 50.0), ("sc2", 6, 50.0)]);
+    // A line of another size refuses them, naming the model file.
+    let small = std::fs::read_to_string(&f)
+        .unwrap()
+        .replace("zones = 49", "zones = 20")
+        .replace("lanes = 245", "lanes = 100");
+    std::fs::write(&f, small).unwrap();
+    let e = filmcd::config::RuntimeConfig::load(&f).unwrap_err();
+    assert!(
+        e.file.ends_with("model-fp-sc1.toml") && e.key == "zones",
+        "{e}"
+    );
+}

@@ -1,14 +1,16 @@
 //! Runtime configuration in two stages: [`raw`] is the TOML as written (unknown keys rejected),
 //! [`RuntimeConfig`] is what the runtime runs on, every value range-checked.
 
+mod control_model;
 mod error;
 pub mod fdd;
 mod model_file;
 pub mod observer;
 pub mod postgres;
 mod sections;
+pub use control_model::parse_control_model;
 pub use fdd::{FaultResponse, FddConfig, load_design, parse_design};
-pub use model_file::{load_state_space, parse_control_model, parse_state_space};
+pub use model_file::{load_state_space, parse_state_space};
 use sections::{
     can, control, gauge, historian, hmi, lanemap, line, rt, scheduler, socket, sparkplug, tasks,
     writer,
@@ -18,6 +20,7 @@ pub mod hmi;
 pub mod line_signals;
 pub mod raw;
 pub mod recipe;
+pub mod schedule;
 pub mod socket;
 pub mod sparkplug;
 pub mod writer;
@@ -119,6 +122,8 @@ pub struct ControlConfig {
     pub imc: filmcd_core::control::ImcTuning,
     /// `[control.observer]`: the observer file, loaded and checked against `model`.
     pub observer: observer::ObserverConfig,
+    /// `[control.schedule]`: the model's delay and centre table by line speed, if any.
+    pub schedule: Option<filmcd_core::control::ModelSchedule>,
 }
 
 impl ControlConfig {
@@ -194,7 +199,19 @@ impl RuntimeConfig {
             validate(path, raw).map_err(|e| model_file::attribute(e, path, source.as_ref()))?;
         cfg.fdd = fdd::validate(raw_fdd, path, cfg.zones, cfg.lanes)?;
         cfg.control.observer = observer::validate(raw_observer, path, &cfg.control.model)?;
-        cfg.recipes = recipe::load(&raw_recipes, cfg.lanes, cfg.writer.bolt.limits)?;
+        cfg.recipes = recipe::load(&raw_recipes, cfg.zones, cfg.lanes, cfg.writer.bolt.limits)?;
+        if cfg.line_signals.plc.is_none()
+            && let Some(r) = cfg
+                .recipes
+                .iter()
+                .find(|r| r.controllers.schedule.is_some())
+        {
+            return Err(FieldError::new(
+                "schedule.points",
+                "needs the line speed: set [line_signals] source = \"can\" in the line's config",
+            )
+            .in_file(&r.file));
+        }
         if let Some(s) = &mut cfg.socket {
             s.recipes = cfg.recipes.clone();
         }
@@ -245,6 +262,13 @@ fn validate(path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldErr
     let historian = historian(raw.historian)?;
     let sparkplug = sparkplug(raw.sparkplug, socket.is_some())?;
     let line_signals = line_signals::validate(&raw.line_signals, scheduler.period)?;
+    if control.schedule.is_some() && line_signals.plc.is_none() {
+        // The schedule follows the PLC's speed: without it there is nothing to schedule by.
+        return Err(FieldError::new(
+            "control.schedule.points",
+            "needs the line speed: set [line_signals] source = \"can\"",
+        ));
+    }
     Ok(RuntimeConfig {
         file: path.to_path_buf(),
         line_id,

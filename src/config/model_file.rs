@@ -5,9 +5,9 @@
 
 use std::path::{Path, PathBuf};
 
-use filmcd_core::control::ModelSection;
-use filmcd_core::model::{ControlModelFile, IdentifiedModel, StateSpaceFile};
+use filmcd_core::model::{IdentifiedModel, StateSpaceFile};
 
+use super::control_model::parse_control_model;
 use super::raw::RawRuntime;
 use super::{ConfigError, FieldError, parse_toml};
 
@@ -87,36 +87,6 @@ pub(super) fn apply(
         raw.lanemap.zone_centre_lanes = Some(lm.zone_centre_lanes);
     }
     Ok(Some(ModelSource { file, sets_lanemap }))
-}
-
-/// Parses a controllers' model file (`filmcd ident bump --out …`); `file` names it in errors.
-/// Its values are validated with the line that names it (`RuntimeConfig::from_toml`).
-pub fn parse_control_model(file: &Path, text: &str) -> Result<ControlModelFile, ConfigError> {
-    let m: ControlModelFile = parse_toml(file, text)?;
-    require_every_model_key(file, text)?;
-    Ok(m)
-}
-
-/// `[control.model]` takes defaults in `line.toml`; in a model file every key must be written.
-/// The key names come from the struct itself, so there is no second list of them.
-fn require_every_model_key(file: &Path, text: &str) -> Result<(), ConfigError> {
-    let table: toml::Table = text.parse().unwrap_or_default();
-    let written = table
-        .get("control")
-        .and_then(|c| c.get("model"))
-        .and_then(|m| m.as_table());
-    let keys = toml::Table::try_from(ModelSection::default()).unwrap_or_default();
-    match keys
-        .keys()
-        .find(|k| !written.is_some_and(|w| w.contains_key(k.as_str())))
-    {
-        Some(k) => Err(ConfigError {
-            file: file.to_path_buf(),
-            key: format!("control.model.{k}"),
-            reason: "missing: a model file must set every key of [control.model]".into(),
-        }),
-        None => Ok(()),
-    }
 }
 
 /// A validation error, in the model file when its key came from there.

@@ -208,7 +208,10 @@ pub struct RawControl {
     pub imc: filmcd_core::control::ImcTuning,
     /// `[control.observer]` (validated in `config::observer`).
     pub observer: super::observer::RawObserver,
+    /// `[control.schedule]`: the model's delay and centre table by line speed.
+    pub schedule: super::schedule::RawSchedule,
 }
+
 impl Default for RawControl {
     fn default() -> Self {
         Self {
@@ -233,6 +236,7 @@ impl Default for RawControl {
                 time_limit_ms: 200.0,
             },
             observer: Default::default(),
+            schedule: super::schedule::RawSchedule::default(),
         }
     }
 }

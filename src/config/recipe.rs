@@ -1,15 +1,19 @@
 //! Product recipes (grades; docs/operations.md): one TOML file each in `[recipes] dir`, read and
 //! validated with the rest of the config at start, so loading one on the line is a table lookup
-//! that cannot fail on a file. A recipe holds the controller, the operating setpoint limits and
-//! the target profile (flat, edge-shaped, or lane by lane).
+//! that cannot fail on a file. A recipe holds the controller, the operating setpoint limits, the
+//! target profile (flat, edge-shaped, or lane by lane), and what the controllers run on for the
+//! grade: its model file, speed schedule, tuning and operating mean.
 
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
+use super::schedule::RawSchedule;
 use super::writer::SetpointLimits;
 use super::{ConfigError, FieldError, check, parse_toml};
-use filmcd_core::control::ControllerKind;
+use filmcd_core::control::{
+    ControlModel, ControllerKind, ImcTuning, IndustrialTuning, ModelSchedule,
+};
 
 /// Most recipes a line keeps (a recipe's index travels in an operator command).
 pub const MAX_RECIPES: usize = 64;
@@ -35,6 +39,15 @@ struct RawRecipe {
     setpoint_max_pct: Option<f64>,
     #[serde(default)]
     target: RawTarget,
+    /// The grade's controller model (`filmcd ident bump --out`, or a model measured on a line
+    /// model with `zones`/`lanes` on top); relative to the recipe's folder.
+    model_file: Option<String>,
+    /// The IMC's operating mean of the automatic zones, % (without `[imc]`).
+    operating_mean_pct: Option<f64>,
+    industrial: Option<IndustrialTuning>,
+    imc: Option<ImcTuning>,
+    /// The grade's speed schedule of its model (as `[control.schedule]`).
+    schedule: Option<RawSchedule>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -74,6 +87,27 @@ pub struct Recipe {
     pub limits: SetpointLimits,
     /// The lane profile to hold, % deviation from the mean per lane; mean zero.
     pub target_pct: Vec<f64>,
+    /// What the controllers run on for this grade; `None` keeps the line's.
+    pub controllers: GradeControllers,
+}
+
+/// A grade's controller settings, each `None` where the line's config stands.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct GradeControllers {
+    /// From the recipe's model file.
+    pub model: Option<ControlModel>,
+    pub industrial: Option<IndustrialTuning>,
+    pub imc: Option<ImcTuning>,
+    /// The IMC's operating mean, % (`operating_mean_pct`, or `[imc]`'s).
+    pub operating_mean_pct: Option<f64>,
+    pub schedule: Option<ModelSchedule>,
+}
+
+impl GradeControllers {
+    /// Whether the recipe changes nothing of the controllers.
+    pub fn is_line_default(&self) -> bool {
+        *self == Self::default()
+    }
 }
 
 impl Recipe {
@@ -86,6 +120,7 @@ impl Recipe {
 /// Reads every `*.toml` in the folder, sorted by file name; `dir` empty = none.
 pub fn load(
     raw: &RawRecipes,
+    zones: usize,
     lanes: usize,
     hard: SetpointLimits,
 ) -> Result<Vec<Recipe>, ConfigError> {
@@ -112,7 +147,7 @@ pub fn load(
     }
     let mut out: Vec<Recipe> = Vec::with_capacity(files.len());
     for f in files {
-        let r = load_one(&f, lanes, hard)?;
+        let r = load_one(&f, zones, lanes, hard)?;
         if out.iter().any(|o| o.name == r.name) {
             return Err(FieldError::new("name", format!("{:?} is used twice", r.name)).in_file(&f));
         }
@@ -121,22 +156,112 @@ pub fn load(
     Ok(out)
 }
 
-fn load_one(path: &Path, lanes: usize, hard: SetpointLimits) -> Result<Recipe, ConfigError> {
+fn load_one(
+    path: &Path,
+    zones: usize,
+    lanes: usize,
+    hard: SetpointLimits,
+) -> Result<Recipe, ConfigError> {
     let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
         file: path.to_path_buf(),
         key: String::new(),
         reason: format!("cannot read: {e}"),
     })?;
     let raw: RawRecipe = parse_toml(path, &text)?;
-    validate(raw, path, lanes, hard).map_err(|e| e.in_file(path))
+    let model = match &raw.model_file {
+        Some(name) => Some(model_file(path, name, zones, lanes)?),
+        None => None,
+    };
+    validate(raw, path, Size { zones, lanes }, hard, model).map_err(|e| e.in_file(path))
+}
+
+/// The line's size a recipe is checked against.
+#[derive(Debug, Clone, Copy)]
+struct Size {
+    zones: usize,
+    lanes: usize,
+}
+
+/// The recipe's model file: `[control.model]` and `[lanemap] zone_centre_lanes` as `filmcd
+/// ident bump` writes them; `zones`/`lanes` on top (a model measured on a line model, as
+/// runtime-config/model-fp-sc1.toml) must be the line's. Errors name the model file.
+fn model_file(
+    recipe: &Path,
+    name: &str,
+    zones: usize,
+    lanes: usize,
+) -> Result<ControlModel, ConfigError> {
+    let file = recipe.parent().unwrap_or(Path::new(".")).join(name);
+    let in_model = |key: &str, reason: String| ConfigError {
+        file: file.clone(),
+        key: key.into(),
+        reason,
+    };
+    let text = std::fs::read_to_string(&file).map_err(|e| ConfigError {
+        file: recipe.to_path_buf(),
+        key: "model_file".into(),
+        reason: format!("cannot read {}: {e}", file.display()),
+    })?;
+    let mut table: toml::Table = parse_toml(&file, &text)?;
+    for (key, want) in [("zones", zones), ("lanes", lanes)] {
+        if let Some(v) = table.remove(key)
+            && v.as_integer() != Some(want as i64)
+        {
+            return Err(in_model(key, format!("the line has {want}, the model {v}")));
+        }
+    }
+    let rest = toml::to_string(&table).map_err(|e| in_model("", e.to_string()))?;
+    let m = super::control_model::parse_control_model(&file, &rest)?;
+    if let Some(id) = &m.ident
+        && (id.zones, id.lanes) != (zones, lanes)
+    {
+        return Err(in_model(
+            "ident.zones",
+            format!(
+                "identified on {} zones × {} lanes, the line has {zones} × {lanes}",
+                id.zones, id.lanes
+            ),
+        ));
+    }
+    let s = m.control.model;
+    let delay = check::int_in_range("control.model.delay", s.delay, 1, 1000)
+        .map_err(|e| e.in_file(&file))? as usize;
+    let model = ControlModel {
+        zones,
+        lanes,
+        kp: s.kp,
+        sigma2: s.sigma2,
+        lanes_per_zone: s.lanes_per_zone,
+        centre_offset: s.centre_offset,
+        alpha: s.alpha,
+        delay,
+        zone_centres: m.lanemap.map(|l| l.zone_centre_lanes),
+    };
+    model
+        .validate()
+        .map_err(|e| in_model("control.model", e.to_string()))?;
+    if let Some(c) = &model.zone_centres {
+        let ok = c.len() == zones
+            && c.windows(2).all(|w| w[1] > w[0])
+            && c.iter().all(|v| v.is_finite());
+        if !ok {
+            return Err(in_model(
+                "lanemap.zone_centre_lanes",
+                format!("needs {zones} finite, increasing centres"),
+            ));
+        }
+    }
+    Ok(model)
 }
 
 fn validate(
     raw: RawRecipe,
     path: &Path,
-    lanes: usize,
+    size: Size,
     hard: SetpointLimits,
+    model: Option<ControlModel>,
 ) -> Result<Recipe, FieldError> {
+    let Size { zones, lanes } = size;
     let name = raw.name.trim().to_string();
     if name.is_empty()
         || name.len() > 32
@@ -167,6 +292,7 @@ fn validate(
         ));
     }
     let target_pct = target(&raw.target, lanes)?;
+    let controllers = grade_controllers(&raw, zones, lanes, &limits, model)?;
     Ok(Recipe {
         name,
         description: raw.description,
@@ -174,6 +300,66 @@ fn validate(
         controller: raw.controller,
         limits,
         target_pct,
+        controllers,
+    })
+}
+
+/// The grade's tuning, operating mean and schedule, checked as `[control]`'s are.
+fn grade_controllers(
+    raw: &RawRecipe,
+    zones: usize,
+    lanes: usize,
+    limits: &SetpointLimits,
+    model: Option<ControlModel>,
+) -> Result<GradeControllers, FieldError> {
+    let prefixed = |section: &str| {
+        let section = section.to_string();
+        move |e: filmcd_core::control::ConfigError| {
+            let text = e.to_string();
+            let reason = text.split_once(": ").map_or(text.as_str(), |(_, r)| r);
+            FieldError::new(section.clone(), reason.to_string())
+        }
+    };
+    if let Some(t) = &raw.industrial {
+        t.validate().map_err(prefixed("industrial"))?;
+    }
+    if let Some(t) = &raw.imc {
+        t.validate().map_err(prefixed("imc"))?;
+    }
+    if raw.imc.is_some() && raw.operating_mean_pct.is_some() {
+        return Err(FieldError::new(
+            "operating_mean_pct",
+            "is set by [imc] operating_mean_pct; write it in one place",
+        ));
+    }
+    let mean = raw
+        .operating_mean_pct
+        .or(raw.imc.map(|t| t.operating_mean_pct));
+    if let Some(m) = mean
+        && !(m.is_finite() && m >= limits.min_pct && m <= limits.max_pct)
+    {
+        return Err(FieldError::new(
+            if raw.imc.is_some() {
+                "imc.operating_mean_pct"
+            } else {
+                "operating_mean_pct"
+            },
+            format!(
+                "must lie within the recipe's setpoint limits {}–{} %, got {m}",
+                limits.min_pct, limits.max_pct
+            ),
+        ));
+    }
+    let schedule = match &raw.schedule {
+        Some(s) => super::schedule::validate(s, zones, lanes, "schedule")?,
+        None => None,
+    };
+    Ok(GradeControllers {
+        model,
+        industrial: raw.industrial,
+        imc: raw.imc,
+        operating_mean_pct: mean,
+        schedule,
     })
 }
 
@@ -258,8 +444,18 @@ mod tests {
     fn parse(text: &str) -> Result<Recipe, ConfigError> {
         let path = Path::new("r.toml");
         let raw: RawRecipe = parse_toml(path, text)?;
-        validate(raw, path, 20, SetpointLimits::new("x", 5.0, 95.0).unwrap())
-            .map_err(|e| e.in_file(path))
+        let size = Size {
+            zones: 4,
+            lanes: 20,
+        };
+        validate(
+            raw,
+            path,
+            size,
+            SetpointLimits::new("x", 5.0, 95.0).unwrap(),
+            None,
+        )
+        .map_err(|e| e.in_file(path))
     }
 
     #[test]
@@ -318,5 +514,101 @@ mod tests {
         let text = format!("name = \"x\"\n[target]\nshape = \"lanes\"\nlanes = {lanes:?}\n");
         let e = parse(&text).unwrap_err();
         assert_eq!(e.key, "target.lanes[3]", "{e:?}");
+    }
+
+    #[test]
+    fn a_grade_holds_its_tuning_operating_mean_and_schedule() {
+        let r = parse(
+            "name = \"g\"\nsetpoint_min_pct = 20.0\nsetpoint_max_pct = 80.0\n\
+             operating_mean_pct = 45.0\n\
+             [industrial]\nk = 0.1\nbeta = 0.7\ngamma = 0.05\nmu = 0.02\n\
+             [schedule]\npoints = [\
+             { speed_m_min = 40.0, delay = 5, zone_centre_lanes = [2.0, 7.0, 12.0, 17.0] },\
+             { speed_m_min = 50.0, delay = 4, zone_centre_lanes = [2.5, 7.0, 12.0, 16.5] }]\n",
+        )
+        .unwrap();
+        let c = &r.controllers;
+        assert_eq!(c.industrial.map(|t| t.k), Some(0.1));
+        assert_eq!(c.operating_mean_pct, Some(45.0));
+        assert_eq!(c.schedule.as_ref().map(|s| s.points().len()), Some(2));
+        assert!(c.model.is_none() && c.imc.is_none() && !c.is_line_default());
+        assert!(
+            parse("name = \"f\"\n")
+                .unwrap()
+                .controllers
+                .is_line_default()
+        );
+    }
+
+    #[test]
+    fn a_grades_errors_name_the_key() {
+        let imc = "[imc]\noperating_mean_pct = 50.0\nmax_move_pct = 5.0\nfilter_beta = 0.9\n\
+                   max_iter = 100\ntime_limit_ms = 200.0\n";
+        let cases = [
+            (
+                "name = \"x\"\nsetpoint_max_pct = 60.0\noperating_mean_pct = 70.0\n".to_string(),
+                "operating_mean_pct",
+            ),
+            (
+                format!("name = \"x\"\noperating_mean_pct = 50.0\n{imc}"),
+                "operating_mean_pct",
+            ),
+            (
+                format!("name = \"x\"\nsetpoint_max_pct = 40.0\n{imc}"),
+                "imc.operating_mean_pct",
+            ),
+            (
+                "name = \"x\"\n[industrial]\nk = -1.0\nbeta = 0.7\ngamma = 0.05\nmu = 0.02\n"
+                    .to_string(),
+                "industrial",
+            ),
+            (
+                "name = \"x\"\n[schedule]\npoints = [{ speed_m_min = 40.0, delay = 5, \
+                 zone_centre_lanes = [2.0, 7.0, 12.0, 17.0] }]\n"
+                    .to_string(),
+                "schedule.points",
+            ),
+        ];
+        for (text, key) in cases {
+            let e = parse(&text).unwrap_err();
+            assert_eq!(e.key, key, "{text}: {e:?}");
+        }
+    }
+
+    #[test]
+    fn a_grades_model_file_is_read_from_the_recipes_folder_and_checked_against_the_line() {
+        let dir = std::env::temp_dir().join(format!("recipe-model-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let model = |zones: usize| {
+            format!(
+                "zones = {zones}\nlanes = 20\n[control.model]\nkp = 0.15\nsigma2 = 5.5\n\
+                 lanes_per_zone = 5.0\ncentre_offset = -2.0\nalpha = 0.9\ndelay = 5\n\
+                 [lanemap]\nzone_centre_lanes = [1.5, 7.0, 12.0, 17.5]\n"
+            )
+        };
+        std::fs::write(dir.join("m.toml"), model(4)).unwrap();
+        std::fs::write(dir.join("wrong.toml"), model(5)).unwrap();
+        let recipe = dir.join("r.toml");
+        let hard = SetpointLimits::new("x", 5.0, 95.0).unwrap();
+        std::fs::write(&recipe, "name = \"g\"\nmodel_file = \"m.toml\"\n").unwrap();
+        let r = load_one(&recipe, 4, 20, hard);
+        std::fs::write(&recipe, "name = \"g\"\nmodel_file = \"wrong.toml\"\n").unwrap();
+        let wrong = load_one(&recipe, 4, 20, hard);
+        std::fs::write(&recipe, "name = \"g\"\nmodel_file = \"gone.toml\"\n").unwrap();
+        let gone = load_one(&recipe, 4, 20, hard);
+        let _ = std::fs::remove_dir_all(&dir);
+        let m = r.unwrap().controllers.model.unwrap();
+        assert_eq!((m.delay, m.alpha), (5, 0.9));
+        assert_eq!(m.zone_centres, Some(vec![1.5, 7.0, 12.0, 17.5]));
+        let e = wrong.unwrap_err();
+        assert_eq!(
+            (e.file.file_name().unwrap(), e.key.as_str()),
+            ("wrong.toml".as_ref(), "zones")
+        );
+        let e = gone.unwrap_err();
+        assert_eq!(
+            (e.file.file_name().unwrap(), e.key.as_str()),
+            ("r.toml".as_ref(), "model_file")
+        );
     }
 }

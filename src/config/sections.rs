@@ -394,6 +394,7 @@ pub(super) fn control(
         imc: c.imc,
         // Set by `from_toml`: its errors name the observer file.
         observer: Default::default(),
+        schedule: super::schedule::validate(&c.schedule, zones, lanes, "control.schedule")?,
     })
 }
 

@@ -346,10 +346,61 @@ pub fn recipes(list: &[Recipe], s: &Snapshot) -> Value {
     })
 }
 
-/// `recipe`: one recipe with its target profile.
+/// `recipe`: one recipe with its target profile and what its controllers run on (`null` where
+/// the line's config stands).
 pub fn recipe(r: &Recipe) -> Value {
     let mut v = recipe_summary(r);
     v["file"] = json!(r.file.display().to_string());
     v["target_pct"] = json!(r.target_pct);
+    let c = &r.controllers;
+    v["controllers"] = json!({
+        "model": c.model.as_ref().map(|m| json!({
+            "kp": m.kp, "sigma2": m.sigma2, "alpha": m.alpha, "delay": m.delay,
+            "zone_centre_lanes": m.zone_centres,
+        })),
+        "industrial": c.industrial.map(|t| json!({
+            "k": t.k, "beta": t.beta, "gamma": t.gamma, "mu": t.mu,
+        })),
+        "imc": c.imc.map(|t| json!({
+            "max_move_pct": t.max_move_pct, "filter_beta": t.filter_beta,
+        })),
+        "operating_mean_pct": c.operating_mean_pct,
+        "schedule_speeds_m_min": c.schedule.as_ref().map(|s| {
+            s.points().iter().map(|p| p.speed_m_min).collect::<Vec<_>>()
+        }),
+    });
     v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::recipe::GradeControllers;
+
+    #[test]
+    fn a_recipe_shows_its_grades_model_and_mean_and_null_for_the_lines() {
+        let r = Recipe {
+            name: "sc2".into(),
+            description: String::new(),
+            file: "sc2.toml".into(),
+            controller: None,
+            limits: SetpointLimits::new("x", 10.0, 90.0).unwrap(),
+            target_pct: vec![0.0; 245],
+            controllers: GradeControllers {
+                model: Some(filmcd_core::control::ControlModel::thesis_49(0.7, 6)),
+                operating_mean_pct: Some(45.0),
+                ..GradeControllers::default()
+            },
+        };
+        let v = recipe(&r);
+        let c = &v["controllers"];
+        assert_eq!(
+            (c["model"]["delay"].as_u64(), c["model"]["alpha"].as_f64()),
+            (Some(6), Some(0.7))
+        );
+        assert_eq!(c["operating_mean_pct"], json!(45.0));
+        assert!(
+            c["industrial"].is_null() && c["imc"].is_null() && c["schedule_speeds_m_min"].is_null()
+        );
+    }
 }

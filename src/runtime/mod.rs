@@ -32,7 +32,7 @@ use crate::tasks::ingest::{
 };
 use crate::tasks::lanemap::{LaneMapSettings, LaneMapTask};
 use crate::tasks::line::{LineInterlock, LineSettings};
-use crate::tasks::solver::{Health, SolverLink};
+use crate::tasks::solver::{GradeControl, Health, SolverLink};
 use crate::tasks::writer::{WriterTask, ZoneStart};
 use filmcd_core::control::ControllerKind;
 use filmcd_core::wire::lockstep::WAIT_LIMIT;
@@ -207,14 +207,19 @@ fn build<C: Clock>(
             imc.time_limit_ms = WAIT_LIMIT.as_secs_f64() * 1e3;
         }
         let observer = observer::recipe(c).map_err(RuntimeError::Build)?;
-        let link = SolverLink::start(
-            c.model.clone(),
-            c.industrial,
+        let base = GradeControl {
+            model: c.model.clone(),
+            industrial: c.industrial,
             imc,
-            observer,
-            cfg.fdd.design.clone(),
-        )
-        .map_err(|e| RuntimeError::Build(e.to_string()))?;
+            schedule: c.schedule.clone().map(std::sync::Arc::new),
+        };
+        let grades = cfg
+            .recipes
+            .iter()
+            .map(|r| grade_control(&r.controllers, &base, lockstep.is_some()))
+            .collect();
+        let link = SolverLink::start(base, observer, cfg.fdd.design.clone(), grades)
+            .map_err(|e| RuntimeError::Build(e.to_string()))?;
         health = Some(link.health());
         let settings = ControlSettings {
             zones: cfg.zones,
@@ -320,6 +325,38 @@ fn build<C: Clock>(
 
 /// After a run that needed every controller result (replay, lockstep): an error if the worker
 /// failed.
+/// A product recipe's controller settings over the line's (`None`: it changes none of them).
+/// A recipe with its own model takes only its own schedule: the line's was measured for the
+/// line's model.
+fn grade_control(
+    g: &crate::config::recipe::GradeControllers,
+    base: &GradeControl,
+    lockstep: bool,
+) -> Option<GradeControl> {
+    if g.is_line_default() {
+        return None;
+    }
+    let mut imc = g.imc.unwrap_or(base.imc);
+    if let Some(m) = g.operating_mean_pct {
+        imc.operating_mean_pct = m;
+    }
+    if lockstep {
+        // As the line's: the QP's wall-time limit would make a result depend on the load.
+        imc.time_limit_ms = WAIT_LIMIT.as_secs_f64() * 1e3;
+    }
+    let own = g.schedule.clone().map(Arc::new);
+    Some(GradeControl {
+        model: g.model.clone().unwrap_or_else(|| base.model.clone()),
+        industrial: g.industrial.unwrap_or(base.industrial),
+        imc,
+        schedule: if g.model.is_some() {
+            own
+        } else {
+            own.or_else(|| base.schedule.clone())
+        },
+    })
+}
+
 fn worker_failed(health: &Option<Arc<Health>>) -> Result<(), RuntimeError> {
     match health.as_ref().map_or(0, |h| h.failures()) {
         0 => Ok(()),

@@ -216,6 +216,8 @@ impl ControlTask {
             job.roles[z] = self.role(z);
         }
         applied_setpoints(&self.writer, n, &mut job.applied_pct);
+        job.line_speed_m_min = self.writer.line_speed_m_min;
+        job.recipe = self.recipe;
     }
 
     fn post(&mut self, cycle: u64, reset_only: bool) {

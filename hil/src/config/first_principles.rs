@@ -4,6 +4,7 @@ use super::checks::{count, non_negative, positive};
 use super::raw::{RawFp, RawLine};
 use super::{KeyReason, LineConfig, LineModelConfig};
 use crate::line::fp::FpParams;
+use crate::line::fp::params::Deformation;
 
 pub(super) fn validate_fp(l: &RawLine, fp: &RawFp) -> Result<LineConfig, KeyReason> {
     let zones = count("line.zones", l.zones.unwrap_or(10), 1, 4096)?;
@@ -63,6 +64,34 @@ pub(super) fn validate_fp(l: &RawLine, fp: &RawFp) -> Result<LineConfig, KeyReas
         "line.fp.die_delay_s",
         fp.die_delay_s.unwrap_or(p.die.delay_s),
     )?;
+    let edge = fp
+        .draw_edge_neck_in
+        .map(|v| non_negative("line.fp.draw_edge_neck_in", v))
+        .transpose()?;
+    if let Some(e) = edge {
+        if e >= 0.9 {
+            return Err((
+                "line.fp.draw_edge_neck_in".into(),
+                format!("must be below 0.9 (an edge lane narrower by that fraction), got {e}"),
+            ));
+        }
+        for u in p.units.iter_mut() {
+            if let Deformation::ForwardDraw { edge_extra, .. } = &mut u.deformation {
+                *edge_extra = e;
+            }
+        }
+    }
+    let reach = positive(
+        "line.fp.draw_neck_in_reach",
+        fp.draw_neck_in_reach.unwrap_or(p.draw_neck_in_reach),
+    )?;
+    if reach > 0.25 {
+        return Err((
+            "line.fp.draw_neck_in_reach".into(),
+            format!("must be at most 0.25 of the width, got {reach}"),
+        ));
+    }
+    p.draw_neck_in_reach = reach;
     // The film leaves the line at the fast-nip / stenter speed of the preset.
     let line_speed_m_s = positive(
         "line.line_speed_m_s",

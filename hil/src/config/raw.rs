@@ -60,6 +60,8 @@ pub(super) struct RawFp {
     pub(super) melt_c: Option<f64>,
     pub(super) die_time_constant_s: Option<f64>,
     pub(super) die_delay_s: Option<f64>,
+    pub(super) draw_edge_neck_in: Option<f64>,
+    pub(super) draw_neck_in_reach: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]

@@ -12,8 +12,8 @@ use std::sync::Arc;
 use std::thread::{JoinHandle, Thread};
 
 use filmcd_core::control::{
-    ControlModel, ControllerKind, ImcTuning, IndustrialTuning, Observer, ObserverModel, StepStatus,
-    ZoneState,
+    ControlModel, ControllerKind, ImcTuning, IndustrialTuning, ModelSchedule, Observer,
+    ObserverModel, StepStatus, ZoneState,
 };
 use filmcd_core::fdd::{FddDesign, Target};
 use nalgebra::DMatrix;
@@ -44,6 +44,10 @@ pub struct Job {
     pub profiles: u64,
     /// The fault monitor's result for this traverse (with a design; not on `reset_only`).
     pub fdd: FddOut,
+    /// The line speed the PLC reports, m/min (negative: none), for the speed schedule.
+    pub line_speed_m_min: f64,
+    /// The product recipe in force, its index + 1 (0: none), for its controller settings.
+    pub recipe: u8,
 }
 
 /// The fault monitor's result for one traverse, sized once from the design.
@@ -81,6 +85,8 @@ impl Job {
                 ratios: vec![0.0; generators],
                 ..FddOut::default()
             },
+            line_speed_m_min: -1.0,
+            recipe: 0,
         })
     }
 }
@@ -123,6 +129,17 @@ impl ObserverRecipe {
     }
 }
 
+/// What the industrial controller and the IMC run on: the line's config, or a product recipe's
+/// (its model file, tuning, operating mean and schedule over the line's).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GradeControl {
+    pub model: ControlModel,
+    pub industrial: IndustrialTuning,
+    pub imc: ImcTuning,
+    /// The speed schedule of `model`'s delay and centre table, if any.
+    pub schedule: Option<Arc<ModelSchedule>>,
+}
+
 /// The cycle-side handle of the worker.
 pub struct SolverLink {
     free: rtrb::Consumer<Box<Job>>,
@@ -142,29 +159,28 @@ impl SolverLink {
     /// `fdd`: the fault monitor's design, evaluated on every stepped traverse beside the
     /// controller (ARCHITECTURE.md: why on this worker).
     pub fn start(
-        model: ControlModel,
-        industrial: IndustrialTuning,
-        imc: ImcTuning,
+        base: GradeControl,
         observer: ObserverRecipe,
         fdd: Option<Arc<FddDesign>>,
+        grades: Vec<Option<GradeControl>>,
     ) -> Result<Self, WorkerError> {
-        Self::start_with(model, industrial, imc, observer, fdd, Fault::from_env())
+        Self::start_with(base, observer, fdd, grades, Fault::from_env())
     }
 
+    /// `base`: the line's model, tuning and schedule; `grades`: the product recipes' own, by
+    /// recipe index (`None`: the recipe changes nothing of the controllers).
     pub fn start_with(
-        model: ControlModel,
-        industrial: IndustrialTuning,
-        imc: ImcTuning,
+        base: GradeControl,
         observer: ObserverRecipe,
         fdd: Option<Arc<FddDesign>>,
+        grades: Vec<Option<GradeControl>>,
         fault: Fault,
     ) -> Result<Self, WorkerError> {
-        let (zones, lanes) = (model.zones, model.lanes);
+        let (zones, lanes) = (base.model.zones, base.model.lanes);
         let generators = fdd.as_ref().map_or(0, |d| d.generators().len());
         let recipe = Recipe {
-            model,
-            industrial,
-            imc,
+            base,
+            grades,
             observer,
             fdd,
         };
@@ -249,6 +265,18 @@ mod tests {
     use std::time::{Duration, Instant};
 
     fn link(fault: Fault) -> SolverLink {
+        link_with(fault, None)
+    }
+
+    fn link_with(fault: Fault, schedule: Option<Arc<ModelSchedule>>) -> SolverLink {
+        link_grades(fault, schedule, Vec::new())
+    }
+
+    fn link_grades(
+        fault: Fault,
+        schedule: Option<Arc<ModelSchedule>>,
+        grades: Vec<Option<GradeControl>>,
+    ) -> SolverLink {
         let imc = ImcTuning {
             operating_mean_pct: 50.0,
             max_move_pct: Some(5.0),
@@ -281,7 +309,13 @@ mod tests {
             model: Arc::new(om),
             beta: 0.5,
         };
-        SolverLink::start_with(model, ind, imc, observer, None, fault).unwrap()
+        let base = GradeControl {
+            model,
+            industrial: ind,
+            imc,
+            schedule,
+        };
+        SolverLink::start_with(base, observer, None, grades, fault).unwrap()
     }
 
     /// Posts one industrial step from 50 % everywhere and waits for its result.
@@ -304,6 +338,146 @@ mod tests {
             assert!(t.elapsed() < Duration::from_secs(10), "no result");
             std::thread::sleep(Duration::from_millis(1));
         }
+    }
+
+    /// One industrial step from 50 % on a tilted profile at `speed`, its targets.
+    fn step_at(l: &mut SolverLink, speed: f64) -> Vec<f64> {
+        step_with(l, speed, 0)
+    }
+
+    /// The same under product recipe `recipe` (index + 1).
+    fn step_with(l: &mut SolverLink, speed: f64, recipe: u8) -> Vec<f64> {
+        let mut job = l.take_free().expect("a free job");
+        job.seq = 1;
+        job.controller = ControllerKind::Industrial;
+        job.reset = true;
+        job.reset_only = false;
+        job.applied_pct.fill(50.0);
+        job.lane_valid.fill(true);
+        let m = job.lane_pct.len();
+        for (i, v) in job.lane_pct.iter_mut().enumerate() {
+            *v = (i as f64 / m as f64 * 6.0).sin();
+        }
+        job.line_speed_m_min = speed;
+        job.recipe = recipe;
+        job.status = None;
+        l.post(job);
+        let t = Instant::now();
+        loop {
+            if let Some(j) = l.poll() {
+                assert_eq!(j.status, Some(StepStatus::Updated));
+                let out = j.out_pct.clone();
+                l.give_back(j);
+                return out;
+            }
+            assert!(t.elapsed() < Duration::from_secs(10), "no result");
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    #[test]
+    fn the_worker_steps_on_the_scheduled_model_at_the_jobs_line_speed() {
+        let base = ControlModel::thesis_49(0.5, 2);
+        let straight: Vec<f64> = (0..base.zones).map(|n| base.centre_lane(n)).collect();
+        // At 120 m/min every zone acts 2 lanes further out from the middle.
+        let middle = base.lanes as f64 / 2.0;
+        let spread: Vec<f64> = straight
+            .iter()
+            .map(|c| (c + 2.0 * (c - middle).signum()).clamp(-0.5, base.lanes as f64 - 0.5))
+            .collect();
+        let point = |speed_m_min, zone_centres| filmcd_core::control::SchedulePoint {
+            speed_m_min,
+            delay: 2,
+            zone_centres,
+        };
+        let schedule = ModelSchedule::new(
+            vec![point(120.0, spread), point(150.0, straight)],
+            base.zones,
+            base.lanes,
+            0.25,
+        )
+        .unwrap();
+        let mut fixed = link(Fault::default());
+        let mut scheduled = link_with(Fault::default(), Some(Arc::new(schedule)));
+        let at_150 = step_at(&mut scheduled, 150.0);
+        assert_eq!(
+            at_150,
+            step_at(&mut fixed, 150.0),
+            "the schedule's 150 m/min is the base"
+        );
+        let t = Instant::now();
+        let at_120 = step_at(&mut scheduled, 120.0);
+        let switching = t.elapsed();
+        let t = Instant::now();
+        assert_eq!(step_at(&mut scheduled, 120.0), at_120);
+        // Wall times for docs/operations.md, not asserted (a loaded machine moves them).
+        println!(
+            "49 zones: a step that switches the model {:.1} ms, one that does not {:.1} ms",
+            switching.as_secs_f64() * 1e3,
+            t.elapsed().as_secs_f64() * 1e3
+        );
+        let fixed_120 = step_at(&mut fixed, 120.0);
+        assert_eq!(
+            fixed_120, at_150,
+            "without a schedule the speed changes nothing"
+        );
+        let moved = at_120
+            .iter()
+            .zip(&fixed_120)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            moved > 1e-3,
+            "the scheduled step equals the fixed one ({moved})"
+        );
+        // No speed (no PLC): the model in force stays.
+        assert_eq!(step_at(&mut scheduled, -1.0), at_120);
+    }
+
+    #[test]
+    fn a_recipe_with_its_own_model_and_tuning_is_stepped_on_them_and_left_again() {
+        let mut slower = ControlModel::thesis_49(0.5, 2);
+        slower.delay = 4;
+        let grade = |model: ControlModel, k: f64| GradeControl {
+            model,
+            industrial: IndustrialTuning {
+                k,
+                beta: 0.7,
+                gamma: 0.05,
+                mu: 0.02,
+            },
+            imc: ImcTuning {
+                operating_mean_pct: 50.0,
+                max_move_pct: Some(5.0),
+                bending_limit_pct: None,
+                filter_beta: 0.5,
+                max_iter: 100,
+                time_limit_ms: 1000.0,
+            },
+            schedule: None,
+        };
+        // Recipe 1 changes nothing; recipe 2 runs a gentler gain on its own model.
+        let mut l = link_grades(
+            Fault::default(),
+            None,
+            vec![None, Some(grade(slower, 0.25))],
+        );
+        let line = step_with(&mut l, 150.0, 0);
+        assert_eq!(
+            step_with(&mut l, 150.0, 1),
+            line,
+            "a recipe without settings"
+        );
+        let gentler = step_with(&mut l, 150.0, 2);
+        let moved = |a: &[f64]| a.iter().map(|v| (v - 50.0).abs()).fold(0.0, f64::max);
+        assert!(
+            moved(&gentler) < moved(&line) && moved(&gentler) > 0.0,
+            "recipe 2 moved {} %, the line's {} %",
+            moved(&gentler),
+            moved(&line)
+        );
+        // Back to the line's settings.
+        assert_eq!(step_with(&mut l, 150.0, 0), line);
     }
 
     #[test]

@@ -11,11 +11,10 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use filmcd_core::control::{
-    CdController, ControlInput, ControlModel, ControllerKind, Imc, ImcTuning, Industrial,
-    IndustrialTuning, Observer, StepStatus,
+    CdController, ControlInput, ControlModel, ControllerKind, Imc, Industrial, Observer, StepStatus,
 };
 
-use super::{FddOut, Job, ObserverRecipe, WorkerError};
+use super::{FddOut, GradeControl, Job, ObserverRecipe, WorkerError};
 use crate::tasks::fdd::TraverseMonitor;
 use filmcd_core::fdd::FddDesign;
 use std::sync::Arc;
@@ -84,27 +83,114 @@ pub(super) struct Controllers {
     obs: Observer,
     /// The fault monitor; rebuilt with the controllers (its window starts afresh).
     fdd: Option<TraverseMonitor>,
+    /// The model the industrial controller and the IMC run on (the schedule's at the latest
+    /// speed, or the configured one), and the recipe (index + 1) whose settings they have.
+    model: ControlModel,
+    grade: u8,
 }
 
 #[derive(Clone)]
 pub(super) struct Recipe {
-    pub model: ControlModel,
-    pub industrial: IndustrialTuning,
-    pub imc: ImcTuning,
+    /// The line's settings, and the product recipes' by index (`None`: the line's).
+    pub base: GradeControl,
+    pub grades: Vec<Option<GradeControl>>,
     pub observer: ObserverRecipe,
     pub fdd: Option<Arc<FddDesign>>,
 }
 
 impl Recipe {
     pub(super) fn build(&self) -> Result<Controllers, WorkerError> {
+        let b = &self.base;
         Ok(Controllers {
-            ind: Industrial::new(self.model.clone(), self.industrial)
+            ind: Industrial::new(b.model.clone(), b.industrial)
                 .map_err(|e| WorkerError::Industrial(e.to_string()))?,
-            imc: Imc::new(self.model.clone(), self.imc)
-                .map_err(|e| WorkerError::Imc(e.to_string()))?,
-            obs: self.observer.build(&self.model, self.imc)?,
+            imc: Imc::new(b.model.clone(), b.imc).map_err(|e| WorkerError::Imc(e.to_string()))?,
+            obs: self.observer.build(&b.model, b.imc)?,
             fdd: self.fdd.as_deref().map(TraverseMonitor::new),
+            model: b.model.clone(),
+            grade: 0,
         })
+    }
+
+    /// The settings of product recipe `grade` (index + 1; 0 or a recipe without its own: the
+    /// line's).
+    fn settings(&self, grade: u8) -> &GradeControl {
+        self.grades
+            .get(usize::from(grade).wrapping_sub(1))
+            .and_then(Option::as_ref)
+            .unwrap_or(&self.base)
+    }
+
+    /// The industrial controller and the IMC rebuilt on what the job's recipe and line speed
+    /// ask for, when that differs from what is in force: another recipe's settings, or the
+    /// schedule's model moved past its threshold. True when they were, so the job resets them
+    /// from the setpoints in force and its traverse (the bumpless path of a controller switch).
+    /// The observer keeps its designed model (its gains were designed for it), the fault
+    /// monitor its design.
+    pub(super) fn retune(&self, c: &mut Controllers, grade: u8, speed_m_min: f64) -> bool {
+        let want = self.settings(grade);
+        let in_force = self.settings(c.grade);
+        let next = want
+            .schedule
+            .as_deref()
+            .and_then(|s| s.model_at(&want.model, speed_m_min))
+            .unwrap_or_else(|| {
+                if want == in_force {
+                    c.model.clone()
+                } else {
+                    want.model.clone()
+                }
+            });
+        let switch = if want == in_force {
+            want.schedule
+                .as_deref()
+                .is_some_and(|s| s.should_switch(&c.model, &next))
+        } else {
+            true
+        };
+        if !switch {
+            c.grade = grade;
+            return false;
+        }
+        let built = Industrial::new(next.clone(), want.industrial)
+            .map_err(|e| e.to_string())
+            .and_then(|ind| {
+                Imc::new(next.clone(), want.imc)
+                    .map(|imc| (ind, imc))
+                    .map_err(|e| e.to_string())
+            });
+        match built {
+            Ok((ind, imc)) => {
+                let moved = (0..next.zones)
+                    .map(|n| (next.centre_lane(n) - c.model.centre_lane(n)).abs())
+                    .fold(0.0, f64::max);
+                if want == in_force {
+                    tracing::info!(
+                        speed_m_min,
+                        delay = next.delay,
+                        centres_moved_lanes = moved,
+                        "speed schedule: the controllers take the model at this speed"
+                    );
+                } else {
+                    tracing::info!(
+                        recipe = grade,
+                        speed_m_min,
+                        delay = next.delay,
+                        centres_moved_lanes = moved,
+                        "recipe: the controllers take its model and tuning"
+                    );
+                }
+                c.ind = ind;
+                c.imc = imc;
+                c.model = next;
+                c.grade = grade;
+                true
+            }
+            Err(e) => {
+                tracing::error!(recipe = grade, speed_m_min, error = %e, "the controllers' model for this recipe and speed does not build; keeping the one in force");
+                false
+            }
+        }
     }
 }
 
@@ -150,7 +236,14 @@ pub(super) fn run(
         };
         health.down.store(false, Ordering::Release);
         let served = catch_unwind(AssertUnwindSafe(|| {
-            serve(&mut ends, &mut c, &mut steps, &mut fault, &mut backoff)
+            serve(
+                &mut ends,
+                &mut c,
+                &recipe,
+                &mut steps,
+                &mut fault,
+                &mut backoff,
+            )
         }));
         match served {
             Ok(Served::Abandoned) => return,
@@ -208,6 +301,7 @@ fn monitor_step(m: &mut TraverseMonitor, job: &mut Job) {
 fn serve(
     ends: &mut Ends,
     c: &mut Controllers,
+    recipe: &Recipe,
     steps: &mut u64,
     fault: &mut Fault,
     backoff: &mut Duration,
@@ -225,6 +319,9 @@ fn serve(
         };
         let job = ends.current.insert(job);
         job.fdd.evaluated = false;
+        if recipe.retune(c, job.recipe, job.line_speed_m_min) {
+            job.reset = true;
+        }
         if !job.reset_only
             && let Some(m) = &mut c.fdd
         {

@@ -25,6 +25,7 @@ mod lanes;
 pub mod observer;
 mod optimal;
 mod qp;
+pub mod schedule;
 mod steady_state;
 
 /// The zone state the controllers are stepped with (held zones are not moved).
@@ -37,6 +38,7 @@ pub use lanes::{controlled_lanes, owner_zone, two_sigma};
 pub use observer::{Observer, ObserverBuildError, ObserverModel};
 pub use optimal::{OptimalError, optimal_setpoints, optimal_setpoints_for_response};
 pub use qp::SolverFailure;
+pub use schedule::{ModelSchedule, ScheduleError, SchedulePoint};
 
 /// One traverse worth of input to a controller.
 #[derive(Debug, Clone, Copy)]

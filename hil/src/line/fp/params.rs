@@ -118,6 +118,10 @@ pub struct FpParams {
     /// Cast sheet width on the drum, m; casting neck-in: edge lanes narrower by this fraction.
     pub cast_width_m: f64,
     pub cast_edge_neck_in: f64,
+    /// How far the forward draw's neck-in reaches into the sheet: e-folding distance / width.
+    /// Its depth (the `ForwardDraw` unit's `edge_extra`, `width_ratio`) is the preset draw
+    /// ratio's and follows the draw (`setup::neck_in_scale`).
+    pub draw_neck_in_reach: f64,
     pub units: Vec<UnitParams>,
     pub stress_strain: StressStrain,
     /// Solid film density ρ (thickness = W/ρ), kg/m³.
@@ -195,6 +199,7 @@ impl FpParams {
             // more in the forward draw, within ≈ 2 % of the width of each edge (`edge_shape`;
             // the thick edge beads themselves are held by the stenter clips and trimmed).
             cast_edge_neck_in: 0.01,
+            draw_neck_in_reach: 0.02,
             // Heat transfer set so that Table 4.3's temperature signs come out (hil/tests/
             // fp_step_tests.rs): contact lengths, coefficients and air/water temperatures inside
             // the plausible ranges below; sources in runtime-config/plant-fp-sc1.toml.

@@ -39,6 +39,31 @@ impl FirstPrinciplesLine {
     }
 }
 
+impl FirstPrinciplesLine {
+    /// Each zone's response peak (`peak_lane` of `steady_state_response`) as the gauge's lane
+    /// map sees it: lanes there are equal parts of the sheet between its edges, while the
+    /// line's lanes are material strips whose widths the neck-in and the draws have changed.
+    /// The zone → lane centre table a bump test on the line would measure at these inputs.
+    pub fn gauge_zone_centres(&self, step_pct: f64) -> Vec<f64> {
+        self.steady_state_response(step_pct)
+            .iter()
+            .map(|c| self.gauge_lane(peak_lane(c)))
+            .collect()
+    }
+
+    /// A fractional material lane's position as a gauge lane (0-based, lane i centred at i).
+    fn gauge_lane(&self, lane: f64) -> f64 {
+        let e = self.edges_mm();
+        let lanes = self.p.lanes;
+        let centre = |j: usize| 0.5 * (e[j] + e[j + 1]);
+        let j = (lane.floor().max(0.0) as usize).min(lanes - 1);
+        let next = (j + 1).min(lanes - 1);
+        let pos = centre(j) + (lane - j as f64) * (centre(next) - centre(j));
+        let width = e[lanes];
+        pos / width * lanes as f64 - 0.5
+    }
+}
+
 /// Lane (0-based, fractional) at which a response column peaks: its largest entry, refined by
 /// the parabola through it and its two neighbours.
 pub fn peak_lane(column: &[f64]) -> f64 {

@@ -2,7 +2,7 @@
 //! the heater gain kg (thesis §4.2.1).
 
 use super::params::Deformation;
-use super::state::{FirstPrinciplesLine, FpBuildError, edge_shape};
+use super::state::{FirstPrinciplesLine, FpBuildError, edge_shape_with};
 
 impl FirstPrinciplesLine {
     /// Set kg (Eq. 3.34) by secant steps on the steady final profile (thesis §4.2.1 tuned it by
@@ -41,28 +41,54 @@ impl FirstPrinciplesLine {
     /// Entry widths of every unit from the casting widths through the deformations (the
     /// sideways draw starts at its uniform strain and is solved in `march`).
     pub(super) fn init_widths(&mut self) {
-        let lanes = self.p.lanes;
         for u in 1..self.meshes.len() {
-            let prev = self.widths[u - 1].clone();
-            let next: Vec<f64> = match self.meshes[u - 1].unit.deformation {
-                Deformation::None => prev,
-                Deformation::ToeIn(toe) => prev.iter().map(|w| w * (1.0 - toe)).collect(),
-                Deformation::SidewaysDraw => prev
-                    .iter()
-                    .map(|w| w * self.p.sideways_draw_ratio)
-                    .collect(),
-                Deformation::ForwardDraw {
-                    width_ratio,
-                    edge_extra,
-                } => {
-                    let shaped: Vec<f64> = (0..lanes)
-                        .map(|j| prev[j] * (1.0 - edge_extra * edge_shape(j, lanes)))
-                        .collect();
-                    let scale = width_ratio * prev.iter().sum::<f64>() / shaped.iter().sum::<f64>();
-                    shaped.iter().map(|w| w * scale).collect()
+            self.entry_widths(u);
+        }
+    }
+
+    /// After a speed change: the entry widths up to the stenter's (the forward draw's neck-in
+    /// follows the draw ratio); the sideways draw's own solution then carries them on. Does not
+    /// allocate.
+    pub(super) fn refresh_draw_widths(&mut self) {
+        for u in 1..=self.sd_index {
+            self.entry_widths(u);
+        }
+    }
+
+    /// The entry widths of unit `u` from those of unit `u − 1` and its deformation, in place.
+    fn entry_widths(&mut self, u: usize) {
+        let lanes = self.p.lanes;
+        let draw = self.draw_ratio();
+        let nominal = self.p.fast_speed_m_s / self.p.slow_speed_m_s;
+        let (before, after) = self.widths.split_at_mut(u);
+        let (prev, next) = (&before[u - 1], &mut after[0]);
+        match self.meshes[u - 1].unit.deformation {
+            Deformation::None => next.copy_from_slice(prev),
+            Deformation::ToeIn(toe) => {
+                for (n, p) in next.iter_mut().zip(prev) {
+                    *n = p * (1.0 - toe);
                 }
-            };
-            self.widths[u] = next;
+            }
+            Deformation::SidewaysDraw => {
+                for (n, p) in next.iter_mut().zip(prev) {
+                    *n = p * self.p.sideways_draw_ratio;
+                }
+            }
+            Deformation::ForwardDraw {
+                width_ratio,
+                edge_extra,
+            } => {
+                // The edges' extra narrowing follows the draw; the sheet's overall width ratio
+                // stays the preset's (the edges give up what the middle keeps, thesis Table
+                // 4.3: a speed step leaves the final temperature alone).
+                let edge_extra = edge_extra * neck_in_scale(draw, nominal);
+                let reach = self.p.draw_neck_in_reach;
+                for (j, (n, p)) in next.iter_mut().zip(prev).enumerate() {
+                    *n = p * (1.0 - edge_extra * edge_shape_with(j, lanes, reach));
+                }
+                let scale = width_ratio * prev.iter().sum::<f64>() / next.iter().sum::<f64>();
+                next.iter_mut().for_each(|w| *w *= scale);
+            }
         }
     }
 
@@ -74,4 +100,15 @@ impl FirstPrinciplesLine {
             .enumerate()
             .for_each(|(i, g)| *g = kg * gr[(i / zones, i % zones)]);
     }
+}
+
+/// How much of the preset's forward-draw neck-in a draw ratio gives (1 at the preset's). Thesis
+/// Eq. 3.40 takes η from experiments; its dependence on the draw follows the free edges of the
+/// draw gap: a free edge is drawn uniaxially, narrowing by DR^(−1/2), while the sheet's middle,
+/// held wide by its neighbours, is drawn in planar extension and keeps its width. The neck-in's
+/// depth thus scales with 1 − DR^(−1/2): a slower fast nip (less draw) necks in less.
+pub(crate) fn neck_in_scale(draw: f64, nominal_draw: f64) -> f64 {
+    let depth = |dr: f64| 1.0 - dr.max(1.0).powf(-0.5);
+    let d0 = depth(nominal_draw);
+    if d0 > 0.0 { depth(draw) / d0 } else { 1.0 }
 }

@@ -223,7 +223,12 @@ impl FirstPrinciplesLine {
                 return Err(InputError::BadMultiplier { name, value: v });
             }
         }
+        let draw_changed = (inputs.fast_speed / inputs.slow_speed)
+            != (self.inputs.fast_speed / self.inputs.slow_speed);
         self.inputs = inputs;
+        if draw_changed {
+            self.refresh_draw_widths();
+        }
         for m in self.meshes.iter_mut() {
             if let Some(r) = m.unit.roll.as_mut() {
                 match m.unit.name {
@@ -234,6 +239,11 @@ impl FirstPrinciplesLine {
             }
         }
         Ok(())
+    }
+
+    /// Forward draw ratio: fast-nip over slow-nip speed under the current inputs.
+    pub fn draw_ratio(&self) -> f64 {
+        self.speed_of(SpeedGroup::Fast) / self.speed_of(SpeedGroup::Slow)
     }
 
     pub(super) fn speed(&self, group: SpeedGroup) -> f64 {
@@ -337,6 +347,11 @@ const NECK_IN_REACH: f64 = 0.02;
 
 /// 1 at the sheet edges, decaying into the sheet with an e-folding of 2 % of the width.
 pub(super) fn edge_shape(j: usize, lanes: usize) -> f64 {
+    edge_shape_with(j, lanes, NECK_IN_REACH)
+}
+
+/// 1 at the sheet edges, decaying into the sheet with an e-folding of `reach` × the width.
+pub(super) fn edge_shape_with(j: usize, lanes: usize, reach: f64) -> f64 {
     let x = (j as f64 + 0.5) / lanes as f64;
-    (-x.min(1.0 - x) / NECK_IN_REACH).exp()
+    (-x.min(1.0 - x) / reach.max(1e-6)).exp()
 }

@@ -1,0 +1,356 @@
+//! The speed-scheduled model (docs/operations.md) on the first-principles line: the plant and
+//! the runtime as separate processes in lockstep (`filmcd demo --lockstep --line-signals`), the
+//! line PLC reporting a speed ramp of −20 % of the fast nip while the loop runs. The fast nip
+//! sets the forward draw, the draw the neck-in (hil `line::fp`), the neck-in where each zone
+//! acts on the gauge's lanes. The schedule's point at the slower speed is the identified
+//! nominal table (runtime-config/model-fp-sc1.toml) moved by what the line model says the
+//! slower draw moves each zone's response peak on the gauge's lanes, and its delay by the
+//! longer transport. Judged on the plant's truth after the ramp, against the optimum with the
+//! line's own response and disturbance at the slower speed: the scheduled model and the fixed
+//! one, both measured.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+use filmcd_core::truth::{TrueResponse, TruthRecord};
+use filmcd_plant::config::{LineModelConfig, PlantConfig};
+use filmcd_plant::line::LineModel;
+use filmcd_plant::line::fp::{FirstPrinciplesLine, FpInputs};
+use nalgebra::{DMatrix, DVector};
+
+const ZONES: usize = 49;
+const LANES: usize = 245;
+/// The ramp: −20 % of the fast-nip speed over 100 s from 400 s; judged over the last 600 s.
+const RAMP_START_S: f64 = 400.0;
+const RAMP_END_S: f64 = 500.0;
+const SLOWER: f64 = 0.8;
+const DURATION_S: f64 = 2000.0;
+const WINDOW_S: f64 = 600.0;
+/// The PLC's nominal line speed (plant-fp-sc1.toml [line_plc] speed_m_min).
+const NOMINAL_M_MIN: f64 = 150.0;
+
+/// The plant's line as the demo runs it (49 × 245), sped to `fast` × its fast-nip speed.
+fn line_at(plant: &Path, fast: f64) -> FirstPrinciplesLine {
+    let mut t: toml::Table = std::fs::read_to_string(plant).unwrap().parse().unwrap();
+    common::set(&mut t, "line.zones", ZONES as i64);
+    common::set(&mut t, "line.lanes", LANES as i64);
+    let cfg = PlantConfig::parse(&toml::to_string(&t).unwrap(), "plant-fp-sc1.toml").unwrap();
+    let LineModelConfig::FirstPrinciples {
+        params,
+        lip_error_pct,
+        seed,
+    } = cfg.line.model
+    else {
+        panic!("not the first-principles line");
+    };
+    let mut line = FirstPrinciplesLine::new(params, lip_error_pct, seed).unwrap();
+    let inputs = FpInputs {
+        fast_speed: fast,
+        ..line.inputs()
+    };
+    line.set_inputs(inputs).unwrap();
+    // One MD step carries the new widths to the gauge.
+    let u = vec![line.reference_pct(); ZONES];
+    line.step(line.params().md_step_s, &u).unwrap();
+    line
+}
+
+/// Die-to-gauge transport time at `fast` × the fast-nip speed, s.
+fn transport_s(line: &FirstPrinciplesLine, fast: f64) -> f64 {
+    let p = line.params();
+    p.units
+        .iter()
+        .map(|u| {
+            let v = match u.speed {
+                filmcd_plant::line::fp::params::SpeedGroup::Slow => p.slow_speed_m_s,
+                filmcd_plant::line::fp::params::SpeedGroup::Fast => p.fast_speed_m_s * fast,
+            };
+            u.length_m / v
+        })
+        .sum()
+}
+
+/// The optimum at the line's current inputs (its own response and disturbance), as
+/// hil_fp_demo.rs computes it from a truth header: min ‖W(d + R x)‖ with the automatic zones'
+/// mean at `mean`, edge zones at the reference; W the lanes an automatic zone owns. Returns
+/// its CD 2σ over those lanes and the lane mask.
+fn optimum(line: &FirstPrinciplesLine, edge: usize, mean: f64) -> (f64, Vec<bool>) {
+    let TrueResponse::SteadyState {
+        gain, zone_centres, ..
+    } = line.true_response()
+    else {
+        panic!("the first-principles line measures its response");
+    };
+    let d = line.true_disturbance_pct();
+    let (n, m) = (ZONES, LANES);
+    let auto: Vec<usize> = (edge..n - edge).collect();
+    let owner = |l: usize| {
+        (0..n)
+            .min_by(|&a, &b| {
+                let (da, db) = (zone_centres[a] - l as f64, zone_centres[b] - l as f64);
+                da.abs().total_cmp(&db.abs()).then(b.cmp(&a))
+            })
+            .unwrap()
+    };
+    let mask: Vec<bool> = (0..m).map(|l| auto.contains(&owner(l))).collect();
+    let w = DMatrix::from_diagonal(&DVector::from_iterator(
+        m,
+        mask.iter().map(|&c| if c { 1.0 } else { 0.0 }),
+    ));
+    let k = auto.len();
+    let ra = DMatrix::from_fn(m, k, |l, j| gain[auto[j]][l]);
+    let dv = DVector::from_column_slice(&d);
+    let mut kkt = DMatrix::zeros(k + 1, k + 1);
+    kkt.view_mut((0, 0), (k, k))
+        .copy_from(&(ra.transpose() * &w * &ra));
+    let mut rhs = DVector::zeros(k + 1);
+    rhs.rows_mut(0, k)
+        .copy_from(&(-(ra.transpose() * &w * &dv)));
+    for i in 0..k {
+        kkt[(i, k)] = 1.0;
+        kkt[(k, i)] = 1.0;
+    }
+    rhs[k] = (mean - line.reference_pct()) * k as f64;
+    let x = kkt.lu().solve(&rhs).expect("KKT system singular");
+    let y = dv + ra * x.rows(0, k);
+    (two_sigma(y.as_slice(), &mask), mask)
+}
+
+fn two_sigma(v: &[f64], mask: &[bool]) -> f64 {
+    let sel: Vec<f64> = v
+        .iter()
+        .zip(mask)
+        .filter(|(_, m)| **m)
+        .map(|(x, _)| *x)
+        .collect();
+    let mu = sel.iter().sum::<f64>() / sel.len() as f64;
+    let var = sel.iter().map(|x| (x - mu).powi(2)).sum::<f64>() / (sel.len() as f64 - 1.0);
+    2.0 * var.sqrt()
+}
+
+/// The config folder of a run: the shipped files, the plant's line PLC on, the scenario, and
+/// (`schedule`) the runtime's `[control.schedule]`.
+fn config_dir(dir: &Path, schedule: Option<&toml::Table>) {
+    let shipped = common::repo().join("runtime-config");
+    std::fs::create_dir_all(dir).unwrap();
+    for f in ["line.toml", "model-fp-sc1.toml", "plant-fp-sc1.toml"] {
+        std::fs::copy(shipped.join(f), dir.join(f)).unwrap();
+    }
+    if let Some(s) = schedule {
+        let mut rt: toml::Table = std::fs::read_to_string(dir.join("line.toml"))
+            .unwrap()
+            .parse()
+            .unwrap();
+        rt["control"]
+            .as_table_mut()
+            .unwrap()
+            .insert("schedule".into(), toml::Value::Table(s.clone()));
+        std::fs::write(dir.join("line.toml"), toml::to_string(&rt).unwrap()).unwrap();
+    }
+    let scenario = format!(
+        "name = \"speed-ramp\"\ndescription = \"fast nip -20 %\"\nseed = 3\n\n[[event]]\n\
+         kind = \"speed-ramp\"\nstart_s = {RAMP_START_S:.1}\nend_s = {RAMP_END_S:.1}\n\
+         amplitude_pct = {:.1}\n",
+        (SLOWER - 1.0) * 100.0
+    );
+    std::fs::write(dir.join("ramp.toml"), scenario).unwrap();
+}
+
+/// What one run gave: the truth log's records (process time, lane profile), the schedule's
+/// switches in the runtime's log, the demo's largest step move between control steps, %.
+struct Run {
+    records: Vec<(f64, Vec<f64>)>,
+    switches: usize,
+    step_move_max_pct: f64,
+    setpoint_range_pct: (f64, f64),
+}
+
+/// One lockstep demo run.
+fn run(dir: &Path, tag: &str) -> Run {
+    let work = dir.join(format!("work-{tag}"));
+    let out = Command::new(common::filmcd_bin())
+        .args([
+            "demo",
+            "--lockstep",
+            "--plant",
+            "first-principles",
+            "--json",
+        ])
+        .args(["--line-signals", "--controller", "imc"])
+        .args(["--time-scale", "30", "--duration", &DURATION_S.to_string()])
+        .arg("--scenario")
+        .arg(dir.join("ramp.toml"))
+        .arg("--config-dir")
+        .arg(dir)
+        .arg("--work-dir")
+        .arg(&work)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{tag}: demo failed ({}): {}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let truth = std::fs::read_to_string(work.join("truth.jsonl")).unwrap();
+    let log = ["runtime.log", "runtime.err"]
+        .iter()
+        .map(|f| std::fs::read_to_string(work.join(f)).unwrap_or_default())
+        .collect::<String>();
+    let switches = log.matches("speed schedule: the controllers take").count();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let summary: serde_json::Value =
+        serde_json::from_str(stdout.lines().last().unwrap_or_default()).unwrap();
+    let f = |k: &str| summary[k].as_f64().unwrap_or(f64::NAN);
+    let records = truth
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let r: TruthRecord = serde_json::from_str(l).unwrap();
+            (r.t_s, r.lane_pct.into_owned())
+        })
+        .collect();
+    Run {
+        records,
+        switches,
+        step_move_max_pct: f("step_move_max_pct"),
+        setpoint_range_pct: (f("setpoint_min_pct"), f("setpoint_max_pct")),
+    }
+}
+
+/// Mean true CD 2σ over the window at the end of the run.
+fn settled_two_sigma(records: &[(f64, Vec<f64>)], mask: &[bool]) -> f64 {
+    let from = DURATION_S - WINDOW_S;
+    let v: Vec<f64> = records
+        .iter()
+        .filter(|(t, _)| *t >= from)
+        .map(|(_, p)| two_sigma(p, mask))
+        .collect();
+    assert!(v.len() > 10, "only {} truth records in the window", v.len());
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+#[test]
+fn a_speed_ramp_keeps_the_true_profile_near_the_optimum_with_the_scheduled_model() {
+    common::plant_bin();
+    let dir = std::env::temp_dir().join(common::unique("speedsched"));
+    let shipped = common::repo().join("runtime-config");
+    let plant = shipped.join("plant-fp-sc1.toml");
+    let rt: toml::Table = std::fs::read_to_string(shipped.join("line.toml"))
+        .unwrap()
+        .parse()
+        .unwrap();
+    let edge = rt["control"]["edge_zones"].as_integer().unwrap() as usize;
+    let mean = rt["control"]["imc"]["operating_mean_pct"]
+        .as_float()
+        .unwrap();
+    let model: toml::Table = std::fs::read_to_string(shipped.join("model-fp-sc1.toml"))
+        .unwrap()
+        .parse()
+        .unwrap();
+    let table: Vec<f64> = model["lanemap"]["zone_centre_lanes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_float().unwrap())
+        .collect();
+    let delay = model["control"]["model"]["delay"].as_integer().unwrap();
+
+    // The schedule's slower point: the identified table moved as the line model moves each
+    // zone's peak on the gauge's lanes, the delay by the longer transport in traverses.
+    let nominal = line_at(&plant, 1.0);
+    let slower = line_at(&plant, SLOWER);
+    let (g1, g2) = (
+        nominal.gauge_zone_centres(1.0),
+        slower.gauge_zone_centres(1.0),
+    );
+    let moved: Vec<f64> = g1.iter().zip(&g2).map(|(a, b)| b - a).collect();
+    let max_move = moved.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let slow_table: Vec<f64> = table
+        .iter()
+        .zip(&moved)
+        .map(|(c, d)| (c + d).max(-0.5))
+        .collect();
+    let traverse_s = 21.0;
+    let extra = transport_s(&slower, SLOWER) - transport_s(&nominal, 1.0);
+    let slow_delay = delay + (extra / traverse_s).round() as i64;
+    println!(
+        "neck-in: zone centres move by up to {max_move:.3} lanes at {SLOWER} × the fast nip; \
+         transport +{extra:.1} s (delay {delay} → {slow_delay} traverses)"
+    );
+    let point = |speed: f64, delay: i64, c: &[f64]| {
+        let mut t = toml::Table::new();
+        t.insert("speed_m_min".into(), speed.into());
+        t.insert("delay".into(), delay.into());
+        t.insert(
+            "zone_centre_lanes".into(),
+            toml::Value::Array(c.iter().map(|&v| v.into()).collect()),
+        );
+        toml::Value::Table(t)
+    };
+    let mut schedule = toml::Table::new();
+    schedule.insert(
+        "points".into(),
+        toml::Value::Array(vec![
+            point(NOMINAL_M_MIN * SLOWER, slow_delay, &slow_table),
+            point(NOMINAL_M_MIN, delay, &table),
+        ]),
+    );
+    // A threshold below the move, so the ramp takes the controllers through the switch.
+    let switch_lanes = (max_move / 3.0).clamp(0.001, 0.25);
+    schedule.insert("switch_lanes".into(), switch_lanes.into());
+
+    let (optimal, mask) = optimum(&slower, edge, mean);
+    let fixed_dir = dir.join("fixed");
+    config_dir(&fixed_dir, None);
+    let sched_dir = dir.join("scheduled");
+    config_dir(&sched_dir, Some(&schedule));
+    // The two runs side by side: each is its own plant and runtime in lockstep.
+    let (fixed_run, sched_run) = std::thread::scope(|s| {
+        let fixed = s.spawn(|| run(&fixed_dir, "fixed"));
+        let scheduled = run(&sched_dir, "scheduled");
+        (fixed.join().unwrap(), scheduled)
+    });
+    let fixed = settled_two_sigma(&fixed_run.records, &mask);
+    let scheduled = settled_two_sigma(&sched_run.records, &mask);
+    let _ = std::fs::remove_dir_all(&dir);
+    println!(
+        "after the ramp: optimum {optimal:.4} %, fixed model {fixed:.4} % ({:.3} ×), scheduled \
+         {scheduled:.4} % ({:.3} ×); switches: fixed {}, scheduled {} (switch_lanes \
+         {switch_lanes:.4}); largest step move fixed {:.3} %, scheduled {:.3} %; setpoints \
+         scheduled {:.2?} %",
+        fixed / optimal,
+        scheduled / optimal,
+        fixed_run.switches,
+        sched_run.switches,
+        fixed_run.step_move_max_pct,
+        sched_run.step_move_max_pct,
+        sched_run.setpoint_range_pct,
+    );
+    assert_eq!(fixed_run.switches, 0, "no schedule, no switch");
+    assert!(sched_run.switches >= 1, "the ramp switched no model");
+    // Bumpless: no control step moves a zone further than the IMC's move limit.
+    assert!(
+        sched_run.step_move_max_pct <= 5.0 + 1e-9,
+        "a step moved {} %",
+        sched_run.step_move_max_pct
+    );
+    assert!(
+        scheduled <= 1.2 * optimal,
+        "scheduled {scheduled} % vs optimum {optimal} %"
+    );
+    // The switches cost nothing against the fixed model. On this line the fixed model holds as
+    // well (docs/operations.md: the map moves by thousandths of a lane, the delay by a fifth of
+    // a traverse, and the steady state does not depend on the delay), which is measured, not
+    // assumed: a fixed model off the optimum by more than the same 1.2 × would fail here.
+    assert!(
+        scheduled <= 1.01 * fixed,
+        "scheduled {scheduled} % vs fixed {fixed} %"
+    );
+    assert!(
+        fixed <= 1.2 * optimal,
+        "fixed {fixed} % vs optimum {optimal} %"
+    );
+}
