@@ -1,7 +1,8 @@
 //! `filmcd demo` refuses, before it starts anything, a time scale at which the controller's
 //! step cannot meet its deadline (a quarter traverse of wall time), naming the scale, the
 //! measured step, the deadline and the largest scale that fits; that largest scale is then
-//! accepted. (The fault-free runs at accepted scales are `hil_demo_litter.rs`.)
+//! accepted; and a fault-free run at a high accepted scale raises no alarm (the ladder of scales
+//! is `tests/scale_sweep.sh`, its figures in RELIABILITY.md).
 
 mod common;
 
@@ -88,6 +89,62 @@ fn an_absurd_time_scale_is_refused_before_anything_starts_and_the_largest_that_f
     assert!(
         step["deadline_ms"].as_f64() >= step["required_ms"].as_f64(),
         "{step}"
+    );
+    let _ = std::fs::remove_dir_all(&tmp);
+}
+
+/// The summary of a completed demo (its last stdout line).
+fn summary(out: &std::process::Output) -> serde_json::Value {
+    serde_json::from_str(
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .last()
+            .unwrap_or_default(),
+    )
+    .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stderr)))
+}
+
+#[test]
+fn a_fault_free_demo_at_a_high_accepted_time_scale_raises_no_alarm() {
+    common::plant_bin();
+    let tmp = std::env::temp_dir().join(common::unique("scale-hi"));
+    std::fs::create_dir_all(&tmp).unwrap();
+    // 120×: the gauge's 240 samples a cycle against a 460-sample batch, a 44.6 ms deadline.
+    // A host too loaded for that step has the check name a smaller scale: 90 % of it then.
+    let args = ["--duration", "900", "--open-loop-traverses", "2"];
+    let mut scale = 120.0;
+    let mut out = demo("120", &tmp, &args);
+    if !out.status.success() {
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            stderr.contains("cannot meet its deadline"),
+            "120× refused but not by the step: {stderr}"
+        );
+        scale = (number_after(&stderr, "the largest time scale that fits is ") * 0.9).floor();
+        assert!(scale >= 15.0, "the step fits no useful scale: {stderr}");
+        out = demo(&format!("{scale}"), &tmp, &args);
+    }
+    assert!(
+        out.status.success(),
+        "--time-scale {scale}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = summary(&out);
+    eprintln!(
+        "--time-scale {scale}: 2σ {} % (optimum {} %), controller_step {}, plant_timing {}",
+        s["closed_loop_2sigma_pct"],
+        s["optimal_2sigma_pct"],
+        s["controller_step"],
+        s["plant_timing"]
+    );
+    assert_eq!(
+        s["alarms"],
+        serde_json::json!([]),
+        "a fault-free run at {scale}×: {s}"
+    );
+    assert!(
+        s["traverses"].as_u64() > Some(30),
+        "the run covered its traverses: {s}"
     );
     let _ = std::fs::remove_dir_all(&tmp);
 }

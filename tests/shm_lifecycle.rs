@@ -10,6 +10,7 @@ use std::time::Duration;
 use common::*;
 use filmcd::ipc::Ipc;
 use filmcd::shm::{Command, WriterStatus, service_name, topic};
+use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 
 fn cycles_advance(ipc: &Ipc) -> Option<u64> {
@@ -24,6 +25,25 @@ fn cycles_advance(ipc: &Ipc) -> Option<u64> {
         sub.latest(&mut ws).unwrap();
         (ws.stamp.cycle > first + 20).then_some(ws.stamp.cycle)
     })
+}
+
+/// Nodes of `line_id` whose process died without removing them (iceoryx2's node list).
+fn dead_nodes_of(line_id: &str) -> usize {
+    let prefix = format!("filmcd-{line_id}-");
+    let mut dead = 0;
+    Node::<filmcd::ipc::LineService>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state
+            && view
+                .details()
+                .as_ref()
+                .is_some_and(|d| d.name().as_str().starts_with(&prefix))
+        {
+            dead += 1;
+        }
+        CallbackProgression::Continue
+    })
+    .unwrap();
+    dead
 }
 
 #[test]
@@ -44,11 +64,14 @@ fn runtime_killed_with_sigkill_starts_again_and_runs() {
         "restarted runtime did not run: {}",
         hil.read("runtime2.err")
     );
-    // The restart went through iceoryx2's dead-node cleanup (src/ipc/ logs what it removed).
-    let log = hil.read("runtime2.err");
-    assert!(
-        log.contains("removed shared-memory resources left by dead processes"),
-        "no dead-node cleanup at restart: {log}"
+    // The dead runtime's nodes are gone: the restart's dead-node cleanup (src/ipc/) removed
+    // them, or another line's process starting meanwhile did (cleanup covers the whole host, so
+    // the suite's concurrent tests may come first: the log line is not this test's to expect).
+    assert_eq!(
+        dead_nodes_of(&hil.line_id),
+        0,
+        "dead nodes of the killed runtime left behind: {}",
+        hil.read("runtime2.err")
     );
 }
 

@@ -2,8 +2,10 @@
 //! run for a span of line time at a high time scale, on the wall clock (the lockstep mode
 //! cannot kill processes mid-tick), under a mixed fault schedule (`soak_support::schedule`):
 //! heater nodes silent, gauge scan gaps and reboots, the control task, the plant and the
-//! runtime killed with SIGKILL and started again, socket clients churning all the while. An
-//! independent observer on the bus decodes every frame. It asserts:
+//! runtime killed with SIGKILL and started again, the MQTT broker of the runtime's Sparkplug B
+//! client killed and started again, socket clients churning all the while. An independent
+//! observer on the bus decodes every frame, an independent Sparkplug host every MQTT message.
+//! It asserts:
 //! - no frame undecodable or out of range, no setpoint jump beyond the writer's move limit
 //!   (at any restart or elsewhere);
 //! - every fault raises its alarm and clears it; no alarm raised but in a fault's window (its
@@ -12,7 +14,13 @@
 //! - each process incarnation's file descriptors and resident memory stay within a bound of
 //!   their level after warm-up;
 //! - the CD 2σ of the plant's true profile (its truth log) comes back after every fault to
-//!   within a bound of its level before the first.
+//!   within a bound of its level before the first;
+//! - after each broker restart the runtime's client is back: NBIRTH with a larger bdSeq, DBIRTH,
+//!   DDATA and NDATA, Sparkplug's seq rules kept over the whole run, and the cycle and the bus
+//!   untouched (overruns and CAN frame rates in the broker's window as elsewhere).
+//!
+//! Without mosquitto or a python for the Sparkplug host the soak runs without `[sparkplug]`
+//! and says SKIPPED for the broker restarts.
 //!
 //! `FILMCD_SOAK_HOURS` (default 2) sets the line time, `FILMCD_SOAK_SCALE` the time scale
 //! (default 60 up to 2 h, else what puts the span in 14 min), `FILMCD_SOAK_REPORT` a file for
@@ -20,6 +28,7 @@
 
 mod common;
 mod soak_support;
+mod sparkplug_support;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -31,10 +40,12 @@ use filmcd_core::wire::diebolt::ZoneMap;
 use serde_json::{Value, json};
 use soak_support::alarms::{AlarmEvent, AlarmWatch};
 use soak_support::churn::Churn;
+use soak_support::mqtt::{Mark, Mqtt, sparkplug_checks};
 use soak_support::observer::{BusObserver, Limits};
 use soak_support::probe::Series;
 use soak_support::schedule::{self, Fault, Slot};
 use soak_support::truth;
+use sparkplug_support::{is, start_broker};
 
 /// Process seconds of closed loop before the first fault: the loop settles and the 2σ it
 /// settles at is the level every fault must come back to.
@@ -67,6 +78,19 @@ const RSS_SLACK_KB: u64 = 16 * 1024;
 const FD_SLACK: u64 = 8;
 /// The heater node silenced (the line's third of seven).
 const SILENT_NODE: u32 = 3;
+fn mark(run: &Run, mqtt: Option<&Mqtt>, bus: &BusObserver) -> Mark {
+    let b = bus.report();
+    Mark {
+        at: Instant::now(),
+        host: mqtt.map_or(0, |m| m.host.len()),
+        runtime_n: run.runtime_n,
+        overruns: request(&run.socket(), &json!({"cmd": "stats"}), 2)
+            .ok()
+            .and_then(|v| v["overruns"].as_u64()),
+        setpoint_frames: b.setpoint_frames,
+        status_frames: b.status_frames,
+    }
+}
 
 struct Run {
     hil: Hil,
@@ -310,6 +334,13 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
     let line_s = hours * 3600.0;
     let mut hil = Hil::new("soak", 10.0, scale);
     let limits = config(&mut hil, scale);
+    let mut mqtt = match Mqtt::start(&mut hil) {
+        Ok(m) => Some(m),
+        Err(e) => {
+            eprintln!("SKIPPED (soak): MQTT broker restarts — {e}");
+            None
+        }
+    };
     let cfg = filmcd::config::RuntimeConfig::load(&hil.runtime_cfg).unwrap();
     let map = ZoneMap::new(
         cfg.zones,
@@ -323,7 +354,7 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
 
     let settle_s = SETTLE_PROCESS_S / scale;
     let recovery_s = RECOVERY_PROCESS_S / scale;
-    let slots = schedule::plan(line_s / scale - settle_s, recovery_s);
+    let slots = schedule::plan(line_s / scale - settle_s, recovery_s, mqtt.is_some());
     let restarts: Vec<f64> = slots
         .iter()
         .filter(|s| s.fault == Fault::PlantRestart)
@@ -374,11 +405,32 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
     );
 
     let mut failures: Vec<String> = Vec::new();
+    let mut marks: Vec<Mark> = Vec::new();
     sleep_until(t0, &mut run);
     for slot in &slots {
         sleep_until(t0 + Duration::from_secs_f64(slot.start_s), &mut run);
+        marks.push(mark(&run, mqtt.as_ref(), &observer));
         let up_at = t0 + Duration::from_secs_f64(slot.end_s());
         match slot.fault {
+            Fault::BrokerRestart => {
+                let Some(m) = mqtt.as_mut() else {
+                    unreachable!("a broker restart is planned only with a broker")
+                };
+                let from = m.host.len();
+                m.broker.kill9();
+                m.gate.shut();
+                sleep_until(up_at, &mut run);
+                m.starts += 1;
+                m.broker = start_broker(&m.bin, &run.hil.dir, m.port, m.starts);
+                // The host resubscribes first (its own retry), then the runtime may come back.
+                let give_up = Instant::now() + Duration::from_secs(20);
+                while m.host.find(from, |v| v["event"] == "connected").is_none()
+                    && Instant::now() < give_up
+                {
+                    sleep_until(Instant::now() + Duration::from_millis(100), &mut run);
+                }
+                m.gate.open();
+            }
             Fault::ControlKill => {
                 kill9(&mut run.control);
                 sleep_until(up_at, &mut run);
@@ -406,6 +458,18 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
                 if back.elapsed() >= Duration::from_secs(30) {
                     failures.push(format!(
                         "round {}: the restarted runtime did not come back with every zone in auto: {last:?}",
+                        slot.round
+                    ));
+                }
+                // Its embedded historian (SQLite, killed mid-write with it) writes again.
+                let writes = wait_for(Duration::from_secs(30), || {
+                    let st = request(&run.socket(), &json!({"cmd": "status"}), 1).ok()?;
+                    let h = &st["services"]["historian"];
+                    (h["broken"] == false && h["written"].as_u64() > Some(0)).then_some(())
+                });
+                if writes.is_none() {
+                    failures.push(format!(
+                        "round {}: the restarted runtime's historian did not write again",
                         slot.round
                     ));
                 }
@@ -445,6 +509,7 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
     }
     let end = t0 + Duration::from_secs_f64(slots.last().map_or(0.0, |s| s.next_s));
     sleep_until(end, &mut run);
+    marks.push(mark(&run, mqtt.as_ref(), &observer));
     let wall_s = wall.elapsed().as_secs_f64();
 
     // The end: as a supervisor stops them.
@@ -599,6 +664,18 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
         }));
     }
 
+    // The Sparkplug client: back after every broker restart, the cycle and the bus untouched.
+    let sparkplug = mqtt.as_ref().map_or(Value::Null, |m| {
+        // A clean stop's DDEATH and NDEATH, then every message the host saw.
+        let _ = wait_for(Duration::from_secs(5), || {
+            m.host
+                .find(marks.last().map_or(0, |k| k.host), is("NDEATH"))
+        });
+        let (report, problems) = sparkplug_checks(&m.host.all(), &slots, &marks);
+        failures.extend(problems);
+        report
+    });
+
     let mut faults = std::collections::BTreeMap::<&str, u32>::new();
     for s in &slots {
         *faults.entry(s.fault.name()).or_default() += 1;
@@ -623,6 +700,7 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
         "alarm_events": events.len(),
         "alarm_subscriptions": subscriptions,
         "load_driven_alarms": load_driven,
+        "sparkplug": sparkplug,
         "socket_churn": {
             "requests_ok": churn.requests_ok.load(std::sync::atomic::Ordering::Relaxed),
             "requests_failed": churn.requests_failed.load(std::sync::atomic::Ordering::Relaxed),
@@ -640,9 +718,5 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
     if let Ok(p) = std::env::var("FILMCD_SOAK_REPORT") {
         std::fs::write(p, format!("{report:#}\n")).unwrap();
     }
-    // MQTT broker restarts need a broker: none is started here.
-    eprintln!(
-        "SKIPPED (soak): MQTT broker restarts — the soak runs without [sparkplug] (tests/sparkplug_mqtt.rs covers broker loss)"
-    );
     assert!(failures.is_empty(), "soak failures: {failures:#?}");
 }

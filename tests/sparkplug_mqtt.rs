@@ -9,244 +9,16 @@
 //! birth is seen, whatever the timing of the two reconnects.
 
 mod common;
+mod sparkplug_support;
 
-use std::io::{BufRead, BufReader, Write};
-use std::net::{Shutdown, TcpListener, TcpStream};
-use std::path::{Path, PathBuf};
-use std::process::{ChildStdin, Command, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::process::Command;
 use std::time::Duration;
 
 use common::*;
 use serde_json::Value;
+use sparkplug_support::{Gate, Host, is, metric, mosquitto, python, seq_breaches, start_broker};
 
 const GROUP: &str = "plant-a";
-
-fn mosquitto() -> Option<PathBuf> {
-    let on_path = std::env::var_os("PATH").into_iter().flat_map(|p| {
-        std::env::split_paths(&p)
-            .map(|d| d.join("mosquitto"))
-            .collect::<Vec<_>>()
-    });
-    on_path
-        .chain([PathBuf::from("/usr/sbin/mosquitto")])
-        .find(|p| p.is_file())
-}
-
-/// A python with paho-mqtt and the Sparkplug B schema: FILMCD_SPARKPLUG_PYTHON, or a venv under
-/// target/ made here.
-fn python() -> Result<PathBuf, String> {
-    if let Ok(p) = std::env::var("FILMCD_SPARKPLUG_PYTHON") {
-        return Ok(PathBuf::from(p));
-    }
-    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("sparkplug-venv");
-    let py = venv.join("bin/python");
-    let has = |py: &Path| {
-        Command::new(py)
-            .args([
-                "-c",
-                "import paho.mqtt.client; from mqtt_spb_wrapper.spb_protobuf import sparkplug_b_pb2",
-            ])
-            .stderr(Stdio::null())
-            .status()
-            .is_ok_and(|s| s.success())
-    };
-    if has(&py) {
-        return Ok(py);
-    }
-    let out = Command::new("python3")
-        .args(["-m", "venv"])
-        .arg(&venv)
-        .output()
-        .map_err(|e| format!("python3 -m venv: {e}"))?;
-    if !out.status.success() {
-        return Err(format!(
-            "python3 -m venv: {}",
-            String::from_utf8_lossy(&out.stderr).trim()
-        ));
-    }
-    let out = Command::new(venv.join("bin/pip"))
-        .args([
-            "install",
-            "--quiet",
-            "paho-mqtt==1.6.1",
-            "mqtt-spb-wrapper==2.1.2",
-        ])
-        .output()
-        .map_err(|e| format!("pip: {e}"))?;
-    if !out.status.success() || !has(&py) {
-        return Err(format!(
-            "pip install paho-mqtt mqtt-spb-wrapper: {}",
-            String::from_utf8_lossy(&out.stderr).trim()
-        ));
-    }
-    Ok(py)
-}
-
-/// A mosquitto of the test's own, on loopback, no persistence.
-fn start_broker(bin: &Path, dir: &Path, port: u16, n: u32) -> Child2 {
-    let conf = dir.join(format!("mosquitto-{n}.conf"));
-    std::fs::write(
-        &conf,
-        format!("listener {port} 127.0.0.1\nallow_anonymous true\npersistence false\n"),
-    )
-    .unwrap();
-    let log = std::fs::File::create(dir.join(format!("mosquitto-{n}.log"))).unwrap();
-    let child = Command::new(bin)
-        .arg("-c")
-        .arg(&conf)
-        .stdout(Stdio::null())
-        .stderr(log)
-        .spawn()
-        .unwrap();
-    let up = wait_for(Duration::from_secs(10), || {
-        TcpStream::connect(("127.0.0.1", port)).ok()
-    });
-    assert!(up.is_some(), "mosquitto did not listen on {port}");
-    Child2 {
-        child,
-        name: "mosquitto",
-    }
-}
-
-/// The runtime's way to the broker: while open, each connection is piped to the broker; while
-/// shut, connections are closed at once (the runtime sees a broker that is away).
-struct Gate {
-    port: u16,
-    open: Arc<AtomicBool>,
-    conns: Arc<Mutex<Vec<TcpStream>>>,
-}
-
-impl Gate {
-    fn new(broker: u16) -> Self {
-        let l = TcpListener::bind("127.0.0.1:0").unwrap();
-        let port = l.local_addr().unwrap().port();
-        let open = Arc::new(AtomicBool::new(true));
-        let conns = Arc::new(Mutex::new(Vec::new()));
-        let (o, c) = (open.clone(), conns.clone());
-        std::thread::spawn(move || {
-            for s in l.incoming() {
-                let Ok(a) = s else { continue };
-                if !o.load(Ordering::SeqCst) {
-                    continue; // dropped: closed
-                }
-                let Ok(b) = TcpStream::connect(("127.0.0.1", broker)) else {
-                    continue;
-                };
-                c.lock()
-                    .unwrap()
-                    .extend([a.try_clone().unwrap(), b.try_clone().unwrap()]);
-                pipe(a.try_clone().unwrap(), b.try_clone().unwrap());
-                pipe(b, a);
-            }
-        });
-        Self { port, open, conns }
-    }
-
-    fn shut(&self) {
-        self.open.store(false, Ordering::SeqCst);
-        for s in self.conns.lock().unwrap().drain(..) {
-            let _ = s.shutdown(Shutdown::Both);
-        }
-    }
-
-    fn open(&self) {
-        self.open.store(true, Ordering::SeqCst);
-    }
-}
-
-/// Copies one way; when either side ends, both are shut (so a runtime killed outright reaches
-/// the broker as a connection lost without DISCONNECT, and the will goes out).
-fn pipe(mut from: TcpStream, mut to: TcpStream) {
-    std::thread::spawn(move || {
-        let _ = std::io::copy(&mut from, &mut to);
-        let _ = from.shutdown(Shutdown::Both);
-        let _ = to.shutdown(Shutdown::Both);
-    });
-}
-
-/// The Python host: its JSON lines collected as they come.
-struct Host {
-    _child: Child2,
-    stdin: ChildStdin,
-    lines: Arc<Mutex<Vec<Value>>>,
-}
-
-impl Host {
-    fn start(py: &Path, broker: u16, dir: &Path) -> Self {
-        let script = repo().join("tests/interop/sparkplug_subscriber.py");
-        let mut child = Command::new(py)
-            .arg(script)
-            .args(["127.0.0.1", &broker.to_string(), GROUP])
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(std::fs::File::create(dir.join("host.err")).unwrap())
-            .spawn()
-            .unwrap();
-        let stdout = child.stdout.take().unwrap();
-        let stdin = child.stdin.take().unwrap();
-        let lines = Arc::new(Mutex::new(Vec::new()));
-        let l = lines.clone();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                let v: Value =
-                    serde_json::from_str(&line).unwrap_or_else(|e| panic!("{e}: {line}"));
-                l.lock().unwrap().push(v);
-            }
-        });
-        Self {
-            _child: Child2 {
-                child,
-                name: "host",
-            },
-            stdin,
-            lines,
-        }
-    }
-
-    fn all(&self) -> Vec<Value> {
-        self.lines.lock().unwrap().clone()
-    }
-
-    /// Waits for a line after the first `from` lines that `f` accepts; returns its index.
-    fn wait(&self, from: usize, what: &str, f: impl Fn(&Value) -> bool) -> usize {
-        wait_for(Duration::from_secs(30), || {
-            let l = self.lines.lock().unwrap();
-            (from..l.len()).find(|&i| f(&l[i]))
-        })
-        .unwrap_or_else(|| panic!("host never saw {what}; it saw: {:#?}", tail(&self.all())))
-    }
-
-    fn send(&mut self, cmd: &str) {
-        writeln!(self.stdin, "{cmd}").unwrap();
-        self.stdin.flush().unwrap();
-    }
-}
-
-fn tail(v: &[Value]) -> Vec<String> {
-    v.iter()
-        .rev()
-        .take(8)
-        .map(|x| {
-            let mut x = x.clone();
-            x["metrics"] = Value::Null;
-            x.to_string()
-        })
-        .collect()
-}
-
-fn is(kind: &'static str) -> impl Fn(&Value) -> bool {
-    move |v| v["event"] == "message" && v["type"] == kind
-}
-
-fn metric<'a>(msg: &'a Value, name: &str) -> Option<&'a Value> {
-    msg["metrics"]
-        .as_array()?
-        .iter()
-        .find(|m| m["name"] == name)
-        .map(|m| &m["value"])
-}
 
 fn ctl(hil: &Hil, args: &[&str]) -> Option<Value> {
     let out = Command::new(env!("CARGO_BIN_EXE_filmcdctl"))
@@ -262,31 +34,10 @@ fn ctl(hil: &Hil, args: &[&str]) -> Option<Value> {
     serde_json::from_slice(&out.stdout).ok()
 }
 
-/// Every message the node sent: `seq` counts up by one mod 256, starting again at 0 with each
-/// NBIRTH; NDEATH has none. (NCMD is the host's own.)
+/// Every message the node sent keeps Sparkplug's `seq` rules.
 fn check_seq(msgs: &[Value]) {
-    let mut prev: Option<u64> = None;
-    for m in msgs
-        .iter()
-        .filter(|m| m["event"] == "message" && m["type"] != "NCMD")
-    {
-        let kind = m["type"].as_str().unwrap();
-        let seq = m["seq"].as_u64();
-        match kind {
-            "NDEATH" => assert_eq!(seq, None, "NDEATH carries no seq"),
-            "NBIRTH" => {
-                assert_eq!(seq, Some(0), "NBIRTH starts at 0: {m}");
-                prev = Some(0);
-            }
-            _ => {
-                let s = seq.unwrap_or_else(|| panic!("{kind} without seq"));
-                if let Some(p) = prev {
-                    assert_eq!(s, (p + 1) % 256, "{kind} seq after {p}");
-                }
-                prev = Some(s);
-            }
-        }
-    }
+    let breaches = seq_breaches(msgs);
+    assert!(breaches.is_empty(), "seq rules broken: {breaches:?}");
 }
 
 #[test]
@@ -308,7 +59,7 @@ fn a_sparkplug_host_sees_births_data_reconnects_rebirths_and_the_death() {
     let node = format!("node-{}", hil.line_id);
     let broker_port = free_tcp();
     let mut broker = start_broker(&broker_bin, &hil.dir, broker_port, 1);
-    let mut host = Host::start(&py, broker_port, &hil.dir);
+    let mut host = Host::start(&py, broker_port, GROUP, &hil.dir);
     host.wait(0, "its connection", |v| v["event"] == "connected");
     let gate = Gate::new(broker_port);
     for (k, v) in [
@@ -328,11 +79,15 @@ fn a_sparkplug_host_sees_births_data_reconnects_rebirths_and_the_death() {
     let _plant = hil.start_plant(&[]);
     let mut rt = hil.start_runtime(&["run"], "runtime");
 
-    // Births: NBIRTH (bdSeq 0, the rebirth metric), then DBIRTH naming every metric.
+    // Births: NBIRTH (bdSeq, the rebirth metric), then DBIRTH naming every metric.
     let nb = host.wait(0, "NBIRTH", is("NBIRTH"));
     let all = host.all();
     assert_eq!(all[nb]["topic"], format!("spBv1.0/{GROUP}/NBIRTH/{node}"));
-    assert_eq!(metric(&all[nb], "bdSeq"), Some(&Value::from(0)));
+    // bdSeq counts the CONNECTs tried from 0: a first attempt that finds the broker not yet
+    // listening (seen on a loaded CI host) makes the first birth's 1; the session's death must
+    // carry whatever the birth said, and later sessions more.
+    let bd0 = metric(&all[nb], "bdSeq").and_then(Value::as_u64).unwrap();
+    assert!(bd0 <= 3, "bdSeq of the first birth: {bd0}");
     assert_eq!(
         metric(&all[nb], "Node Control/Rebirth"),
         Some(&Value::from(false))
@@ -438,7 +193,10 @@ fn a_sparkplug_host_sees_births_data_reconnects_rebirths_and_the_death() {
     let bd2 = metric(&host.all()[nb2], "bdSeq")
         .and_then(Value::as_u64)
         .unwrap();
-    assert!(bd2 >= 1, "bdSeq after a reconnect: {bd2}");
+    assert!(
+        bd2 > bd0,
+        "bdSeq after a reconnect: {bd2} (first birth {bd0})"
+    );
     host.wait(nb2, "DBIRTH after the restart", is("DBIRTH"));
     at = host.wait(nb2, "DDATA after the restart", is("DDATA"));
     wait_for(Duration::from_secs(10), || {

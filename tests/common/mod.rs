@@ -12,6 +12,56 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
+/// A python for an interop test: `$env_var` if set, else a venv under the test target folder
+/// (`CARGO_TARGET_TMPDIR/<venv>`) with `packages` pip-installed, made once and reused while
+/// `imports` still import. The error says what failed, for the test's SKIPPED line.
+pub fn python_venv(
+    env_var: &str,
+    venv: &str,
+    imports: &str,
+    packages: &[&str],
+) -> Result<PathBuf, String> {
+    if let Ok(p) = std::env::var(env_var) {
+        return Ok(PathBuf::from(p));
+    }
+    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join(venv);
+    let py = venv.join("bin/python");
+    let has = |py: &Path| {
+        Command::new(py)
+            .args(["-c", imports])
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    if has(&py) {
+        return Ok(py);
+    }
+    let out = Command::new("python3")
+        .args(["-m", "venv"])
+        .arg(&venv)
+        .output()
+        .map_err(|e| format!("python3 -m venv: {e}"))?;
+    if !out.status.success() {
+        return Err(format!(
+            "python3 -m venv: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        ));
+    }
+    let out = Command::new(venv.join("bin/pip"))
+        .args(["install", "--quiet"])
+        .args(packages)
+        .output()
+        .map_err(|e| format!("pip: {e}"))?;
+    if !out.status.success() || !has(&py) {
+        return Err(format!(
+            "pip install {}: {}",
+            packages.join(" "),
+            String::from_utf8_lossy(&out.stderr).trim()
+        ));
+    }
+    Ok(py)
+}
+
 pub fn filmcd_bin() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_filmcd"))
 }

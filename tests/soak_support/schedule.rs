@@ -2,7 +2,8 @@
 //! of faults, each followed by a quiet recovery window in which the CD 2σ must come back. Every
 //! round has the heater-node, gauge and control-task faults; the runtime and the plant are
 //! killed in round 0 and then every fourth round (so most incarnations live several rounds
-//! and a slow leak shows in their resource series).
+//! and a slow leak shows in their resource series); the MQTT broker, where the soak has one,
+//! every other round.
 
 /// One injected fault.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -19,6 +20,9 @@ pub enum Fault {
     PlantRestart,
     /// `kill -9` of the runtime, started again after the span.
     RuntimeKill,
+    /// `kill -9` of the MQTT broker the runtime's Sparkplug B client publishes to, started
+    /// again after the span.
+    BrokerRestart,
 }
 
 impl Fault {
@@ -30,6 +34,7 @@ impl Fault {
             Fault::ControlKill => "control task kill -9",
             Fault::PlantRestart => "plant kill -9 and restart",
             Fault::RuntimeKill => "runtime kill -9 and restart",
+            Fault::BrokerRestart => "MQTT broker kill -9 and restart",
         }
     }
 
@@ -38,7 +43,20 @@ impl Fault {
         match self {
             Fault::SilentNode | Fault::ScanGap => 3.0,
             Fault::GaugeReset => 0.0,
-            Fault::ControlKill | Fault::PlantRestart | Fault::RuntimeKill => 2.0,
+            Fault::ControlKill
+            | Fault::PlantRestart
+            | Fault::RuntimeKill
+            | Fault::BrokerRestart => 2.0,
+        }
+    }
+
+    /// Wall seconds of recovery after the fault, of the run's `recovery_s`: the broker's
+    /// restart touches neither the loop nor the bus, so it needs only the time for the host and
+    /// the runtime to reconnect (the host's first retry after a second, births, data).
+    pub fn recovery_s(self, recovery_s: f64) -> f64 {
+        match self {
+            Fault::BrokerRestart => recovery_s.min(8.0),
+            _ => recovery_s,
         }
     }
 
@@ -53,6 +71,7 @@ impl Fault {
             Fault::ControlKill => &[&["control-task-lost"]],
             Fault::PlantRestart => &[&["gauge-stale"], &["can-bus-error", "heater-node-silent"]],
             Fault::RuntimeKill => &[],
+            Fault::BrokerRestart => &[&["sparkplug-disconnected"]],
         }
     }
 
@@ -78,8 +97,8 @@ impl Slot {
     }
 }
 
-/// The faults of round `r`, in order.
-pub fn round(r: usize) -> Vec<Fault> {
+/// The faults of round `r`, in order; `broker`: the soak has an MQTT broker to restart.
+pub fn round(r: usize, broker: bool) -> Vec<Fault> {
     let mut v = vec![
         Fault::SilentNode,
         Fault::ScanGap,
@@ -91,25 +110,28 @@ pub fn round(r: usize) -> Vec<Fault> {
     }
     if r.is_multiple_of(2) {
         v.push(Fault::PlantRestart);
+        if broker {
+            v.push(Fault::BrokerRestart);
+        }
     }
     v
 }
 
 /// Whole rounds until `span_s` wall seconds are filled (at least one), each fault followed by
-/// `recovery_s`.
-pub fn plan(span_s: f64, recovery_s: f64) -> Vec<Slot> {
+/// its share of `recovery_s`.
+pub fn plan(span_s: f64, recovery_s: f64, broker: bool) -> Vec<Slot> {
     let mut slots: Vec<Slot> = Vec::new();
     let mut t = 0.0;
     let mut r = 0;
     while r == 0 || t < span_s {
-        for f in round(r) {
+        for f in round(r, broker) {
             slots.push(Slot {
                 round: r,
                 fault: f,
                 start_s: t,
                 next_s: 0.0,
             });
-            t += f.span_s() + recovery_s;
+            t += f.span_s() + f.recovery_s(recovery_s);
         }
         r += 1;
     }
@@ -153,7 +175,7 @@ mod tests {
 
     #[test]
     fn round_zero_has_every_fault_and_later_rounds_space_the_restarts() {
-        let p = plan(10.0, 5.0);
+        let p = plan(10.0, 5.0, true);
         let kinds: Vec<Fault> = p.iter().map(|s| s.fault).collect();
         for f in [
             Fault::SilentNode,
@@ -162,11 +184,18 @@ mod tests {
             Fault::ControlKill,
             Fault::RuntimeKill,
             Fault::PlantRestart,
+            Fault::BrokerRestart,
         ] {
             assert!(kinds.contains(&f), "{f:?}");
         }
-        assert_eq!(round(1).len(), 4);
-        assert!(round(2).contains(&Fault::PlantRestart));
-        assert!(!round(2).contains(&Fault::RuntimeKill));
+        assert_eq!(round(1, true).len(), 4);
+        assert!(round(2, true).contains(&Fault::PlantRestart));
+        assert!(round(2, true).contains(&Fault::BrokerRestart));
+        assert!(!round(2, true).contains(&Fault::RuntimeKill));
+        assert!(
+            !plan(10.0, 5.0, false)
+                .iter()
+                .any(|s| s.fault == Fault::BrokerRestart)
+        );
     }
 }

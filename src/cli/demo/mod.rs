@@ -55,8 +55,9 @@ pub struct DemoArgs {
     #[arg(long)]
     pub json: bool,
     /// Process seconds per wall second. Refused (before anything starts) where the controller's
-    /// step, timed at start, would not meet its deadline of a quarter traverse of wall time; the
-    /// refusal names the largest scale that fits.
+    /// step, timed at start, would not meet its deadline of a quarter traverse of wall time, or
+    /// where a cycle's gauge samples would not fit the ingest's batch with headroom; the refusal
+    /// names the largest scale that fits.
     #[arg(long, default_value_t = 15.0)]
     pub time_scale: f64,
     /// Traverses run open loop before the loop is closed.
@@ -329,8 +330,14 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     if a.line_signals {
         set(&mut rt, &["line_signals", "source"], "can".into())?;
     }
-    // The shipped recipes, for `filmcdctl recipe load` against the demo.
-    let recipes = a.config_dir.join("recipes");
+    // The shipped recipes, for `filmcdctl recipe load` against the demo: on the first-principles
+    // line its grades (their models measured on it at 49 × 245), else the line-independent ones.
+    let grades = a.config_dir.join("recipes-fp");
+    let recipes = if first_principles_plant(&a) && grades.is_dir() && a.zones == 49 {
+        grades
+    } else {
+        a.config_dir.join("recipes")
+    };
     if recipes.is_dir() {
         let dir = std::fs::canonicalize(&recipes)?;
         set(
@@ -412,12 +419,19 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
             }
         }
         let worst = deadline::measure(&cfg, &kinds)?;
+        let period_ms = cfg.scheduler.period.as_secs_f64() * 1e3;
+        let gauge = deadline::gauge_rate(
+            gauge_sample_rate_hz(&a.config_dir, first_principles_plant(&a))?,
+            period_ms,
+            a.time_scale,
+        );
         let check = deadline::decide(
             worst,
-            cfg.scheduler.period.as_secs_f64() * 1e3,
+            period_ms,
             configured_deadline_ms,
             traverse,
             a.time_scale,
+            gauge,
         )
         .inspect_err(|_| {
             // A refused argument: nothing in the folder to look into.
@@ -923,6 +937,20 @@ fn traverse_s(config_dir: &Path, first_principles: bool, zones: usize) -> anyhow
         bail!("gauge.speed_m_s: must be a positive number, got {speed}");
     }
     Ok((width_mm + 2.0 * key("margin_mm", 100.0)) / (speed * 1000.0) + key("dwell_s", 1.0))
+}
+
+/// The plant gauge's samples per process second (its `[gauge] sample_rate_hz`, 200 if unset).
+fn gauge_sample_rate_hz(config_dir: &Path, first_principles: bool) -> anyhow::Result<f64> {
+    let pl = read_table(&config_dir.join(plant_file(first_principles)))?;
+    let rate = pl
+        .get("gauge")
+        .and_then(|g| g.get("sample_rate_hz"))
+        .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+        .unwrap_or(200.0);
+    if !(rate.is_finite() && rate > 0.0) {
+        bail!("gauge.sample_rate_hz: must be a positive number, got {rate}");
+    }
+    Ok(rate)
 }
 
 /// The tick block in /dev/shm (memory, never written back to a disk) where there is one.
