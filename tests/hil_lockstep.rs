@@ -89,6 +89,14 @@ fn the_same_seed_gives_the_same_summary_and_another_seed_another() {
     );
 }
 
+/// In lockstep the heaters' boot (pre-operational until the writer starts them) falls inside the
+/// writer's start-up: a fault-free demo annunciates nothing, its start included.
+#[test]
+fn a_fault_free_lockstep_demo_raises_no_alarm_while_its_heaters_boot() {
+    let s = demo(5);
+    assert_eq!(s["alarms"], serde_json::json!([]), "{s:?}");
+}
+
 /// The exit status once the child has ended by itself within `within`.
 fn ends(c: &mut Child2, within: Duration) -> Option<std::process::ExitStatus> {
     wait_for(within, || c.child.try_wait().ok().flatten())

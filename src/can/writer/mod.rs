@@ -254,10 +254,15 @@ impl BoltWriter {
         self.update_availability(cycle, first);
 
         if !self.report.started {
-            let all_seen = self.report.applied_pct.iter().all(Option::is_some);
+            // Start-up lasts until every zone has reported and is available: a node that boots
+            // pre-operational is started first (NMT), so its zones are not unavailable the
+            // moment start-up ends and no longer suppresses their alarm.
+            let r = &self.report;
+            let all_ready =
+                r.applied_pct.iter().all(Option::is_some) && r.zone_available.iter().all(|&a| a);
             let timed_out =
                 cycle.saturating_sub(first) >= u64::from(self.cfg.startup_timeout_cycles);
-            if !(all_seen || timed_out) {
+            if !(all_ready || timed_out) {
                 return &self.report;
             }
             self.start_bumpless();

@@ -173,6 +173,33 @@ fn bumpless_start_waits_for_status_and_starts_from_applied() {
 }
 
 #[test]
+fn start_up_lasts_until_pre_operational_nodes_are_started_so_their_zones_are_available() {
+    let (mut w, mut bus, mut nodes) = setup();
+    // Every zone reports, but its node booted pre-operational (as the plant's heaters do).
+    for z in 0..10 {
+        nodes.status(z, 50.0);
+    }
+    for node in 5..=7 {
+        nodes.heartbeat(node, NmtState::PreOperational);
+    }
+    let r = w.on_cycle(0, None, &none(10), false, &mut bus);
+    assert!(
+        !r.started,
+        "not started while its nodes process no setpoints"
+    );
+    assert_eq!(nmt_starts_to(&mut nodes, 6), 1, "the node is started");
+    for node in 5..=7 {
+        nodes.heartbeat(node, NmtState::Operational);
+    }
+    let r = w.on_cycle(1, None, &none(10), false, &mut bus);
+    assert!(r.started && !r.alarms.startup_incomplete);
+    assert!(
+        r.zone_available.iter().all(|&a| a),
+        "available as it starts"
+    );
+}
+
+#[test]
 fn zones_without_status_at_startup_timeout_start_safe_and_alarm() {
     let (mut w, mut bus, mut nodes) = setup();
     for z in 0..8 {
