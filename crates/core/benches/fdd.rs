@@ -1,14 +1,16 @@
 //! FDD benchmark: design time (the modal design of every generator, §6.2 search with the
 //! thesis' settings) and residual evaluation per traverse (`FddMonitor::step`, every generator)
-//! at 49 zones / 245 lanes and 300 zones / 1500 lanes. Evaluation p50/p99 nearest-rank over
-//! 2000 traverses after 10 warm-up.
+//! at 49 zones / 245 lanes and 300 zones / 1500 lanes (`--sweep`: 49, 100, 200, 300 zones, lanes
+//! 5 × zones, and the fitted exponents against zones). Evaluation p50/p99 nearest-rank over
+//! 2000 traverses (`--samples N`) after 10 warm-up, wall clock and the thread's CPU time.
 //!
-//! Run: `cargo bench -p filmcd-core --bench fdd` (a table) or `… -- --json` (one JSON object).
+//! Run: `cargo bench -p filmcd-core --bench fdd -- [--json] [--sweep] [--samples N]` (a table,
+//! or one JSON object under `--json`).
 
 use std::hint::black_box;
 use std::time::Instant;
 
-use filmcd_bench::{quantile, sorted_us};
+use filmcd_bench::{BenchArgs, Percentiles, SWEEP_ZONES, loglog_slope, thread_cpu_s};
 use filmcd_core::control::ControlModel;
 use filmcd_core::fdd::{DesignSettings, FddMonitor, Target, Threshold, design_modal};
 use filmcd_core::model::{ModalModel, ModeSelection};
@@ -16,6 +18,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 const SAMPLES: usize = 2000;
+const USAGE: &str = "fdd [--json] [--sweep] [--samples N]";
 /// The design at the shipped 49 zones must take less than this (every generator, one thread).
 const DESIGN_BUDGET_49_S: f64 = 60.0;
 const WARM_UP: usize = 10;
@@ -32,9 +35,13 @@ struct Figures {
     worst_bolt_delta: f64,
     eval_p50_us: f64,
     eval_p99_us: f64,
+    /// The thread's CPU time per evaluation, µs: what the step costs, without another process's
+    /// time slices.
+    eval_cpu: Percentiles,
+    samples: usize,
 }
 
-fn measure(zones: usize) -> Figures {
+fn measure(zones: usize, samples: usize) -> Figures {
     let m = ControlModel {
         zones,
         lanes: 5 * zones,
@@ -72,7 +79,7 @@ fn measure(zones: usize) -> Figures {
         panic!("thresholds: {e}");
     }
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let traverses: Vec<(Vec<f64>, Vec<f64>)> = (0..SAMPLES + WARM_UP)
+    let traverses: Vec<(Vec<f64>, Vec<f64>)> = (0..samples + WARM_UP)
         .map(|_| {
             let y = (0..m.lanes).map(|_| rng.random_range(-1.0..1.0)).collect();
             let u = (0..m.zones).map(|_| rng.random_range(-5.0..5.0)).collect();
@@ -80,17 +87,18 @@ fn measure(zones: usize) -> Figures {
         })
         .collect();
     let mut mon = FddMonitor::new(&design);
-    let mut ns = Vec::with_capacity(SAMPLES);
+    let (mut wall, mut cpu) = (Vec::with_capacity(samples), Vec::with_capacity(samples));
     for (k, (y, u)) in traverses.iter().enumerate() {
-        let t = Instant::now();
+        let (t, c) = (Instant::now(), thread_cpu_s());
         let r = mon.step(black_box(y), black_box(u));
-        let dt = t.elapsed();
+        let (dt, dc) = (t.elapsed().as_secs_f64(), thread_cpu_s() - c);
         black_box(&r.ok().map(|r| r.isolated));
         if k >= WARM_UP {
-            ns.push(dt.as_nanos() as u64);
+            wall.push(dt * 1e6);
+            cpu.push(dc * 1e6);
         }
     }
-    let us = sorted_us(&ns);
+    let us = Percentiles::of(&wall);
     Figures {
         zones,
         lanes: m.lanes,
@@ -100,18 +108,30 @@ fn measure(zones: usize) -> Figures {
         design_s,
         gauge_delta,
         worst_bolt_delta,
-        eval_p50_us: quantile(&us, 0.5),
-        eval_p99_us: quantile(&us, 0.99),
+        eval_p50_us: us.p50,
+        eval_p99_us: us.p99,
+        eval_cpu: Percentiles::of(&cpu),
+        samples,
     }
 }
 
 fn main() {
-    let json = std::env::args().any(|a| a == "--json");
-    let figures: Vec<Figures> = [49, 300].into_iter().map(measure).collect();
+    let args = BenchArgs::from_env(USAGE, true);
+    let samples = args.samples.unwrap_or(SAMPLES);
+    let sizes: &[usize] = if args.sweep { &SWEEP_ZONES } else { &[49, 300] };
+    let figures: Vec<Figures> = sizes.iter().map(|&z| measure(z, samples)).collect();
     let within_budget = figures
         .iter()
         .all(|f| f.zones != 49 || f.design_s < DESIGN_BUDGET_49_S);
-    if json {
+    let x: Vec<f64> = figures.iter().map(|f| f.zones as f64).collect();
+    let slope =
+        |y: &dyn Fn(&Figures) -> f64| loglog_slope(&x, &figures.iter().map(y).collect::<Vec<_>>());
+    let exponents = serde_json::json!({
+        "eval_cpu_p50": slope(&|f| f.eval_cpu.p50),
+        "eval_p50": slope(&|f| f.eval_p50_us),
+        "design": slope(&|f| f.design_s),
+    });
+    if args.json {
         let sizes: Vec<serde_json::Value> = figures
             .iter()
             .map(|f| {
@@ -126,21 +146,28 @@ fn main() {
                     "worst_bolt_delta": f.worst_bolt_delta,
                     "eval_p50_us": f.eval_p50_us,
                     "eval_p99_us": f.eval_p99_us,
-                    "eval_samples": SAMPLES,
+                    "eval_cpu_us": { "p50": f.eval_cpu.p50, "p99": f.eval_cpu.p99, "max": f.eval_cpu.max },
+                    "eval_samples": f.samples,
                 })
             })
             .collect();
-        println!(
-            "{}",
-            serde_json::json!({
-                "bench": "fdd",
-                "design_budget_49_s": DESIGN_BUDGET_49_S,
-                "design_within_budget": within_budget,
-                "sizes": sizes,
-            })
-        );
+        let mut report = serde_json::json!({
+            "bench": "fdd",
+            "unit": "us",
+            "design_budget_49_s": DESIGN_BUDGET_49_S,
+            "design_within_budget": within_budget,
+            "statistic": "nearest-rank p50/p99 over the evaluations of one run",
+            "sizes": sizes,
+        });
+        if args.sweep {
+            report["exponent_vs_zones"] = exponents;
+        }
+        println!("{report}");
     } else {
         print_table(&figures);
+        if args.sweep {
+            println!("cost growth, log-log least squares against zones: {exponents}");
+        }
     }
     if !within_budget {
         eprintln!("the design at 49 zones took longer than {DESIGN_BUDGET_49_S} s");
@@ -150,7 +177,7 @@ fn main() {
 
 fn print_table(figures: &[Figures]) {
     println!(
-        "{:>6} {:>6} {:>6} {:>5} {:>7} {:>10} {:>9} {:>9} {:>12} {:>12}",
+        "{:>6} {:>6} {:>6} {:>5} {:>7} {:>10} {:>9} {:>9} {:>12} {:>12} {:>12}",
         "zones",
         "lanes",
         "modes",
@@ -160,11 +187,12 @@ fn print_table(figures: &[Figures]) {
         "Δ gauge",
         "Δ bolts",
         "eval p50 µs",
-        "eval p99 µs"
+        "eval p99 µs",
+        "cpu p50 µs"
     );
     for f in figures {
         println!(
-            "{:>6} {:>6} {:>6} {:>5} {:>7} {:>10.3} {:>9.4} {:>9.4} {:>12.1} {:>12.1}",
+            "{:>6} {:>6} {:>6} {:>5} {:>7} {:>10.3} {:>9.4} {:>9.4} {:>12.1} {:>12.1} {:>12.1}",
             f.zones,
             f.lanes,
             f.modes,
@@ -174,7 +202,8 @@ fn print_table(figures: &[Figures]) {
             f.gauge_delta,
             f.worst_bolt_delta,
             f.eval_p50_us,
-            f.eval_p99_us
+            f.eval_p99_us,
+            f.eval_cpu.p50
         );
     }
 }
