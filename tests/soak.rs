@@ -3,8 +3,9 @@
 //! cannot kill processes mid-tick), under a mixed fault schedule (`soak_support::schedule`):
 //! heater nodes silent, gauge scan gaps and reboots, the control task, the plant and the
 //! runtime killed with SIGKILL and started again, the MQTT broker of the runtime's Sparkplug B
-//! client killed and started again, socket clients churning all the while. An independent
-//! observer on the bus decodes every frame, an independent Sparkplug host every MQTT message.
+//! client and the PostgreSQL server its historian replicates to killed and started again,
+//! socket clients churning all the while. An independent observer on the bus decodes every
+//! frame, an independent Sparkplug host every MQTT message.
 //! It asserts:
 //! - no frame undecodable or out of range, no setpoint jump beyond the writer's move limit
 //!   (at any restart or elsewhere);
@@ -17,16 +18,21 @@
 //!   within a bound of its level before the first;
 //! - after each broker restart the runtime's client is back: NBIRTH with a larger bdSeq, DBIRTH,
 //!   DDATA and NDATA, Sparkplug's seq rules kept over the whole run, and the cycle and the bus
-//!   untouched (overruns and CAN frame rates in the broker's window as elsewhere).
+//!   untouched (overruns and CAN frame rates in the broker's window as elsewhere);
+//! - after each PostgreSQL server restart the historian's replicator has a new session and no
+//!   backlog before the next fault, and at the end the server holds exactly the SQLite file's
+//!   rows, every runtime incarnation's: none lost, none twice, every value equal.
 //!
 //! Without mosquitto or a python for the Sparkplug host the soak runs without `[sparkplug]`
-//! and says SKIPPED for the broker restarts.
+//! and says SKIPPED for the broker restarts; without PostgreSQL's server binaries it runs
+//! without `[historian.postgres]` and says SKIPPED for the server restarts.
 //!
 //! `FILMCD_SOAK_HOURS` (default 2) sets the line time, `FILMCD_SOAK_SCALE` the time scale
 //! (default 60 up to 2 h, else what puts the span in 14 min), `FILMCD_SOAK_REPORT` a file for
 //! the figures as JSON. `bash tests/soak.sh [hours]` runs it.
 
 mod common;
+mod pg_support;
 mod soak_support;
 mod sparkplug_support;
 
@@ -42,8 +48,9 @@ use soak_support::alarms::{AlarmEvent, AlarmWatch};
 use soak_support::churn::Churn;
 use soak_support::mqtt::{Mark, Mqtt, sparkplug_checks};
 use soak_support::observer::{BusObserver, Limits};
+use soak_support::postgres::Pg;
 use soak_support::probe::Series;
-use soak_support::schedule::{self, Fault, Slot};
+use soak_support::schedule::{self, Fault, Servers, Slot};
 use soak_support::truth;
 use sparkplug_support::{is, start_broker};
 
@@ -341,6 +348,13 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
             None
         }
     };
+    let mut pg = match Pg::start(&mut hil) {
+        Ok(p) => Some(p),
+        Err(e) => {
+            eprintln!("SKIPPED (soak): PostgreSQL server restarts — {e}");
+            None
+        }
+    };
     let cfg = filmcd::config::RuntimeConfig::load(&hil.runtime_cfg).unwrap();
     let map = ZoneMap::new(
         cfg.zones,
@@ -354,7 +368,11 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
 
     let settle_s = SETTLE_PROCESS_S / scale;
     let recovery_s = RECOVERY_PROCESS_S / scale;
-    let slots = schedule::plan(line_s / scale - settle_s, recovery_s, mqtt.is_some());
+    let servers = Servers {
+        mqtt: mqtt.is_some(),
+        postgres: pg.is_some(),
+    };
+    let slots = schedule::plan(line_s / scale - settle_s, recovery_s, servers);
     let restarts: Vec<f64> = slots
         .iter()
         .filter(|s| s.fault == Fault::PlantRestart)
@@ -430,6 +448,24 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
                     sleep_until(Instant::now() + Duration::from_millis(100), &mut run);
                 }
                 m.gate.open();
+            }
+            Fault::PgRestart => {
+                let Some(p) = pg.as_mut() else {
+                    unreachable!("a server restart is planned only with a server")
+                };
+                let socket = run.socket();
+                match p.kill(&socket) {
+                    Ok(before) => {
+                        sleep_until(up_at, &mut run);
+                        // Caught up before the operator's acknowledgement, a second before the
+                        // next fault.
+                        let by = (slot.next_s - 1.0).max(slot.end_s() + 1.0);
+                        let give_up = t0 + Duration::from_secs_f64(by);
+                        let nap = &mut |t| sleep_until(t, &mut run);
+                        failures.extend(p.restart(slot.round, &socket, &before, give_up, nap));
+                    }
+                    Err(e) => failures.push(format!("round {}: {e}", slot.round)),
+                }
             }
             Fault::ControlKill => {
                 kill9(&mut run.control);
@@ -511,6 +547,13 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
     sleep_until(end, &mut run);
     marks.push(mark(&run, mqtt.as_ref(), &observer));
     let wall_s = wall.elapsed().as_secs_f64();
+    // Every row sent before the runtime stops; its final pass then sends the last few.
+    let replicator_at_end = pg.as_ref().map(|p| {
+        p.caught_up(&run.socket()).unwrap_or_else(|e| {
+            failures.push(e);
+            Value::Null
+        })
+    });
 
     // The end: as a supervisor stops them.
     let churn = churn.finish();
@@ -676,6 +719,25 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
         report
     });
 
+    // The historian's server: every restart's alarm (checked with the other faults'), and the
+    // server's rows those of the SQLite file.
+    let postgres = pg.as_ref().map_or(Value::Null, |p| {
+        let (rows, problems) = p.compare(&run.hil.path("history.sqlite"));
+        failures.extend(problems);
+        let unreachable = |state: &str| {
+            events
+                .iter()
+                .filter(|e| e.alarm == "historian-server-unreachable" && e.state == state)
+                .count()
+        };
+        json!({
+            "server_kills": p.kills, "restarts": p.restarts,
+            "unreachable_raised": unreachable("raised"),
+            "unreachable_cleared": unreachable("cleared"),
+            "replicator_at_end": replicator_at_end, "rows": rows,
+        })
+    });
+
     let mut faults = std::collections::BTreeMap::<&str, u32>::new();
     for s in &slots {
         *faults.entry(s.fault.name()).or_default() += 1;
@@ -701,6 +763,7 @@ fn soak_under_a_mixed_fault_schedule_keeps_the_bus_the_alarms_the_resources_and_
         "alarm_subscriptions": subscriptions,
         "load_driven_alarms": load_driven,
         "sparkplug": sparkplug,
+        "postgres": postgres,
         "socket_churn": {
             "requests_ok": churn.requests_ok.load(std::sync::atomic::Ordering::Relaxed),
             "requests_failed": churn.requests_failed.load(std::sync::atomic::Ordering::Relaxed),

@@ -2,8 +2,8 @@
 //! of faults, each followed by a quiet recovery window in which the CD 2σ must come back. Every
 //! round has the heater-node, gauge and control-task faults; the runtime and the plant are
 //! killed in round 0 and then every fourth round (so most incarnations live several rounds
-//! and a slow leak shows in their resource series); the MQTT broker, where the soak has one,
-//! every other round.
+//! and a slow leak shows in their resource series); the MQTT broker and the PostgreSQL server,
+//! where the soak has them, every other round.
 
 /// One injected fault.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -23,6 +23,9 @@ pub enum Fault {
     /// `kill -9` of the MQTT broker the runtime's Sparkplug B client publishes to, started
     /// again after the span.
     BrokerRestart,
+    /// `kill -9` of the PostgreSQL server the runtime's historian replicates to, started again
+    /// after the span.
+    PgRestart,
 }
 
 impl Fault {
@@ -35,13 +38,16 @@ impl Fault {
             Fault::PlantRestart => "plant kill -9 and restart",
             Fault::RuntimeKill => "runtime kill -9 and restart",
             Fault::BrokerRestart => "MQTT broker kill -9 and restart",
+            Fault::PgRestart => "PostgreSQL server kill -9 and restart",
         }
     }
 
-    /// Wall seconds the fault lasts (a killed process stays down this long).
+    /// Wall seconds the fault lasts (a killed process stays down this long). The PostgreSQL
+    /// server's outage must outlast the replicator's noticing it (a poll) and the soak's
+    /// `unreachable_alarm_s` with a margin, or no alarm is due.
     pub fn span_s(self) -> f64 {
         match self {
-            Fault::SilentNode | Fault::ScanGap => 3.0,
+            Fault::SilentNode | Fault::ScanGap | Fault::PgRestart => 3.0,
             Fault::GaugeReset => 0.0,
             Fault::ControlKill
             | Fault::PlantRestart
@@ -50,12 +56,14 @@ impl Fault {
         }
     }
 
-    /// Wall seconds of recovery after the fault, of the run's `recovery_s`: the broker's
-    /// restart touches neither the loop nor the bus, so it needs only the time for the host and
-    /// the runtime to reconnect (the host's first retry after a second, births, data).
+    /// Wall seconds of recovery after the fault, of the run's `recovery_s`: the broker's and
+    /// the server's restarts touch neither the loop nor the bus, so they need only the time for
+    /// the clients to reconnect (the Sparkplug host's first retry after a second, births, data;
+    /// the replicator's retry within half a second and its backlog of a few seconds' rows).
     pub fn recovery_s(self, recovery_s: f64) -> f64 {
         match self {
             Fault::BrokerRestart => recovery_s.min(8.0),
+            Fault::PgRestart => recovery_s.min(6.0),
             _ => recovery_s,
         }
     }
@@ -72,6 +80,7 @@ impl Fault {
             Fault::PlantRestart => &[&["gauge-stale"], &["can-bus-error", "heater-node-silent"]],
             Fault::RuntimeKill => &[],
             Fault::BrokerRestart => &[&["sparkplug-disconnected"]],
+            Fault::PgRestart => &[&["historian-server-unreachable"]],
         }
     }
 
@@ -97,8 +106,17 @@ impl Slot {
     }
 }
 
-/// The faults of round `r`, in order; `broker`: the soak has an MQTT broker to restart.
-pub fn round(r: usize, broker: bool) -> Vec<Fault> {
+/// The servers outside the runtime the soak has, and so restarts.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Servers {
+    /// The MQTT broker of `[sparkplug]`.
+    pub mqtt: bool,
+    /// The PostgreSQL server of `[historian.postgres]`.
+    pub postgres: bool,
+}
+
+/// The faults of round `r`, in order.
+pub fn round(r: usize, servers: Servers) -> Vec<Fault> {
     let mut v = vec![
         Fault::SilentNode,
         Fault::ScanGap,
@@ -110,8 +128,11 @@ pub fn round(r: usize, broker: bool) -> Vec<Fault> {
     }
     if r.is_multiple_of(2) {
         v.push(Fault::PlantRestart);
-        if broker {
+        if servers.mqtt {
             v.push(Fault::BrokerRestart);
+        }
+        if servers.postgres {
+            v.push(Fault::PgRestart);
         }
     }
     v
@@ -119,12 +140,12 @@ pub fn round(r: usize, broker: bool) -> Vec<Fault> {
 
 /// Whole rounds until `span_s` wall seconds are filled (at least one), each fault followed by
 /// its share of `recovery_s`.
-pub fn plan(span_s: f64, recovery_s: f64, broker: bool) -> Vec<Slot> {
+pub fn plan(span_s: f64, recovery_s: f64, servers: Servers) -> Vec<Slot> {
     let mut slots: Vec<Slot> = Vec::new();
     let mut t = 0.0;
     let mut r = 0;
     while r == 0 || t < span_s {
-        for f in round(r, broker) {
+        for f in round(r, servers) {
             slots.push(Slot {
                 round: r,
                 fault: f,
@@ -173,9 +194,14 @@ pub fn scenario(slots: &[Slot], at_s: f64, until_s: f64, scale: f64, node: u32) 
 mod tests {
     use super::*;
 
+    const BOTH: Servers = Servers {
+        mqtt: true,
+        postgres: true,
+    };
+
     #[test]
     fn round_zero_has_every_fault_and_later_rounds_space_the_restarts() {
-        let p = plan(10.0, 5.0, true);
+        let p = plan(10.0, 5.0, BOTH);
         let kinds: Vec<Fault> = p.iter().map(|s| s.fault).collect();
         for f in [
             Fault::SilentNode,
@@ -185,17 +211,20 @@ mod tests {
             Fault::RuntimeKill,
             Fault::PlantRestart,
             Fault::BrokerRestart,
+            Fault::PgRestart,
         ] {
             assert!(kinds.contains(&f), "{f:?}");
         }
-        assert_eq!(round(1, true).len(), 4);
-        assert!(round(2, true).contains(&Fault::PlantRestart));
-        assert!(round(2, true).contains(&Fault::BrokerRestart));
-        assert!(!round(2, true).contains(&Fault::RuntimeKill));
+        assert_eq!(round(1, BOTH).len(), 4);
+        for f in [Fault::PlantRestart, Fault::BrokerRestart, Fault::PgRestart] {
+            assert!(round(2, BOTH).contains(&f), "{f:?}");
+        }
+        assert!(!round(2, BOTH).contains(&Fault::RuntimeKill));
+        let none = plan(10.0, 5.0, Servers::default());
         assert!(
-            !plan(10.0, 5.0, false)
+            !none
                 .iter()
-                .any(|s| s.fault == Fault::BrokerRestart)
+                .any(|s| matches!(s.fault, Fault::BrokerRestart | Fault::PgRestart))
         );
     }
 }
