@@ -42,6 +42,11 @@ pub(crate) struct Mesh {
     t: Vec<f64>,
     /// faces·ε·σ per parcel and lane (Eq. 3.23), fixed by its W while it is in the unit.
     rad: Vec<f64>,
+    /// The parcel's conductances that depend on its W alone (fixed while it is in the unit):
+    /// roll contact h_wp (Eq. 3.26; 0 without a roll) and faces·h_sp (Eq. 3.25), per parcel and
+    /// lane, so the hot loop does not divide for them every step.
+    hwp: Vec<f64>,
+    hsp: Vec<f64>,
     exit_w: Vec<f64>,
     exit_t: Vec<f64>,
 }
@@ -60,6 +65,8 @@ impl Mesh {
             w: vec![0.0; capacity * lanes],
             t: vec![0.0; capacity * lanes],
             rad: vec![0.0; capacity * lanes],
+            hwp: vec![0.0; capacity * lanes],
+            hsp: vec![0.0; capacity * lanes],
             exit_w: vec![0.0; lanes],
             exit_t: vec![0.0; lanes],
         }
@@ -91,21 +98,24 @@ impl Mesh {
             let inside = ((length - self.x[s]) / speed).clamp(0.0, h);
             let c = HeatCoeffs::of(&self.unit, m);
             let row = s * lanes..(s + 1) * lanes;
-            let (w, t, rad) = (
-                &self.w[row.clone()],
-                &mut self.t[row.clone()],
-                &self.rad[row],
-            );
-            for ((t, w), rad) in t.iter_mut().zip(w).zip(rad) {
-                *t = c.step(*w, *t, *rad, inside);
+            let t = &mut self.t[row.clone()];
+            let (w, rad) = (&self.w[row.clone()], &self.rad[row.clone()]);
+            let (hwp, hsp) = (&self.hwp[row.clone()], &self.hsp[row]);
+            for ((((t, w), rad), hwp), hsp) in t.iter_mut().zip(w).zip(rad).zip(hwp).zip(hsp) {
+                *t = c.step_fixed(*w, *t, *rad, (*hwp, *hsp), inside);
             }
             hand_on(w, t, h - inside);
             self.head = (self.head + 1) % self.capacity;
             self.count -= 1;
         }
-        for k in 0..self.count {
-            let s = self.slot(k);
-            self.x[s] += speed * h;
+        // The ring's rows in use as (at most) two contiguous runs.
+        let (start, end) = (self.head, self.head + self.count);
+        let moved = speed * h;
+        let (wrapped, tail) = self.x.split_at_mut(start);
+        let wrapped = &mut wrapped[..end.saturating_sub(self.capacity)];
+        let tail = &mut tail[..end.min(self.capacity) - start];
+        for x in tail.iter_mut().chain(wrapped) {
+            *x += moved;
         }
         self.heat_parcels(h, m);
     }
@@ -122,15 +132,11 @@ impl Mesh {
         let c = HeatCoeffs::of(&self.unit, m);
         for (a, b) in runs {
             let cells = a * lanes..b * lanes;
-            let (w, t) = (&self.w[cells.clone()], &mut self.t[cells.clone()]);
-            if self.unit.air.radiation {
-                for ((t, w), rad) in t.iter_mut().zip(w).zip(&self.rad[cells]) {
-                    *t = c.step(*w, *t, *rad, h);
-                }
-            } else {
-                for (t, w) in t.iter_mut().zip(w) {
-                    *t = c.step(*w, *t, 0.0, h);
-                }
+            let t = &mut self.t[cells.clone()];
+            let (w, rad) = (&self.w[cells.clone()], &self.rad[cells.clone()]);
+            let (hwp, hsp) = (&self.hwp[cells.clone()], &self.hsp[cells]);
+            for ((((t, w), rad), hwp), hsp) in t.iter_mut().zip(w).zip(rad).zip(hwp).zip(hsp) {
+                *t = c.step_fixed(*w, *t, *rad, (*hwp, *hsp), h);
             }
         }
     }
@@ -159,9 +165,12 @@ impl Mesh {
         for j in 0..lanes {
             let wj = w[j] * w_factor(j);
             let rad = HeatCoeffs::radiation_of(&self.unit, wj, m);
-            self.w[s * lanes + j] = wj;
-            self.rad[s * lanes + j] = rad;
-            self.t[s * lanes + j] = c.step(wj, t[j], rad, time_s);
+            let k = s * lanes + j;
+            self.w[k] = wj;
+            self.rad[k] = rad;
+            let fixed = c.fixed_of(wj);
+            (self.hwp[k], self.hsp[k]) = fixed;
+            self.t[k] = c.step_fixed(wj, t[j], rad, fixed, time_s);
         }
     }
 
@@ -177,7 +186,8 @@ impl Mesh {
         for j in 0..lanes {
             let k = s * lanes + j;
             self.exit_w[j] = self.w[k];
-            self.exit_t[j] = c.step(self.w[k], self.t[k], self.rad[k], to_exit);
+            let fixed = (self.hwp[k], self.hsp[k]);
+            self.exit_t[j] = c.step_fixed(self.w[k], self.t[k], self.rad[k], fixed, to_exit);
         }
     }
 
@@ -211,9 +221,11 @@ impl Mesh {
                     (self.w[(s + 1) * lanes + j], self.t[(s + 1) * lanes + j], h)
                 };
                 let rad = HeatCoeffs::radiation_of(&self.unit, w, m);
-                self.w[s * lanes + j] = w;
-                self.rad[s * lanes + j] = rad;
-                self.t[s * lanes + j] = c.step(w, t_prev, rad, dt);
+                let i = s * lanes + j;
+                self.w[i] = w;
+                self.rad[i] = rad;
+                (self.hwp[i], self.hsp[i]) = c.fixed_of(w);
+                self.t[i] = c.step(w, t_prev, rad, dt);
             }
         }
         self.update_exit(speed, m);
@@ -223,8 +235,9 @@ impl Mesh {
 }
 
 /// The parts of Eq. 3.23–3.26 that do not depend on the parcel, gathered once per unit and
-/// step so the per-parcel work is three divisions (and no `exp`: the thickness-dependent
-/// emissivity is cached per parcel, its W being constant inside a unit).
+/// step. A parcel's W is constant inside a unit, so what depends on W alone is cached per parcel
+/// (the thickness-dependent emissivity, the contact and surface conductances): a parcel's step
+/// in the hot loop is one division and no `exp`.
 #[derive(Debug, Clone, Copy)]
 struct HeatCoeffs {
     /// Roll contact: 1/h_irp + 1/h_iwr + d_r/k_r (Eq. 3.26 without the polymer term), water °C.
@@ -272,28 +285,31 @@ impl HeatCoeffs {
     /// Padé step T_eq + (T − T_eq)(1 − a·dt/2C)/(1 + a·dt/2C) is (T(2C − a·dt) + 2b·dt)/(2C + a·dt).
     #[inline(always)]
     fn step(&self, w: f64, t: f64, rad: f64, dt: f64) -> f64 {
-        if w.is_nan() || w <= 0.0 {
-            return t;
-        }
+        self.step_fixed(w, t, rad, self.fixed_of(w), dt)
+    }
+
+    /// (h_wp, faces·h_sp) of a parcel of basis weight `w`: Eq. 3.26 water → roll → polymer
+    /// centre in series (0 without a roll) and Eq. 3.25 surface → polymer centre.
+    #[inline(always)]
+    fn fixed_of(&self, w: f64) -> (f64, f64) {
         let half = w * self.half_per_w;
-        let mut a = 0.0;
-        let mut b = 0.0;
-        if let Some((rest, water_c)) = self.roll {
-            // Eq. 3.26: water → roll → polymer centre, in series.
-            let h_wp = 1.0 / (rest + half);
-            a += h_wp;
-            b += h_wp * water_c;
-        }
-        // Eq. 3.25: air → surface → polymer centre; Eq. 3.23 radiation, linearised exactly as
-        // T_s⁴ − T⁴ = (T_s² + T²)(T_s + T)(T_s − T).
-        let h_sp = 1.0 / (self.inv_h_isp + half);
+        let h_wp = self.roll.map_or(0.0, |(rest, _)| 1.0 / (rest + half));
+        (h_wp, self.faces * (1.0 / (self.inv_h_isp + half)))
+    }
+
+    /// [`Self::step`] with the parcel's [`Self::fixed_of`] given.
+    #[inline(always)]
+    fn step_fixed(&self, w: f64, t: f64, rad: f64, (h_wp, h_sp): (f64, f64), dt: f64) -> f64 {
+        // Written without early returns (selects instead), so the hot loop vectorises.
+        // Eq. 3.23 radiation, linearised exactly as T_s⁴ − T⁴ = (T_s² + T²)(T_s + T)(T_s − T).
         let tp = t + KELVIN;
-        let h_air =
-            self.faces * h_sp + rad * (self.air_k * self.air_k + tp * tp) * (self.air_k + tp);
-        a += h_air;
-        b += h_air * self.air_c;
+        let h_air = h_sp + rad * (self.air_k * self.air_k + tp * tp) * (self.air_k + tp);
+        let water_c = self.roll.map_or(0.0, |(_, c)| c);
+        let a = h_wp + h_air;
+        let b = h_wp * water_c + h_air * self.air_c;
         let c2 = 2.0 * specific_heat(t, self.crystallinity, self.glass_c) * w;
         let adt = a * dt;
-        (t * (c2 - adt) + 2.0 * b * dt) / (c2 + adt)
+        let next = (t * (c2 - adt) + 2.0 * b * dt) / (c2 + adt);
+        if w.is_nan() || w <= 0.0 { t } else { next }
     }
 }

@@ -8,6 +8,7 @@
 
 mod die;
 mod draw;
+mod gain;
 mod interface;
 mod march;
 mod mesh;

@@ -355,13 +355,13 @@ impl FpParams {
 /// Specific heat capacity C_p(T, M_c) of PET (Eq. 3.13–3.15), J/kgK: 1300 at and below T_g,
 /// else linear amorphous and crystalline parts (approximate fits to ATHAS data-bank values for
 /// PET; the thesis' κ, ψ are confidential).
+#[inline(always)]
 pub fn specific_heat(t_c: f64, crystallinity: f64, glass_c: f64) -> f64 {
-    if t_c <= glass_c {
-        return 1300.0;
-    }
+    // A select, not an early return: the mesh's hot loop vectorises through it.
     let amorphous = 1300.0 + 2.6 * (t_c - glass_c);
     let crystalline = 1150.0 + 1.8 * (t_c - glass_c);
-    amorphous * (1.0 - crystallinity) + crystalline * crystallinity
+    let above = amorphous * (1.0 - crystallinity) + crystalline * crystallinity;
+    if t_c <= glass_c { 1300.0 } else { above }
 }
 
 /// Infrared emissivity of a PET film of thickness `h_um` (Beer–Lambert absorption over the film;

@@ -94,11 +94,7 @@ impl FirstPrinciplesLine {
 
     pub(super) fn set_kg(&mut self, gr: &nalgebra::DMatrix<f64>, kg: f64) {
         self.kg = kg;
-        let zones = self.p.zones;
-        self.kg_gr
-            .iter_mut()
-            .enumerate()
-            .for_each(|(i, g)| *g = kg * gr[(i / zones, i % zones)]);
+        self.kg_gr = super::gain::DieGain::new(gr, kg);
     }
 }
 

@@ -4,6 +4,7 @@ use filmcd_core::response::SpatialResponse;
 
 use super::die::DieNetwork;
 use super::draw::SidewaysDraw;
+use super::gain::DieGain;
 use super::mesh::{Material, Mesh};
 use super::params::{Deformation, FpParams, SpeedGroup};
 use crate::line::bolts::DieBolts;
@@ -50,8 +51,10 @@ pub enum FpBuildError {
 pub struct FirstPrinciplesLine {
     pub(super) p: FpParams,
     pub(super) inputs: FpInputs,
-    /// kg·Gr (lanes × zones, row-major): relative viscosity-factor change per % (Eq. 3.34, 4.5).
-    pub(super) kg_gr: Vec<f64>,
+    /// kg·Gr (lanes × zones): relative viscosity-factor change per % (Eq. 3.34, 4.5), banded.
+    pub(super) kg_gr: DieGain,
+    /// Per zone: lagged heater output − reference, % (the die step's input).
+    pub(super) zone_dev: Vec<f64>,
     pub(super) kg: f64,
     pub(super) die: DieNetwork,
     /// Stuck bolts, transport delay and heater lag.
@@ -144,9 +147,8 @@ impl FirstPrinciplesLine {
         };
         let mut line = Self {
             inputs,
-            kg_gr: (0..lanes * zones)
-                .map(|i| gr[(i / zones, i % zones)])
-                .collect(),
+            kg_gr: DieGain::new(&gr, 1.0),
+            zone_dev: vec![0.0; zones],
             kg: 0.0,
             die,
             bolts: DieBolts::new(
@@ -299,15 +301,11 @@ impl FirstPrinciplesLine {
     }
 
     fn solve_die(&mut self, mass_flow_multiplier: f64) {
-        let zones = self.p.zones;
-        for (j, df) in self.delta_f.iter_mut().enumerate() {
-            let row = &self.kg_gr[j * zones..(j + 1) * zones];
-            *df = row
-                .iter()
-                .zip(self.bolts.lagged())
-                .map(|(g, x)| g * (x - self.p.die.reference_pct))
-                .sum();
+        let reference = self.p.die.reference_pct;
+        for (d, x) in self.zone_dev.iter_mut().zip(self.bolts.lagged()) {
+            *d = x - reference;
         }
+        self.kg_gr.apply(&self.zone_dev, &mut self.delta_f);
         let mass_in = self.p.mass_flow_kg_s * mass_flow_multiplier;
         self.inlet_pa = self.die.solve(mass_in, &self.delta_f, &mut self.lip_mass);
     }
