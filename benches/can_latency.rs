@@ -2,7 +2,8 @@
 //! iceoryx2 to the arrival at the plant of the CAN frame carrying them, over cannelloni on
 //! loopback.
 //!
-//! Run: `cargo bench -p filmcd --bench can_latency` (FILMCD_BENCH_SAMPLES=2000 by default).
+//! Run: `cargo bench -p filmcd --bench can_latency [-- --json]` (FILMCD_BENCH_SAMPLES=2000 by
+//! default; `--json`: one JSON object of the figures on stdout, the table on stderr).
 //!
 //! Three threads, as in the HIL: the plant (the `CanHub` cannelloni server plus `HeaterNodes`,
 //! which answer status so the writer starts), the writer (`WriterTask` in a `Scheduler` on
@@ -27,7 +28,7 @@ use filmcd::scheduler::{NoInputs, Scheduler};
 use filmcd::shm::{Setpoints, Stats, WriterStatus, topic};
 use filmcd::tasks::busrec::Unrecorded;
 use filmcd::tasks::writer::{WriterTask, ZoneStart};
-use filmcd_bench::quantile;
+use filmcd_bench::{BenchArgs, quantile};
 use filmcd_core::wire::diebolt::{DieBoltMessage, ZoneMap};
 use filmcd_plant::bus::{CanHub, HubConfig};
 use filmcd_plant::heaters::{HeaterNodes, HeaterNodesConfigRaw};
@@ -273,41 +274,52 @@ fn run(period_ms: f64, samples: usize) -> anyhow::Result<Outcome> {
     })
 }
 
-fn print_table(outcomes: &mut [Outcome]) {
-    println!();
-    println!(
+/// Prints the table (through `args`) and returns the figures as JSON.
+fn print_table(args: &BenchArgs, outcomes: &mut [Outcome]) -> serde_json::Value {
+    args.say("");
+    args.say(
         "| writer period | samples (matched/published) | p50 µs | p99 µs | max µs | mean µs \
-         | cycle-start p99 µs | overruns |"
+         | cycle-start p99 µs | overruns |",
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    args.say("|---|---|---|---|---|---|---|---|");
+    let mut rows = Vec::new();
     for o in outcomes.iter_mut() {
         let lat = &mut o.lat_us;
         if lat.is_empty() {
-            println!(
+            args.say(format!(
                 "| {} ms | 0/{} | – | – | – | – | – | – |",
                 o.period_ms, o.published
-            );
+            ));
+            rows.push(serde_json::json!({
+                "writer_period_ms": o.period_ms, "published": o.published, "matched": 0,
+            }));
             continue;
         }
         lat.sort_by(f64::total_cmp);
         let mean = lat.iter().sum::<f64>() / lat.len() as f64;
-        println!(
-            "| {} ms | {}/{} | {:.0} | {:.0} | {:.0} | {:.0} | {:.0} | {} |",
+        let (p50, p99, max) = (quantile(lat, 0.5), quantile(lat, 0.99), lat[lat.len() - 1]);
+        args.say(format!(
+            "| {} ms | {}/{} | {p50:.0} | {p99:.0} | {max:.0} | {mean:.0} | {:.0} | {} |",
             o.period_ms,
             lat.len(),
             o.published,
-            quantile(lat, 0.5),
-            quantile(lat, 0.99),
-            lat[lat.len() - 1],
-            mean,
             o.stats.cycle_start_latency.p99_us,
             o.stats.overruns,
-        );
+        ));
+        rows.push(serde_json::json!({
+            "writer_period_ms": o.period_ms,
+            "published": o.published,
+            "matched": lat.len(),
+            "latency_us": { "p50": p50, "p99": p99, "max": max, "mean": mean },
+            "cycle_start_p99_us": o.stats.cycle_start_latency.p99_us,
+            "overruns": o.stats.overruns,
+        }));
     }
+    serde_json::json!(rows)
 }
 
 fn main() -> anyhow::Result<()> {
-    // `cargo bench` passes `--bench`; nothing else is taken from the command line.
+    let args = BenchArgs::from_env("can_latency [--json]", false);
     let samples: usize = std::env::var("FILMCD_BENCH_SAMPLES")
         .ok()
         .and_then(|s| s.parse().ok())
@@ -317,6 +329,16 @@ fn main() -> anyhow::Result<()> {
         eprintln!("writer period {period_ms} ms: {samples} publishes…");
         outcomes.push(run(period_ms, samples)?);
     }
-    print_table(&mut outcomes);
+    let rows = print_table(&args, &mut outcomes);
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "bench": "can_latency",
+                "statistic": "nearest-rank percentiles of publish → frame at the plant, one run",
+                "periods": rows,
+            })
+        );
+    }
     Ok(())
 }

@@ -1,7 +1,8 @@
 //! How many setpoint frames per second the die-bolt writer sustains over cannelloni on
 //! loopback against the plant's hub, and what one `on_cycle` costs.
 //!
-//! Run: `cargo bench -p filmcd --bench can_writer` (FILMCD_BENCH_SECS=3 by default).
+//! Run: `cargo bench -p filmcd --bench can_writer [-- --json]` (FILMCD_BENCH_SECS=3 by default;
+//! `--json`: one JSON object of the figures on stdout, the text on stderr).
 //! The writer drives the largest map that fits the CANopen node range (2032 zones, 508 RPDO
 //! frames per write) every cycle, as fast as it can; a plant thread drains the hub, feeds the
 //! heater emulation and sends its status frames back, as in the HIL.
@@ -11,9 +12,10 @@ use filmcd::can::cannelloni::{CannelloniBus, CannelloniConfig};
 use filmcd::can::memory::MemoryHub;
 use filmcd::can::writer::BoltWriter;
 use filmcd::config::writer::BoltWriterConfigRaw;
-use filmcd_bench::quantile;
+use filmcd_bench::{BenchArgs, Percentiles};
 use filmcd_plant::bus::{CanHub, HubConfig};
 use filmcd_plant::heaters::{HeaterNodes, HeaterNodesConfigRaw};
+use serde_json::{Value, json};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread;
@@ -38,16 +40,15 @@ fn writer_cfg() -> BoltWriterConfigRaw {
     }
 }
 
-fn report_latency(name: &str, mut us: Vec<f64>) {
-    us.sort_by(f64::total_cmp);
+/// Prints one line of `on_cycle` timings and returns them as JSON (µs).
+fn report_latency(args: &BenchArgs, name: &str, us: &[f64]) -> Value {
     let mean = us.iter().sum::<f64>() / us.len() as f64;
-    println!(
+    let p = Percentiles::of(us);
+    args.say(format!(
         "{name}: on_cycle µs mean {mean:.1}  p50 {:.1}  p99 {:.1}  max {:.1}  ({} cycles)",
-        quantile(&us, 0.5),
-        quantile(&us, 0.99),
-        us[us.len() - 1],
-        us.len()
-    );
+        p.p50, p.p99, p.max, p.samples
+    ));
+    json!({ "mean": mean, "p50": p.p50, "p99": p.p99, "max": p.max, "samples": p.samples })
 }
 
 fn target(cycle: u64) -> Vec<f64> {
@@ -56,7 +57,7 @@ fn target(cycle: u64) -> Vec<f64> {
         .collect()
 }
 
-fn cannelloni_throughput(secs: f64) {
+fn cannelloni_throughput(args: &BenchArgs, secs: f64) -> Value {
     let hub = Arc::new(CanHub::start(HubConfig::new("127.0.0.1:0".parse().unwrap())).unwrap());
     let stop = Arc::new(AtomicBool::new(false));
     let received = Arc::new(AtomicU64::new(0));
@@ -132,11 +133,11 @@ fn cannelloni_throughput(secs: f64) {
     plant.join().unwrap();
     let c = writer.report().counters;
     let got = received.load(Ordering::Relaxed);
-    println!(
-        "cannelloni loopback, {ZONES} zones ({} frames/write): {cycle} cycles in {elapsed:.2} s",
-        writer.zone_map().setpoint_frame_count()
-    );
-    println!(
+    let frames_per_write = writer.zone_map().setpoint_frame_count();
+    args.say(format!(
+        "cannelloni loopback, {ZONES} zones ({frames_per_write} frames/write): {cycle} cycles in {elapsed:.2} s"
+    ));
+    args.say(format!(
         "  frames sent {sent} ({:.0}/s), received by hub {got} ({:.0}/s incl. {drain_s:.2} s drain), \
          tx-buffer-full/bus errors {}, reconnects {}, status rx {}",
         sent as f64 / elapsed,
@@ -144,11 +145,20 @@ fn cannelloni_throughput(secs: f64) {
         c.bus_errors,
         c.reconnects,
         c.rx_frames
-    );
-    report_latency("  cannelloni", lat);
+    ));
+    json!({
+        "frames_per_write": frames_per_write,
+        "cycles": cycle,
+        "seconds": elapsed,
+        "frames_sent_per_s": sent as f64 / elapsed,
+        "frames_received_per_s": got as f64 / (elapsed + drain_s),
+        "bus_errors": c.bus_errors,
+        "reconnects": c.reconnects,
+        "on_cycle_us": report_latency(args, "  cannelloni", &lat),
+    })
 }
 
-fn memory_cycle_cost(secs: f64) {
+fn memory_cycle_cost(args: &BenchArgs, secs: f64) -> Value {
     let hub = MemoryHub::new(1024);
     let mut bus = hub.endpoint();
     let mut sink = hub.endpoint();
@@ -171,7 +181,7 @@ fn memory_cycle_cost(secs: f64) {
         while let Ok(Some(_)) = sink.try_recv() {}
         cycle += 1;
     }
-    report_latency(&format!("in-memory bus, {ZONES} zones"), lat);
+    report_latency(args, &format!("in-memory bus, {ZONES} zones"), &lat)
 }
 
 fn main() {
@@ -179,6 +189,19 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(3.0);
-    memory_cycle_cost(secs.min(2.0));
-    cannelloni_throughput(secs);
+    let args = BenchArgs::from_env("can_writer [--json]", false);
+    let memory = memory_cycle_cost(&args, secs.min(2.0));
+    let cannelloni = cannelloni_throughput(&args, secs);
+    if args.json {
+        println!(
+            "{}",
+            json!({
+                "bench": "can_writer",
+                "zones": ZONES,
+                "statistic": "nearest-rank percentiles of on_cycle over one run, µs",
+                "memory_on_cycle_us": memory,
+                "cannelloni": cannelloni,
+            })
+        );
+    }
 }

@@ -50,9 +50,19 @@ struct Args {
     /// Write every cycle's start latency in ns, one per line.
     #[arg(long)]
     raw: Option<std::path::PathBuf>,
+    /// One JSON object of the figures on stdout (the text goes to stderr).
+    #[arg(long)]
+    json: bool,
     /// Passed by `cargo bench` to benches without the libtest harness.
     #[arg(long, hide = true)]
     bench: bool,
+}
+
+/// A line of the text report: stdout, or stderr under `--json`.
+macro_rules! say {
+    ($json:expr, $($t:tt)*) => {
+        if $json { eprintln!($($t)*) } else { println!($($t)*) }
+    };
 }
 
 /// Raw per-cycle timings, preallocated; written only by the cycle thread through the clock.
@@ -144,11 +154,26 @@ fn summarise(ns: Vec<u64>) -> Summary {
     }
 }
 
-fn row(name: &str, s: &Summary) {
-    println!(
+fn row(json: bool, name: &str, s: &Summary) {
+    say!(
+        json,
         "| {name} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
-        s.n, s.mean, s.p50, s.p99, s.p999, s.max
+        s.n,
+        s.mean,
+        s.p50,
+        s.p99,
+        s.p999,
+        s.max
     );
+}
+
+impl Summary {
+    fn json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "samples": self.n, "mean": self.mean, "p50": self.p50, "p99": self.p99,
+            "p999": self.p999, "max": self.max,
+        })
+    }
 }
 
 fn main() -> anyhow::Result<()> {
@@ -212,7 +237,8 @@ fn main() -> anyhow::Result<()> {
     let (refresh, plain) = (summarise(pick(true)), summarise(pick(false)));
 
     let st = sched.stats();
-    println!(
+    say!(
+        a.json,
         "cycle_latency: period {} µs, {} cycles, SCHED_FIFO {:?}, mlockall {}, affinity {:?}, \
          overruns {} (longest run of consecutive overruns {}, safe state latched {})",
         a.period_us,
@@ -224,24 +250,25 @@ fn main() -> anyhow::Result<()> {
         st.max_consecutive_overruns,
         st.safe_state == 1
     );
-    println!();
-    println!("| µs | samples | mean | p50 | p99 | p99.9 | max |");
-    println!("|---|---|---|---|---|---|---|");
+    say!(a.json, "");
+    say!(a.json, "| µs | samples | mean | p50 | p99 | p99.9 | max |");
+    say!(a.json, "|---|---|---|---|---|---|---|");
     let start = summarise(late);
-    row("cycle start latency (wake − deadline)", &start);
+    row(a.json, "cycle start latency (wake − deadline)", &start);
     let all_busy = summarise(busy.clone());
-    row("scheduler time per cycle, all", &all_busy);
-    row("… without stats refresh", &plain);
+    row(a.json, "scheduler time per cycle, all", &all_busy);
+    row(a.json, "… without stats refresh", &plain);
     if refresh.n > 0 {
         let label = format!(
             "… stats cycles (one p99 refresh each, publication every {})",
             a.stats_every
         );
-        row(&label, &refresh);
+        row(a.json, &label, &refresh);
     }
     let hdr = sched.cycle_latency();
-    println!();
-    println!(
+    say!(a.json, "");
+    say!(
+        a.json,
         "scheduler HDR (2 digits): start latency p50 {:.2} p99 {:.2} p99.9 {:.2} µs; \
          cycle execution mean {:.2} p99 {:.2} max {:.2} µs; empty task mean {:.3} µs",
         hdr.quantile_us(0.5),
@@ -252,8 +279,9 @@ fn main() -> anyhow::Result<()> {
         st.cycle_execution.max_us,
         st.tasks.iter().map(|t| t.execution.mean_us).sum::<f64>() / 4.0,
     );
-    // One machine-readable line for the script.
-    println!(
+    // One machine-readable line for the script (benches/run-core-benches.sh).
+    say!(
+        a.json,
         "RESULT period_us={} cycles={} fifo={} p50_us={:.2} p99_us={:.2} p999_us={:.2} \
          max_us={:.2} overruns={} busy_p50_us={:.2} busy_p99_us={:.2} busy_max_us={:.2} \
          plain_p50_us={:.2} plain_p99_us={:.2} refresh_p50_us={:.2} refresh_max_us={:.2}",
@@ -273,5 +301,23 @@ fn main() -> anyhow::Result<()> {
         if refresh.n > 0 { refresh.p50 } else { f64::NAN },
         if refresh.n > 0 { refresh.max } else { f64::NAN },
     );
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "bench": "cycle_latency",
+                "unit": "us",
+                "period_us": a.period_us,
+                "cycles": n,
+                "fifo_priority": granted.fifo_priority,
+                "overruns": st.overruns,
+                "statistic": "nearest-rank percentiles over every cycle of one run",
+                "start_latency": start.json(),
+                "scheduler_time": all_busy.json(),
+                "scheduler_time_without_stats_refresh": plain.json(),
+                "scheduler_time_stats_cycles": (refresh.n > 0).then(|| refresh.json()),
+            })
+        );
+    }
     Ok(())
 }

@@ -7,6 +7,7 @@
 //! growth per day at one traverse every `--traverse-s` seconds.
 //!
 //! Run: `cargo bench -p filmcd --bench historian_write -- --traverses 2000 --traverse-s 10`
+//! (`--json`: one JSON object of the figures on stdout, the table on stderr).
 
 #![allow(clippy::needless_range_loop)] // lane and zone indices are the domain here
 
@@ -25,6 +26,9 @@ struct Args {
     /// Seconds per traverse for the growth per day.
     #[arg(long, default_value_t = 10.0)]
     traverse_s: f64,
+    /// One JSON object of the figures on stdout (the table goes to stderr).
+    #[arg(long)]
+    json: bool,
     /// Passed by `cargo bench` to benches without the libtest harness.
     #[arg(long, hide = true)]
     bench: bool,
@@ -66,10 +70,18 @@ fn main() -> anyhow::Result<()> {
     let a = Args::parse();
     let dir = std::env::temp_dir().join(format!("filmcd-historian-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
-    println!(
+    let say = |line: String| {
+        if a.json {
+            eprintln!("{line}");
+        } else {
+            println!("{line}");
+        }
+    };
+    say(format!(
         "{:>12}  {:>9} {:>9} {:>9}  {:>10}  {:>12}",
         "lanes×zones", "p50 µs", "p99 µs", "max µs", "B/traverse", "MB/day"
-    );
+    ));
+    let mut shapes = Vec::new();
     for (lanes, zones) in [(245, 49), (1500, 300)] {
         let path = dir.join(format!("h-{lanes}.sqlite"));
         let mut store = Store::open(&path, "bench", 1)?;
@@ -83,14 +95,26 @@ fn main() -> anyhow::Result<()> {
         let us = sorted_us(&ns);
         let per = store.used_bytes()? as f64 / a.traverses as f64;
         let per_day = 86_400.0 / a.traverse_s * per / 1e6;
-        println!(
-            "{:>12}  {:>9.0} {:>9.0} {:>9.0}  {:>10.0}  {:>12.1}",
+        let (p50, p99, max) = (quantile(&us, 0.5), quantile(&us, 0.99), quantile(&us, 1.0));
+        say(format!(
+            "{:>12}  {p50:>9.0} {p99:>9.0} {max:>9.0}  {per:>10.0}  {per_day:>12.1}",
             format!("{lanes}×{zones}"),
-            quantile(&us, 0.5),
-            quantile(&us, 0.99),
-            quantile(&us, 1.0),
-            per,
-            per_day
+        ));
+        shapes.push(serde_json::json!({
+            "lanes": lanes, "zones": zones, "traverses": a.traverses,
+            "write_us": { "p50": p50, "p99": p99, "max": max },
+            "bytes_per_traverse": per, "mb_per_day": per_day,
+        }));
+    }
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "bench": "historian_write",
+                "traverse_s": a.traverse_s,
+                "statistic": "nearest-rank percentiles of one transaction per traverse, one run",
+                "shapes": shapes,
+            })
         );
     }
     let _ = std::fs::remove_dir_all(&dir);

@@ -39,6 +39,9 @@ struct Args {
     /// Timed repetitions of each row.
     #[arg(long, default_value_t = 2_000, value_parser = clap::value_parser!(u64).range(1..))]
     reps: u64,
+    /// One JSON object of the figures on stdout (the table goes to stderr).
+    #[arg(long)]
+    json: bool,
     /// Passed by `cargo bench` to benches without the libtest harness.
     #[arg(long, hide = true)]
     bench: bool,
@@ -58,7 +61,12 @@ fn time(reps: usize, mut f: impl FnMut()) -> (f64, f64) {
 }
 
 fn main() -> anyhow::Result<()> {
-    let Args { samples, reps, .. } = Args::parse();
+    let Args {
+        samples,
+        reps,
+        json,
+        ..
+    } = Args::parse();
     let reps = reps as usize;
     let mut values = Values(0x9E37_79B9_7F4A_7C15);
     let mut timings: Vec<Timing> = (0..HISTOGRAMS).map(|_| Timing::new()).collect();
@@ -95,11 +103,20 @@ fn main() -> anyhow::Result<()> {
         }
     });
 
-    println!("stats_summary: {HISTOGRAMS} histograms of {samples} samples, {reps} repetitions");
-    println!();
-    println!("| µs | p50 | max |");
-    println!("|---|---|---|");
-    let row = |name: &str, (p50, max): (f64, f64)| println!("| {name} | {p50:.2} | {max:.2} |");
+    let say = |line: String| {
+        if json {
+            eprintln!("{line}");
+        } else {
+            println!("{line}");
+        }
+    };
+    say(format!(
+        "stats_summary: {HISTOGRAMS} histograms of {samples} samples, {reps} repetitions"
+    ));
+    say(String::new());
+    say("| µs | p50 | max |".into());
+    say("|---|---|---|".into());
+    let row = |name: &str, (p50, max): (f64, f64)| say(format!("| {name} | {p50:.2} | {max:.2} |"));
     row(
         "former summary of all 10 (one cycle in stats_publish_every)",
         old,
@@ -107,10 +124,28 @@ fn main() -> anyhow::Result<()> {
     row("full refresh of all 10 (end of run)", full);
     row("one p99 refresh (each of the 10 stats cycles)", one);
     row("publication: 10 summaries, no walk", publication);
-    println!(
+    say(format!(
         "RESULT former_p50_us={:.2} full_p50_us={:.2} one_p50_us={:.2} one_max_us={:.2} \
          publication_p50_us={:.2}",
         old.0, full.0, one.0, one.1, publication.0
-    );
+    ));
+    if json {
+        let fig = |(p50, max): (f64, f64)| serde_json::json!({ "p50": p50, "max": max });
+        println!(
+            "{}",
+            serde_json::json!({
+                "bench": "stats_summary",
+                "unit": "us",
+                "histograms": HISTOGRAMS,
+                "samples": samples,
+                "reps": reps,
+                "statistic": "nearest-rank p50 and maximum over the repetitions",
+                "former_summary": fig(old),
+                "full_refresh": fig(full),
+                "one_p99_refresh": fig(one),
+                "publication": fig(publication),
+            })
+        );
+    }
     Ok(())
 }

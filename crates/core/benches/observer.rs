@@ -3,7 +3,7 @@
 //! (observer update, steady-state disturbance of Eq. 5.38, G_c and the dense QP of Eq. 5.39) in
 //! closed loop on the die response model, at 49 zones / 245 lanes and 300 / 1500.
 //!
-//! Run: `cargo bench -p filmcd-core --bench observer -- [--samples N] [--reps R]`
+//! Run: `cargo bench -p filmcd-core --bench observer -- [--json] [--samples N] [--reps R]`
 //!
 //! Statistic, fixed before measuring: design time is one design per size (the GA is seeded, so
 //! a repetition repeats the same work), reported with its J₁ against the Kalman gain's. Step
@@ -103,12 +103,13 @@ fn time_steps(ctrl: &mut dyn CdController, m: &ControlModel, steps: usize) -> (V
 }
 
 fn main() {
-    let args = BenchArgs::from_env("observer [--samples N] [--reps R]", false);
+    let args = BenchArgs::from_env("observer [--json] [--samples N] [--reps R]", false);
     let (steps, reps) = (args.samples.unwrap_or(200), args.reps.unwrap_or(3));
-    println!(
-        "| zones / lanes | design s | J₁ designed / Kalman | step p50 ms | step p99 ms | CPU p50 / p99 ms |"
+    args.say(
+        "| zones / lanes | design s | J₁ designed / Kalman | step p50 ms | step p99 ms | CPU p50 / p99 ms |",
     );
-    println!("|---|---|---|---|---|---|");
+    args.say("|---|---|---|---|---|---|");
+    let mut sizes = Vec::new();
     for zones in [49, 300] {
         let m = model(zones);
         let om = ModalModel::realise(&m, ModeSelection::Count(zones))
@@ -127,7 +128,7 @@ fn main() {
             })
             .unzip();
         let (wall, cpu) = (Repeated::of(&wall), Repeated::of(&cpu));
-        println!(
+        args.say(format!(
             "| {zones} / {} | {design_s:.1} | {:.4} / {:.4} | {:.2} | {:.2} | {:.2} / {:.2} |",
             m.lanes,
             design.j1(),
@@ -136,6 +137,30 @@ fn main() {
             wall.p99,
             cpu.p50,
             cpu.p99
+        ));
+        sizes.push(serde_json::json!({
+            "zones": zones,
+            "lanes": m.lanes,
+            "design_s": design_s,
+            "j1_designed": design.j1(),
+            "j1_kalman": kalman.j1(),
+            "step_ms": {
+                "p50": wall.p50, "p99": wall.p99,
+                "pooled": { "p50": wall.pooled.p50, "p99": wall.pooled.p99, "max": wall.pooled.max },
+            },
+            "cpu_ms": { "p50": cpu.p50, "p99": cpu.p99 },
+            "samples_per_rep": steps,
+            "reps": reps,
+        }));
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "bench": "observer",
+                "statistic": "median over repetitions of nearest-rank p50/p99; pooled beside",
+                "sizes": sizes,
+            })
         );
     }
 }
