@@ -1,12 +1,21 @@
 //! One iceoryx2 hop of the lane-map → control payload ([`LaneProfile`], ~16 KB, 245 lanes
-//! filled): from just before `Pub::publish` in one thread to just after `Sub::latest_one` has
-//! copied the sample out in another, both through the runtime's own [`Ipc`] wrappers (each
-//! thread opens its own node: iceoryx2 ports are single-threaded).
+//! filled), through the runtime's own [`Ipc`] wrappers (each thread opens its own node:
+//! iceoryx2 ports are single-threaded), in one of two modes:
+//! - `--mode in-place` (the default, what the tasks do): the producer loans a zeroed chunk
+//!   (`Pub::loan`), writes the payload's used fields into it (as the lane-map task writes its
+//!   mapper's profile) and sends it; the subscriber takes the sample (`Sub::next`) and reads the
+//!   fields it checks where they lie;
+//! - `--mode copy` (before): the producer copies a whole prepared payload in by value
+//!   (`Pub::publish`) and the subscriber copies the whole sample out (`Sub::latest_one`), then
+//!   reads the same fields from its copy.
+//!
+//! A hop runs from just before the loan (or `publish`) in one thread to just after the
+//! subscriber has read the hop index, the send time and the check fields in the other.
 //!
 //! Run: `cargo bench -p filmcd --bench ipc_hop -- --hops 100000` (`--warmup N`, default 1000;
 //! `--priority P` puts both threads on SCHED_FIFO P, pinned to CPUs 0 and 1 so the two spinning
 //! threads never share a core; `--payload stats` sends the ~0.5 KB [`Stats`] instead, which
-//! separates iceoryx2's fixed cost from the cost of copying 16 KB).
+//! separates iceoryx2's fixed cost from the cost of moving 16 KB).
 //!
 //! The publisher stamps CLOCK_MONOTONIC into the payload, sends, and waits for the subscriber's
 //! acknowledgement before the next send, so each hop is measured unqueued (the runtime sends
@@ -22,9 +31,9 @@ use anyhow::bail;
 use clap::Parser;
 use filmcd::clock::{Clock, MonotonicClock, Nanos};
 use filmcd::config::RtConfig;
-use filmcd::ipc::Ipc;
+use filmcd::ipc::{Ipc, Pub, Sub};
 use filmcd::rt;
-use filmcd::shm::{LaneProfile, Stats, topic};
+use filmcd::shm::{LaneProfile, Stats, ZeroValid, topic};
 use filmcd_bench::{quantile, sorted_us};
 use filmcd_core::response::SpatialResponse;
 use iceoryx2::prelude::ZeroCopySend;
@@ -47,6 +56,9 @@ struct Args {
     /// The payload to send.
     #[arg(long, value_enum, default_value_t = Payload::LaneProfile)]
     payload: Payload,
+    /// How the payload is written and read.
+    #[arg(long, value_enum, default_value_t = Mode::InPlace)]
+    mode: Mode,
     /// Passed by `cargo bench` to benches without the libtest harness.
     #[arg(long, hide = true)]
     bench: bool,
@@ -56,6 +68,23 @@ struct Args {
 enum Payload {
     LaneProfile,
     Stats,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Mode {
+    /// Written into the loaned chunk and read where it lies.
+    InPlace,
+    /// Copied in and out by value.
+    Copy,
+}
+
+impl Mode {
+    fn name(self) -> &'static str {
+        match self {
+            Mode::InPlace => "in-place",
+            Mode::Copy => "copy",
+        }
+    }
 }
 
 /// What the two threads share: the subscriber's readiness, its acknowledgement (hops
@@ -69,10 +98,13 @@ struct Handshake {
 
 /// A payload the hop carries, and where the bench keeps the hop index and send time in it
 /// (bench-only meanings of ordinary fields).
-trait HopPayload: core::fmt::Debug + ZeroCopySend + Copy + Default + 'static {
+trait HopPayload: core::fmt::Debug + ZeroCopySend + Copy + ZeroValid + 'static {
     const TOPIC: &'static str;
     /// A representative value, on the heap (a `LaneProfile` is 16 KB).
     fn filled() -> Box<Self>;
+    /// Writes the fields of `self` (a `filled` value) a producer sets into a zeroed `slot`, as
+    /// a task writes its state into the loaned chunk.
+    fn write_into(&self, slot: &mut Self);
     fn mark(&mut self, seq: u64, t_send: Nanos);
     /// (hop index, send time).
     fn marks(&self) -> (u64, Nanos);
@@ -101,6 +133,16 @@ impl HopPayload for LaneProfile {
         }
         p
     }
+    fn write_into(&self, slot: &mut Self) {
+        let (lanes, zones) = (self.lanes as usize, self.zones as usize);
+        slot.lanes = self.lanes;
+        slot.zones = self.zones;
+        slot.valid = self.valid;
+        slot.right_edge_mm = self.right_edge_mm;
+        slot.lane_pct[..lanes].copy_from_slice(&self.lane_pct[..lanes]);
+        slot.lane_valid[..lanes].copy_from_slice(&self.lane_valid[..lanes]);
+        slot.zone_pct[..zones].copy_from_slice(&self.zone_pct[..zones]);
+    }
     fn mark(&mut self, seq: u64, t_send: Nanos) {
         self.stamp.cycle = seq;
         self.traverse = t_send;
@@ -122,6 +164,9 @@ impl HopPayload for Stats {
             period_us: 1000.0,
             ..Stats::default()
         })
+    }
+    fn write_into(&self, slot: &mut Self) {
+        slot.period_us = self.period_us;
     }
     fn mark(&mut self, seq: u64, t_send: Nanos) {
         self.stamp.cycle = seq;
@@ -151,8 +196,48 @@ fn realtime(priority: i32, cpu: usize) -> String {
     )
 }
 
-/// Sends `total` payloads, one per acknowledgement; returns the duration of each `publish`.
-fn publisher<P: HopPayload>(line: &str, total: usize, hs: &Handshake) -> anyhow::Result<Vec<u64>> {
+/// One hop's send in `mode`.
+fn send<P: HopPayload>(
+    p: &Pub<P>,
+    mode: Mode,
+    src: &mut P,
+    seq: u64,
+    t_send: Nanos,
+) -> anyhow::Result<()> {
+    match mode {
+        Mode::InPlace => {
+            let mut slot = p.loan()?;
+            src.write_into(&mut slot);
+            slot.mark(seq, t_send);
+            slot.send()?;
+        }
+        Mode::Copy => {
+            src.mark(seq, t_send);
+            p.publish(src)?;
+        }
+    }
+    Ok(())
+}
+
+/// One hop's receive in `mode`: the hop's marks and whether it is intact, once one arrived.
+fn receive<P: HopPayload>(
+    s: &Sub<P>,
+    mode: Mode,
+    out: &mut P,
+) -> anyhow::Result<Option<((u64, Nanos), bool)>> {
+    Ok(match mode {
+        Mode::InPlace => s.next()?.map(|p| (p.marks(), p.intact())),
+        Mode::Copy => s.latest_one(out)?.then(|| (out.marks(), out.intact())),
+    })
+}
+
+/// Sends `total` payloads, one per acknowledgement; returns the duration of each send.
+fn publisher<P: HopPayload>(
+    line: &str,
+    mode: Mode,
+    total: usize,
+    hs: &Handshake,
+) -> anyhow::Result<Vec<u64>> {
     let clock = MonotonicClock;
     let ipc = Ipc::open(line, "hop-pub")?;
     while !hs.ready.load(Ordering::Acquire) {
@@ -166,8 +251,7 @@ fn publisher<P: HopPayload>(line: &str, total: usize, hs: &Handshake) -> anyhow:
     let mut publish_ns = Vec::with_capacity(total);
     for seq in 0..total as u64 {
         let t_send = clock.now();
-        msg.mark(seq, t_send);
-        p.publish(&msg)?;
+        send(&p, mode, &mut msg, seq, t_send)?;
         publish_ns.push(clock.now() - t_send);
         let give_up = t_send + ACK_TIMEOUT.as_nanos() as u64;
         while hs.acked.load(Ordering::Acquire) <= seq {
@@ -183,30 +267,31 @@ fn publisher<P: HopPayload>(line: &str, total: usize, hs: &Handshake) -> anyhow:
     Ok(publish_ns)
 }
 
-/// Busy-polls for `total` payloads; returns each hop's latency (receive − send).
-fn subscriber<P: HopPayload>(line: &str, total: usize, hs: &Handshake) -> anyhow::Result<Vec<u64>> {
+/// Busy-polls for `total` payloads; returns each hop's latency (read − send).
+fn subscriber<P: HopPayload>(
+    line: &str,
+    mode: Mode,
+    total: usize,
+    hs: &Handshake,
+) -> anyhow::Result<Vec<u64>> {
     let clock = MonotonicClock;
     let ipc = Ipc::open(line, "hop-sub")?;
     let s = ipc.subscriber::<P>(P::TOPIC)?;
     hs.ready.store(true, Ordering::Release);
-    let mut out = Box::<P>::default();
+    let mut out = P::boxed_zeroed();
     let mut hop_ns = Vec::with_capacity(total);
     let mut expected = 0u64;
     while (expected as usize) < total {
         if hs.abort.load(Ordering::Relaxed) {
             bail!("publisher aborted at hop {expected}");
         }
-        if !s.latest_one(&mut out)? {
+        let Some(((seq, t_send), intact)) = receive(&s, mode, &mut out)? else {
             std::hint::spin_loop();
             continue;
-        }
+        };
         let t_recv = clock.now();
-        let (seq, t_send) = out.marks();
-        if seq != expected || !out.intact() {
-            bail!(
-                "hop {expected}: received hop {seq}, intact {}",
-                out.intact()
-            );
+        if seq != expected || !intact {
+            bail!("hop {expected}: received hop {seq}, intact {intact}");
         }
         hop_ns.push(t_recv.saturating_sub(t_send));
         expected += 1;
@@ -249,12 +334,12 @@ fn run<P: HopPayload>(a: &Args, name: &str) -> anyhow::Result<()> {
     let line = format!("bench-hop-{}", std::process::id());
     let hs = Arc::new(Handshake::default());
 
-    let prio = a.priority;
+    let (prio, mode) = (a.priority, a.mode);
     let sub = {
         let (hs, line) = (hs.clone(), line.clone());
         thread::spawn(move || {
             let sched = realtime(prio, 1);
-            let r = subscriber::<P>(&line, total, &hs).map(|v| (v, sched));
+            let r = subscriber::<P>(&line, mode, total, &hs).map(|v| (v, sched));
             if r.is_err() {
                 hs.abort.store(true, Ordering::Relaxed);
             }
@@ -262,7 +347,7 @@ fn run<P: HopPayload>(a: &Args, name: &str) -> anyhow::Result<()> {
         })
     };
     let pub_sched = realtime(prio, 0);
-    let published = publisher::<P>(&line, total, &hs);
+    let published = publisher::<P>(&line, mode, total, &hs);
     if published.is_err() {
         hs.abort.store(true, Ordering::Relaxed);
     }
@@ -272,21 +357,26 @@ fn run<P: HopPayload>(a: &Args, name: &str) -> anyhow::Result<()> {
     let (publish_ns, (hop_ns, sub_sched)) = (published?, received?);
 
     println!(
-        "ipc_hop: {name} {} bytes, {} hops after {} warm-up, line {line}; \
+        "ipc_hop: {name} {} bytes, {} mode, {} hops after {} warm-up, line {line}; \
          publisher {pub_sched}, subscriber {sub_sched}",
         size_of::<P>(),
+        mode.name(),
         a.hops,
         a.warmup
     );
     println!();
     println!("| µs | samples | mean | p50 | p90 | p99 | p99.9 | max |");
     println!("|---|---|---|---|---|---|---|---|");
-    let (hop_p50, hop_p99) = row("hop: publish → received copy", &hop_ns[warmup..]);
-    row("publish() call alone", &publish_ns[warmup..]);
+    let (hop_p50, hop_p99) = row("hop: send → payload read", &hop_ns[warmup..]);
+    row(
+        "send alone (loan, write, send / publish)",
+        &publish_ns[warmup..],
+    );
     println!(
-        "RESULT hops={} priority={prio} bytes={} hop_p50_us={hop_p50:.2} \
+        "RESULT hops={} priority={prio} mode={} bytes={} hop_p50_us={hop_p50:.2} \
          hop_p99_us={hop_p99:.2}",
         a.hops,
+        mode.name(),
         size_of::<P>()
     );
     Ok(())

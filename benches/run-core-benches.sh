@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Runtime-core benchmarks: cycle start latency of filmcd's Scheduler against cyclictest at the
 # same period and SCHED_FIFO priority, idle and under `stress-ng --cpu 2`, then the iceoryx2
-# hop of the LaneProfile (and of the small Stats payload, for iceoryx2's fixed cost). Prints
-# markdown tables; raw outputs go to $OUT.
+# hop of the LaneProfile (and of the small Stats payload, for iceoryx2's fixed cost), each
+# copied by value and written/read in place, back to back. Prints markdown tables; raw outputs
+# go to $OUT.
 #
 # Usage (as root, from anywhere): benches/run-core-benches.sh
 # Environment: PRIO (default 80; 0 = normal scheduler), CYCLES_1MS (5000), CYCLES_10MS (1000),
@@ -180,26 +181,28 @@ echo "|---|---|---|---|---|---|---|"
 printf '%s\n' "${OVH[@]}"
 echo
 
-echo "## iceoryx2 hop (publish → received copy), µs"
+echo "## iceoryx2 hop (send → payload read), µs"
 echo
-echo "| stress-ng | payload | threads | load1 | steal % | hops | p50 | p99 |"
-echo "|---|---|---|---|---|---|---|---|"
+echo "| stress-ng | payload | mode | threads | load1 | steal % | hops | p50 | p99 |"
+echo "|---|---|---|---|---|---|---|---|---|"
 for load in none stress; do
     if [[ $load == stress ]]; then
         stress-ng --cpu 2 --timeout 900s >"$OUT/stress-hop.log" 2>&1 &
         STRESS_PID=$!
         sleep 2
     fi
-    for run in "0 lane-profile" "$PRIO lane-profile" "$PRIO stats"; do
-        read -r prio payload <<<"$run"
-        [[ $prio == 0 ]] && sched="normal" || sched="FIFO $prio, pinned 0/1"
-        steal_pct >/dev/null
-        f="$OUT/hop-$load-$payload-p$prio.txt"
-        "$HOP_EXE" --hops "$HOPS" --priority "$prio" --payload "$payload" >"$f" 2>&1
-        steal=$(steal_pct)
-        res=$(grep '^RESULT' "$f")
-        get() { sed -n "s/.* $1=\([^ ]*\).*/\1/p" <<<"$res"; }
-        echo "| $load | $payload ($(get bytes) B) | $sched | $(load1) | $steal | $(get hops) | $(get hop_p50_us) | $(get hop_p99_us) |"
+    for run in "0 lane-profile" "0 stats" "$PRIO lane-profile" "$PRIO stats"; do
+        for mode in copy in-place; do
+            read -r prio payload <<<"$run"
+            [[ $prio == 0 ]] && sched="normal" || sched="FIFO $prio, pinned 0/1"
+            steal_pct >/dev/null
+            f="$OUT/hop-$load-$payload-$mode-p$prio.txt"
+            "$HOP_EXE" --hops "$HOPS" --priority "$prio" --payload "$payload" --mode "$mode" >"$f" 2>&1
+            steal=$(steal_pct)
+            res=$(grep '^RESULT' "$f")
+            get() { sed -n "s/.* $1=\([^ ]*\).*/\1/p" <<<"$res"; }
+            echo "| $load | $payload ($(get bytes) B) | $mode | $sched | $(load1) | $steal | $(get hops) | $(get hop_p50_us) | $(get hop_p99_us) |"
+        done
     done
     if [[ $load == stress ]]; then cleanup; STRESS_PID=""; fi
 done

@@ -3,6 +3,8 @@
 //! Every payload is `#[repr(C)]`, fixed-size, `Copy`, and starts with a [`Stamp`] carrying the
 //! cycle that produced it. The iceoryx2 type name carries [`SHM_VERSION`], so a runtime and a
 //! task process built with different layouts refuse to connect rather than misread each other.
+//! Payloads marked [`ZeroValid`] may be loaned as a zeroed chunk and written in place
+//! (`ipc::Pub::loan`).
 //! Service names are `filmcd/<line id>/v<SHM_VERSION>/<topic>`, so two lines on a host never meet.
 
 use filmcd_core::zone::ZoneMode;
@@ -388,6 +390,43 @@ macro_rules! zeroed_default {
     )*};
 }
 zeroed_default!(GaugeBatch, LaneProfile, Setpoints, WriterStatus, FddStatus);
+
+/// A payload type whose all-zero bytes are a valid value.
+///
+/// # Safety
+/// Every byte pattern of zeros must be a valid `Self`: only integers, floats and arrays or
+/// `repr(C)` structs of them (no `bool`, no enum without a zero variant, no reference, no
+/// `NonZero`). Each implementation states why its type qualifies.
+pub unsafe trait ZeroValid: Sized {
+    /// A zeroed value on the heap, built in place (never on the stack: a payload is up to 16 KB).
+    fn boxed_zeroed() -> Box<Self> {
+        let layout = std::alloc::Layout::new::<Self>();
+        if layout.size() == 0 {
+            // SAFETY: a zero-sized value has no bytes; the trait's contract covers it anyway.
+            return Box::new(unsafe { core::mem::zeroed() });
+        }
+        // SAFETY: `layout` is `Self`'s and not zero-sized; the memory comes zeroed, which is a
+        // valid `Self` (the trait's contract), and `Box` frees it with the same layout.
+        // (`Box::new_zeroed` says this in one call, but only from Rust 1.92.)
+        unsafe {
+            let p = std::alloc::alloc_zeroed(layout).cast::<Self>();
+            if p.is_null() {
+                std::alloc::handle_alloc_error(layout);
+            }
+            Box::from_raw(p)
+        }
+    }
+}
+
+// SAFETY: `Stamp`, u64/u32 counters and `ShmGaugeSample` (u64, u32, f32, u16, u8 fields).
+unsafe impl ZeroValid for GaugeBatch {}
+// SAFETY: `Stamp`, u64/u32/u8 fields, f64 edges, `ShmProfileStats` (f64, u64) and f64/u8
+// arrays.
+unsafe impl ZeroValid for LaneProfile {}
+// SAFETY: `Stamp`, u64/u32/u8 fields and f64 values.
+unsafe impl ZeroValid for Setpoints {}
+// SAFETY: `Stamp`, f64/u64/u8 fields and `TimingSummary`/`TaskTiming` (u64, f64 and arrays).
+unsafe impl ZeroValid for Stats {}
 
 #[cfg(test)]
 mod tests {

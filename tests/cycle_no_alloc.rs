@@ -16,9 +16,9 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use common::*;
 use filmcd::config::RuntimeConfig;
-use filmcd::ipc::{Ipc, pool_fallbacks};
+use filmcd::ipc::{Ipc, Latest, pool_fallbacks};
 use filmcd::runtime::{RunOptions, run_live};
-use filmcd::shm::Stamp;
+use filmcd::shm::{Stamp, ZeroValid};
 use iceoryx2::prelude::*;
 
 /// Allocations counted by one arming, and the size of the last one.
@@ -178,6 +178,46 @@ fn publishing_and_receiving_through_ipc_does_not_allocate() {
         0,
         "last size {}",
         LINE_SERVICE_HOPS.last_size.load(Ordering::Relaxed)
+    );
+}
+
+// SAFETY: a `Stamp` (u64 fields) and f64 values.
+unsafe impl ZeroValid for Probe {}
+
+static IN_PLACE_HOPS: Counter = Counter::new();
+
+/// The hop the large payloads make: written into the loaned chunk, read where it lies, one
+/// sample kept across hops as the control and writer tasks keep theirs.
+#[test]
+fn in_place_hops_do_not_allocate() {
+    let ipc = Ipc::open(&unique("hop-in-place"), "test").unwrap();
+    let publisher = ipc.publisher::<Probe>("probe").unwrap();
+    let keeper = ipc.subscriber::<Probe>("probe").unwrap();
+    let reader = ipc.subscriber::<Probe>("probe").unwrap();
+    let mut kept = Latest::<Probe>::new();
+    let (mut received, mut read) = (0, 0);
+    for k in 0..WARM_UP + HOPS {
+        if k == WARM_UP {
+            arm(Some(&IN_PLACE_HOPS));
+        }
+        let mut slot = publisher.loan().unwrap();
+        slot.stamp.cycle = k;
+        slot.value = [k as f64; 8];
+        slot.send().unwrap();
+        received += keeper.refresh(&mut kept).unwrap();
+        if let Some(p) = reader.latest_ref().unwrap() {
+            read += u64::from(p.stamp.cycle == k);
+        }
+    }
+    arm(None);
+    assert_eq!(received as u64, WARM_UP + HOPS);
+    assert_eq!(read, WARM_UP + HOPS);
+    assert_eq!(kept.stamp.cycle, WARM_UP + HOPS - 1);
+    assert_eq!(
+        IN_PLACE_HOPS.count(),
+        0,
+        "last size {}",
+        IN_PLACE_HOPS.last_size.load(Ordering::Relaxed)
     );
 }
 

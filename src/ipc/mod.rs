@@ -1,10 +1,12 @@
 //! The iceoryx2 edge: one node per process, publish-subscribe services named per line, and
-//! cleanup of what crashed processes left behind. Tasks see only [`Pub`] and [`Sub`].
+//! cleanup of what crashed processes left behind. Tasks see only [`Pub`] and [`Sub`] (and the
+//! in-place handles of their zero-copy hops: [`Loan`], [`Received`], [`Latest`]).
 //!
 //! Every process of ours (runtime, `filmcd task …`, monitor, control socket, observers, tests
 //! and benches) reaches iceoryx2 only through [`Ipc`], so all use one service type,
 //! [`LineService`].
 
+mod in_place;
 mod pooled_rc;
 
 use core::fmt::Debug;
@@ -18,6 +20,7 @@ use iceoryx2_bb_elementary_traits::testing::abandonable::Abandonable;
 
 use crate::shm::service_name;
 
+pub use in_place::{Latest, Loan, Received};
 pub use pooled_rc::{
     Fallbacks as PoolFallbacks, PooledRc, SLOT_BYTES, SLOTS_PER_THREAD,
     fallbacks as pool_fallbacks, slots_in_use as pool_slots_in_use,
@@ -63,6 +66,10 @@ const MAX_SUBSCRIBERS: usize = 16;
 const MAX_NODES: usize = 32;
 const SUBSCRIBER_BUFFER: usize = 16;
 const HISTORY: usize = 1;
+/// Samples one subscriber may hold at once: the one a reader keeps in place across cycles
+/// ([`Latest`]) and the newer one just received. iceoryx2's default, stated so the in-place
+/// readers' need is explicit and every process asks for the same.
+pub const MAX_BORROWED: usize = 2;
 
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
@@ -133,6 +140,7 @@ impl Ipc {
             .max_nodes(MAX_NODES)
             .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
             .history_size(HISTORY)
+            .subscriber_max_borrowed_samples(MAX_BORROWED)
             .enable_safe_overflow(true)
             .open_or_create()
             .map_err(|e| err(format!("{e:?}")))
@@ -194,15 +202,20 @@ pub struct Pub<T: Debug + ZeroCopySend + Copy + 'static> {
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Pub<T> {
+    /// Publishes a copy of `value` (the payload is copied into the loaned chunk by value; the
+    /// large payloads are written in place instead, see [`Pub::loan`]).
     pub fn publish(&self, value: &T) -> Result<(), IpcError> {
         let sent = match self.p.loan_uninit() {
             Ok(sample) => sample.write_payload(*value).send().map(|_| ()),
             Err(e) => Err(e.into()),
         };
-        sent.map_err(|e| {
-            self.failures.set(self.failures.get().saturating_add(1));
-            IpcError::Publish(self.topic, format!("{e:?}"))
-        })
+        sent.map_err(|e| self.failed(format!("{e:?}")))
+    }
+
+    /// Counts a failed publish and describes it.
+    fn failed(&self, reason: String) -> IpcError {
+        self.failures.set(self.failures.get().saturating_add(1));
+        IpcError::Publish(self.topic, reason)
     }
 
     /// Publishes that failed since this publisher was created.
@@ -217,7 +230,8 @@ pub struct Sub<T: Debug + ZeroCopySend + Copy + 'static> {
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
-    /// Drains the buffer into `out`, keeping the newest sample; returns how many arrived.
+    /// Drains the buffer into `out`, a copy of the newest sample; returns how many arrived
+    /// ([`Sub::refresh`] keeps it in place instead).
     pub fn latest(&self, out: &mut T) -> Result<usize, IpcError> {
         let mut n = 0;
         while let Some(sample) = self

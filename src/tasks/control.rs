@@ -13,7 +13,7 @@ use filmcd_core::control::{HoldReason, StepStatus, ZoneState};
 
 use crate::alarm;
 use crate::ids::TaskId;
-use crate::ipc::{Pub, Sub};
+use crate::ipc::{Latest, Pub, Sub};
 use crate::scheduler::{CycleContext, Task};
 use crate::shm::{
     Command, FDD_BOLT, FDD_GAUGE, FDD_NONE, FddStatus, LaneProfile, Setpoints, Stamp, WriterStatus,
@@ -58,9 +58,10 @@ pub struct ControlTask {
     /// Raises `publish-failed` while this task's publishes keep failing.
     publish_watch: crate::ipc::PublishWatch,
     link: SolverLink,
-    profile: Box<LaneProfile>,
+    /// The newest profile, read where it lies in shared memory.
+    profile: Latest<LaneProfile>,
     writer: Box<WriterStatus>,
-    msg: Box<Setpoints>,
+    setpoints: SetpointState,
     have_writer: bool,
     last_profiles: u64,
     /// The job in flight and the cycle it is due.
@@ -77,6 +78,45 @@ pub struct ControlTask {
     /// The target lane profile in force (a recipe's; zero = flat), and the recipe taken + 1.
     target_pct: Vec<f64>,
     recipe: u8,
+}
+
+/// What the published setpoints say, kept between cycles and written into each cycle's loaned
+/// chunk (the fields of [`Setpoints`] the task owns).
+#[derive(Debug, Clone)]
+struct SetpointState {
+    steps: u64,
+    controller: u8,
+    held: u8,
+    initialised: u8,
+    predicted_2sigma_pct: f64,
+    /// One per zone.
+    target_pct: Vec<f64>,
+}
+
+impl SetpointState {
+    fn new(zones: usize, controller: ControllerKind) -> Self {
+        Self {
+            steps: 0,
+            controller: controller as u8,
+            held: 0,
+            initialised: 0,
+            predicted_2sigma_pct: f64::NAN,
+            target_pct: vec![0.0; zones],
+        }
+    }
+
+    /// Into a zeroed chunk.
+    fn write(&self, m: &mut Setpoints, stamp: Stamp) {
+        let n = self.target_pct.len();
+        m.stamp = stamp;
+        m.steps = self.steps;
+        m.zones = n as u32;
+        m.controller = self.controller;
+        m.held = self.held;
+        m.initialised = self.initialised;
+        m.predicted_2sigma_pct = self.predicted_2sigma_pct;
+        m.target_pct[..n].copy_from_slice(&self.target_pct);
+    }
 }
 
 /// The setpoints that stand for the model's u(k) with a traverse: what the writer sends, or an
@@ -101,10 +141,7 @@ impl ControlTask {
         link: SolverLink,
         fdd_out: Option<Pub<FddStatus>>,
     ) -> Self {
-        let mut msg = Box::<Setpoints>::default();
-        msg.zones = s.zones as u32;
-        msg.controller = s.controller as u8;
-        msg.predicted_2sigma_pct = f64::NAN;
+        let setpoints = SetpointState::new(s.zones, s.controller);
         let fdd_msg = fdd_status(s.fdd.as_deref(), s.zones);
         let fdd_out = fdd_out.filter(|_| s.fdd.is_some());
         let target_pct = vec![0.0; s.lanes];
@@ -115,9 +152,9 @@ impl ControlTask {
             out,
             publish_watch: Default::default(),
             link,
-            profile: Box::default(),
+            profile: Latest::new(),
             writer: Box::default(),
-            msg,
+            setpoints,
             have_writer: false,
             last_profiles: 0,
             pending: None,
@@ -150,7 +187,7 @@ impl ControlTask {
             && k != self.s.controller
         {
             self.s.controller = k;
-            self.msg.controller = k as u8;
+            self.setpoints.controller = k as u8;
             self.reset_next = true;
         }
     }
@@ -184,7 +221,7 @@ impl ControlTask {
                 && k != self.s.controller
             {
                 self.s.controller = k;
-                self.msg.controller = k as u8;
+                self.setpoints.controller = k as u8;
                 // The new controller starts from the setpoints in force: bumpless switch.
                 self.reset_next = true;
             }
@@ -318,7 +355,6 @@ impl ControlTask {
 
     fn take_result(&mut self, job: &Job) {
         self.take_fdd(job);
-        let n = self.s.zones;
         match job.status {
             Some(StepStatus::Updated)
                 if job
@@ -326,10 +362,10 @@ impl ControlTask {
                     .iter()
                     .all(|v| v.is_finite() && (0.0..=100.0).contains(v)) =>
             {
-                self.msg.target_pct[..n].copy_from_slice(&job.out_pct);
-                self.msg.predicted_2sigma_pct = job.predicted_2sigma_pct;
-                self.msg.held = 0;
-                self.msg.steps += 1;
+                self.setpoints.target_pct.copy_from_slice(&job.out_pct);
+                self.setpoints.predicted_2sigma_pct = job.predicted_2sigma_pct;
+                self.setpoints.held = 0;
+                self.setpoints.steps += 1;
                 self.alarms &= !alarm::SOLVER_FAILURE.bit;
                 // A good step proves the worker back, unless it failed again meanwhile.
                 self.controller_failed &= self.link.failures() != self.failures_seen;
@@ -353,7 +389,9 @@ impl ControlTask {
     /// resets the controller from the setpoints and the profile then in force: bumpless.
     fn open_loop(&mut self) {
         let n = self.s.zones;
-        self.msg.target_pct[..n].copy_from_slice(&self.writer.sent_pct[..n]);
+        self.setpoints
+            .target_pct
+            .copy_from_slice(&self.writer.sent_pct[..n]);
         self.last_profiles = self.profile.profiles;
         self.reset_next = true;
         self.hold_targets();
@@ -361,8 +399,8 @@ impl ControlTask {
 
     /// The last good targets stay; what the model predicted for them is no longer known to hold.
     fn hold_targets(&mut self) {
-        self.msg.held = 1;
-        self.msg.predicted_2sigma_pct = f64::NAN;
+        self.setpoints.held = 1;
+        self.setpoints.predicted_2sigma_pct = f64::NAN;
     }
 }
 
@@ -393,25 +431,27 @@ impl Task for ControlTask {
         if self.writer_in.latest(&mut self.writer).unwrap_or(0) > 0 && self.writer.started != 0 {
             self.have_writer = true;
         }
-        let _ = self.profile_in.latest(&mut self.profile);
+        let _ = self.profile_in.refresh(&mut self.profile);
         self.apply_commands(cx);
         self.take_recipe();
         self.supervise();
         self.collect(cx.cycle);
         self.supervise();
 
-        if self.have_writer && self.msg.initialised == 0 {
+        if self.have_writer && self.setpoints.initialised == 0 {
             // Bumpless start: the first targets are what the writer already sends.
             let n = self.s.zones;
-            self.msg.target_pct[..n].copy_from_slice(&self.writer.sent_pct[..n]);
-            self.msg.initialised = 1;
+            self.setpoints
+                .target_pct
+                .copy_from_slice(&self.writer.sent_pct[..n]);
+            self.setpoints.initialised = 1;
             self.last_profiles = self.profile.profiles;
         }
-        if self.msg.initialised != 0 && !loop_may_close(&self.writer) {
+        if self.setpoints.initialised != 0 && !loop_may_close(&self.writer) {
             self.open_loop();
         }
         // Nothing is posted to a worker that is down; the restarted one gets the next traverse.
-        if self.msg.initialised != 0
+        if self.setpoints.initialised != 0
             && self.pending.is_none()
             && !self.link.down()
             && loop_may_close(&self.writer)
@@ -431,17 +471,21 @@ impl Task for ControlTask {
             alarms |= alarm::CONTROLLER_FAILED.bit;
             self.hold_targets();
         }
-        if self.publish_watch.failing(cx.cycle, self.out.failures()) {
+        let failures = self.out.failures();
+        if self.publish_watch.failing(cx.cycle, failures) {
             alarms |= alarm::PUBLISH_FAILED.bit;
         }
-        self.msg.stamp = Stamp {
+        let stamp = Stamp {
             cycle: cx.cycle,
             alarms,
-            publish_errors: self.out.failures(),
+            publish_errors: failures,
         };
-        // A lost sample is seen by the writer as a missed heartbeat; the publisher counts it
-        // and the next sample carries the count.
-        let _ = self.out.publish(&self.msg);
+        // A lost sample (a failed loan or send) is seen by the writer as a missed heartbeat;
+        // the publisher counts it and the next sample carries the count.
+        if let Ok(mut m) = self.out.loan() {
+            self.setpoints.write(&mut m, stamp);
+            let _ = m.send();
+        }
         if let Some(out) = &self.fdd_out {
             self.fdd_msg.stamp.cycle = cx.cycle;
             let _ = out.publish(&self.fdd_msg);

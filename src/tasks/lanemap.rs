@@ -10,7 +10,7 @@ use crate::alarm;
 use crate::ids::TaskId;
 use crate::ipc::{Pub, Sub};
 use crate::scheduler::{CycleContext, Task};
-use crate::shm::{GaugeBatch, LaneProfile, ShmGaugeSample, Stamp};
+use crate::shm::{GaugeBatch, LaneProfile, ShmGaugeSample, ShmProfileStats, Stamp};
 
 pub struct LaneMapTask {
     mapper: LaneMapper,
@@ -18,13 +18,30 @@ pub struct LaneMapTask {
     out: Pub<LaneProfile>,
     /// Raises `publish-failed` while this task's publishes keep failing.
     publish_watch: crate::ipc::PublishWatch,
-    batch: Box<GaugeBatch>,
-    msg: Box<LaneProfile>,
+    lanes: u32,
+    zones: u32,
+    /// The published profile's fields besides its arrays, which are written from the mapper's
+    /// profile straight into each cycle's loaned chunk.
+    head: ProfileHead,
     /// Alarm bits forwarded from the ingest task (gauge-stale).
     upstream_alarms: u64,
     /// Cycles in a row without a batch from the ingest task.
     starved: u32,
     progress: TraverseProgress,
+}
+
+/// What the last completed traverse put in the published profile, apart from the lane and zone
+/// arrays (the mapper's profile holds those until the next completion).
+#[derive(Debug, Clone, Copy, Default)]
+struct ProfileHead {
+    traverse: u64,
+    profiles: u64,
+    completed_utc_ns: u64,
+    valid: u8,
+    direction: u8,
+    left_edge_mm: f64,
+    right_edge_mm: f64,
+    stats: ShmProfileStats,
 }
 
 /// What the lane-map task is told besides the mapper's own configuration.
@@ -76,26 +93,24 @@ impl LaneMapTask {
         input: Sub<GaugeBatch>,
         out: Pub<LaneProfile>,
     ) -> Self {
-        let mut msg = Box::<LaneProfile>::default();
-        msg.lanes = cfg.lanes as u32;
-        msg.zones = cfg.zones as u32;
         Self {
             mapper: LaneMapper::with_guard(cfg, settings.guard),
             input,
             out,
             publish_watch: Default::default(),
-            batch: Box::default(),
-            msg,
+            lanes: cfg.lanes as u32,
+            zones: cfg.zones as u32,
+            head: ProfileHead::default(),
             upstream_alarms: 0,
             starved: 0,
             progress: TraverseProgress::new(settings.no_traverse_after),
         }
     }
 
-    /// `utc`: of the cycle that completed the traverse.
-    fn copy_profile(&mut self, utc: u64) {
+    /// A traverse completed; `utc`: of the cycle that completed it.
+    fn on_completed(&mut self, utc: u64) {
         let p = self.mapper.profile();
-        let m = &mut *self.msg;
+        let m = &mut self.head;
         m.traverse = p.traverse as u64;
         m.profiles += 1;
         m.completed_utc_ns = utc;
@@ -103,12 +118,6 @@ impl LaneMapTask {
         m.direction = (p.direction == Direction::Reverse) as u8;
         m.left_edge_mm = p.left_edge_mm;
         m.right_edge_mm = p.right_edge_mm;
-        let (lanes, zones) = (m.lanes as usize, m.zones as usize);
-        m.lane_pct[..lanes].copy_from_slice(&p.lane_pct);
-        for (d, &v) in m.lane_valid[..lanes].iter_mut().zip(&p.lane_valid) {
-            *d = v as u8;
-        }
-        m.zone_pct[..zones].copy_from_slice(&p.zone_pct);
         let s = &p.stats;
         m.stats.mean_um = s.mean_um;
         m.stats.raw_2sigma_pct = s.raw_2sigma_pct;
@@ -121,6 +130,34 @@ impl LaneMapTask {
             m.stats.cd_2sigma_pct = part.cd_2sigma_pct;
             m.stats.residual_2sigma_pct = part.residual_2sigma_pct;
         }
+    }
+
+    /// The profile into a zeroed chunk. The mapper's profile changes only when a traverse
+    /// completes, so its arrays are those of the last completed traverse; before the first
+    /// they stay zero.
+    fn write_profile(&self, m: &mut LaneProfile, stamp: Stamp) {
+        let h = &self.head;
+        m.stamp = stamp;
+        m.traverse = h.traverse;
+        m.profiles = h.profiles;
+        m.completed_utc_ns = h.completed_utc_ns;
+        m.lanes = self.lanes;
+        m.zones = self.zones;
+        m.valid = h.valid;
+        m.direction = h.direction;
+        m.left_edge_mm = h.left_edge_mm;
+        m.right_edge_mm = h.right_edge_mm;
+        m.stats = h.stats;
+        if h.profiles == 0 {
+            return;
+        }
+        let p = self.mapper.profile();
+        let (lanes, zones) = (self.lanes as usize, self.zones as usize);
+        m.lane_pct[..lanes].copy_from_slice(&p.lane_pct);
+        for (d, &v) in m.lane_valid[..lanes].iter_mut().zip(&p.lane_valid) {
+            *d = v as u8;
+        }
+        m.zone_pct[..zones].copy_from_slice(&p.zone_pct);
     }
 }
 
@@ -147,14 +184,14 @@ impl Task for LaneMapTask {
 
     fn run(&mut self, cx: &CycleContext) {
         let (mut got, mut samples, mut completed) = (0, 0, false);
-        while self.input.latest_one(&mut self.batch).unwrap_or(false) {
+        // Each batch is read where it lies in shared memory.
+        while let Ok(Some(batch)) = self.input.next() {
             got += 1;
-            self.upstream_alarms = self.batch.stamp.alarms;
-            samples += self.batch.count;
-            for i in 0..self.batch.count as usize {
-                let s = from_shm(&self.batch.samples[i]);
-                if self.mapper.push(&s) == PushOutcome::Completed {
-                    self.copy_profile(cx.utc);
+            self.upstream_alarms = batch.stamp.alarms;
+            samples += batch.count;
+            for s in batch.samples.iter().take(batch.count as usize) {
+                if self.mapper.push(&from_shm(s)) == PushOutcome::Completed {
+                    self.on_completed(cx.utc);
                     completed = true;
                 }
             }
@@ -176,20 +213,24 @@ impl Task for LaneMapTask {
         if self.starved > STARVED_CYCLES {
             alarms |= alarm::LANE_MAP_INPUT_LOST.bit;
         }
-        if self.msg.profiles > 0 && self.msg.valid == 0 {
+        if self.head.profiles > 0 && self.head.valid == 0 {
             alarms |= alarm::PROFILE_INVALID.bit;
         }
-        if self.publish_watch.failing(cx.cycle, self.out.failures()) {
+        let failures = self.out.failures();
+        if self.publish_watch.failing(cx.cycle, failures) {
             alarms |= alarm::PUBLISH_FAILED.bit;
         }
-        self.msg.stamp = Stamp {
+        let stamp = Stamp {
             cycle: cx.cycle,
             alarms,
-            publish_errors: self.out.failures(),
+            publish_errors: failures,
         };
-        // Counted by the publisher; the profile is republished every cycle, so the next one
-        // carries it and the count.
-        let _ = self.out.publish(&self.msg);
+        // A failed loan or send is counted by the publisher; the profile is republished every
+        // cycle, so the next one carries it and the count.
+        if let Ok(mut m) = self.out.loan() {
+            self.write_profile(&mut m, stamp);
+            let _ = m.send();
+        }
     }
 }
 

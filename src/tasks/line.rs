@@ -26,7 +26,6 @@ pub struct LineInterlock {
     s: LineSettings,
     machine: LineStateMachine,
     profile_in: Sub<LaneProfile>,
-    profile: Box<LaneProfile>,
     last_profiles: u64,
     first_cycle: Option<u64>,
     signals: Option<LineSignals>,
@@ -38,7 +37,6 @@ impl LineInterlock {
             machine: LineStateMachine::new(s.engage),
             s,
             profile_in,
-            profile: Box::default(),
             last_profiles: 0,
             first_cycle: None,
             signals: None,
@@ -69,12 +67,13 @@ impl LineInterlock {
         if !waiting {
             self.machine.on_cycle(self.signals.as_ref());
         }
-        if self.profile_in.latest(&mut self.profile).unwrap_or(0) > 0
-            && self.profile.profiles > self.last_profiles
+        // Read where it lies in shared memory; only a new traverse matters here.
+        if let Ok(Some(p)) = self.profile_in.latest_ref()
+            && p.profiles > self.last_profiles
         {
-            self.last_profiles = self.profile.profiles;
+            self.last_profiles = p.profiles;
             let speed = self.signals.and_then(|s| s.speed_m_min);
-            self.machine.on_traverse(self.profile.valid != 0, speed);
+            self.machine.on_traverse(p.valid != 0, speed);
         }
         let after = self.machine.state();
         if after != before {

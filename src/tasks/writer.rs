@@ -8,7 +8,7 @@ use crate::alarm;
 use crate::can::CanBus;
 use crate::can::writer::BoltWriter;
 use crate::ids::TaskId;
-use crate::ipc::{Pub, Sub};
+use crate::ipc::{Latest, Pub, Sub};
 use crate::scheduler::{CycleContext, Task};
 use crate::shm::{Command, FDD_BOLT, FddStatus, Setpoints, Stamp, WriterStatus};
 use crate::tasks::busrec::CycleAware;
@@ -40,7 +40,8 @@ pub struct WriterTask {
     out: Pub<WriterStatus>,
     /// Raises `publish-failed` while this task's publishes keep failing.
     publish_watch: crate::ipc::PublishWatch,
-    setpoints: Box<Setpoints>,
+    /// The newest setpoints, read where they lie in shared memory.
+    setpoints: Latest<Setpoints>,
     msg: Box<WriterStatus>,
     manual: Vec<Option<f64>>,
     layout: ZoneLayout,
@@ -91,7 +92,7 @@ impl WriterTask {
             input,
             out,
             publish_watch: Default::default(),
-            setpoints: Box::default(),
+            setpoints: Latest::new(),
             msg,
             manual,
             layout,
@@ -357,7 +358,7 @@ impl Task for WriterTask {
             self.msg.last_command_status = status;
         }
         self.take_fault(cx.cycle);
-        if self.input.latest(&mut self.setpoints).unwrap_or(0) > 0 {
+        if self.input.refresh(&mut self.setpoints).unwrap_or(0) > 0 {
             self.last_control = Some(cx.cycle);
         }
         let since = self.last_control.unwrap_or(first);

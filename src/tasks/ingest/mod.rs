@@ -18,7 +18,7 @@ use crate::ids::TaskId;
 use crate::ipc::Pub;
 use crate::record::{Kind, SharedPlayer, Site};
 use crate::scheduler::{CycleContext, Task};
-use crate::shm::{GaugeBatch, MAX_GAUGE_SAMPLES, ShmGaugeSample, Stamp};
+use crate::shm::{GaugeBatch, MAX_GAUGE_SAMPLES, ShmGaugeSample, Stamp, ZeroValid};
 
 /// Where datagrams come from. `recv` never blocks and hands on only the gauge's datagrams;
 /// `foreign` counts those it dropped for coming from another sender.
@@ -130,7 +130,12 @@ pub struct IngestTask {
     out: Pub<GaugeBatch>,
     /// Raises `publish-failed` while this task's publishes keep failing.
     publish_watch: crate::ipc::PublishWatch,
-    batch: Box<GaugeBatch>,
+    /// Where the batch is assembled when no chunk can be loaned: the source is drained and the
+    /// counters advance as in any cycle, and the batch is lost as a failed publish's is.
+    spare: Box<GaugeBatch>,
+    /// Frames accepted and refused since start (the batch's `frames`, `malformed_frames`).
+    frames: u64,
+    malformed_frames: u64,
     datagram: [u8; MAX_FRAME_LEN + 1],
     decoded: [GaugeSample; MAX_SAMPLES_PER_FRAME],
     stale_after: u64,
@@ -152,7 +157,9 @@ impl IngestTask {
             source,
             out,
             publish_watch: Default::default(),
-            batch: Box::default(),
+            spare: GaugeBatch::boxed_zeroed(),
+            frames: 0,
+            malformed_frames: 0,
             datagram: [0; MAX_FRAME_LEN + 1],
             decoded: [GaugeSample::default(); MAX_SAMPLES_PER_FRAME],
             stale_after,
@@ -184,9 +191,17 @@ impl Task for IngestTask {
 
     fn run(&mut self, cx: &CycleContext) {
         let first = *self.first_cycle.get_or_insert(cx.cycle);
-        let b = &mut *self.batch;
+        // Before the loan: a loan that fails is counted, and, like a failed publish, shows in
+        // the alarm and the stamp from the next cycle on.
+        let failures = self.out.failures();
+        // The batch is decoded straight into the loaned chunk.
+        let mut loan = self.out.loan().ok();
+        let b: &mut GaugeBatch = match loan.as_deref_mut() {
+            Some(b) => b,
+            None => &mut self.spare,
+        };
         b.count = 0;
-        let malformed_before = b.malformed_frames;
+        let malformed_before = self.malformed_frames;
         // Stop while a full frame might not fit; the rest waits in the socket for next cycle.
         while b.count as usize + MAX_SAMPLES_PER_FRAME <= MAX_GAUGE_SAMPLES {
             let Some(n) = self.source.recv(cx.cycle, &mut self.datagram) else {
@@ -195,7 +210,7 @@ impl Task for IngestTask {
             match decode_frame_info(&self.datagram[..n], &mut self.decoded) {
                 Ok(info) => {
                     let k = info.count;
-                    b.frames += 1;
+                    self.frames += 1;
                     self.frame_seq.on_frame(info.frame_seq);
                     for s in &self.decoded[..k] {
                         b.samples[b.count as usize] = to_shm(s);
@@ -205,7 +220,7 @@ impl Task for IngestTask {
                         self.last_sample_cycle = Some(cx.cycle);
                     }
                 }
-                Err(_) => b.malformed_frames += 1,
+                Err(_) => self.malformed_frames += 1,
             }
         }
         let since = self.last_sample_cycle.unwrap_or(first);
@@ -215,24 +230,28 @@ impl Task for IngestTask {
         }
         if self
             .malformed
-            .on_cycle(cx.cycle, b.malformed_frames - malformed_before)
+            .on_cycle(cx.cycle, self.malformed_frames - malformed_before)
         {
             alarms |= alarm::GAUGE_MALFORMED_FRAMES.bit;
         }
+        b.frames = self.frames;
+        b.malformed_frames = self.malformed_frames;
         b.last_sample_cycle = self.last_sample_cycle.unwrap_or(0);
         b.lost_frames = self.frame_seq.lost;
         b.late_frames = self.frame_seq.late;
         b.frame_seq_restarts = self.frame_seq.restarts;
         b.foreign_frames = self.source.foreign();
-        if self.publish_watch.failing(cx.cycle, self.out.failures()) {
+        if self.publish_watch.failing(cx.cycle, failures) {
             alarms |= alarm::PUBLISH_FAILED.bit;
         }
         b.stamp = Stamp {
             cycle: cx.cycle,
             alarms,
-            publish_errors: self.out.failures(),
+            publish_errors: failures,
         };
         // Counted by the publisher; the next batch carries the count (its samples are lost).
-        let _ = self.out.publish(b);
+        if let Some(loan) = loan {
+            let _ = loan.send();
+        }
     }
 }
