@@ -14,7 +14,7 @@
 //!
 //! Run: `cargo bench -p filmcd --bench ipc_hop -- --hops 100000` (`--warmup N`, default 1000;
 //! `--priority P` puts both threads on SCHED_FIFO P, pinned to CPUs 0 and 1 so the two spinning
-//! threads never share a core; `--payload stats` sends the ~0.5 KB [`Stats`] instead, which
+//! threads never share a core; `--payload stats` sends the ~1.8 KB [`Stats`] instead, which
 //! separates iceoryx2's fixed cost from the cost of moving 16 KB).
 //!
 //! The publisher stamps CLOCK_MONOTONIC into the payload, sends, and waits for the subscriber's

@@ -4,11 +4,11 @@
 //! copied by value on either side. [`Pub::publish`] and [`Sub::latest`] remain for small
 //! payloads and for readers that need an owned value.
 //!
-//! Soundness of the loan: iceoryx2 hands out the chunk as `MaybeUninit<T>`. [`Pub::loan`]
-//! zeroes it (one write pass over the chunk, not a copy of a second buffer) and only then treats
-//! it as a `T`, which is sound for the payloads that implement [`ZeroValid`] (src/shm.rs). Writing every
-//! field instead would tie the loan to each payload's layout, and the producers leave the
-//! arrays' unused tails (lanes and zones beyond the configured counts) untouched anyway.
+//! Soundness of the loan: iceoryx2 hands out the chunk as `MaybeUninit<T>`; [`Pub::loan`]
+//! zeroes it (a write pass over the chunk, not a copy from a second buffer) before treating it
+//! as a `T`, which is sound for the payloads marked [`ZeroValid`] in src/shm.rs. Zeroing rather
+//! than writing every field, because the producers write only the configured lanes and zones
+//! and the arrays' tails must be initialised too.
 
 use core::fmt::Debug;
 use core::ops::{Deref, DerefMut};
