@@ -14,6 +14,7 @@ pub mod ids;
 pub mod ipc;
 pub mod lockstep;
 pub mod monitor;
+pub mod opcua;
 pub mod persist;
 pub mod record;
 pub mod rt;

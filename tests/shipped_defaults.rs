@@ -149,13 +149,14 @@ fn sections_shipped_off_show_their_defaults_when_turned_on() {
         .unwrap_or_else(|e| panic!("{e}"));
         match section {
             "sparkplug" => format!("{:?}", c.sparkplug.expect("turned on")),
+            "opcua" => format!("{:?}", c.opcua.expect("turned on")),
             _ => format!(
                 "{:?}",
                 c.historian.and_then(|h| h.postgres).expect("turned on")
             ),
         }
     };
-    for section in ["sparkplug", "historian.postgres"] {
+    for section in ["sparkplug", "opcua", "historian.postgres"] {
         let path: Vec<&str> = section.split('.').collect();
         // The section's table inside a copy of the file.
         fn at<'a>(t: &'a mut toml::Table, path: &[&str]) -> &'a mut toml::Table {

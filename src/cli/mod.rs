@@ -342,6 +342,7 @@ fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> a
     let mut socket = None;
     let mut hmi = None;
     let mut sparkplug = None;
+    let mut opcua = None;
     let mut watchdog = None;
     if opts.only.is_none() {
         let start_events = restore(cfg, &mut opts);
@@ -367,6 +368,16 @@ fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> a
         if let (Some(pc), Some(gw)) = (&cfg.sparkplug, socket.as_ref().and_then(|s| s.gateway())) {
             sparkplug = Some(filmcd::sparkplug::spawn(pc, &cfg.line_id, gw)?);
         }
+        if let (Some(uc), Some(gw)) = (&cfg.opcua, socket.as_ref().and_then(|s| s.gateway())) {
+            let shape = filmcd::opcua::LineShape {
+                line_id: cfg.line_id.clone(),
+                zones: cfg.zones,
+                lanes: cfg.lanes,
+            };
+            let s = filmcd::opcua::spawn(uc, shape, gw)?;
+            tracing::info!(addr = %s.local_addr(), "opcua serving");
+            opcua = Some(s);
+        }
         let (line, stop) = (cfg.line_id.clone(), stop.clone());
         watchdog = Some(std::thread::spawn(move || {
             filmcd::control_socket::notify::watchdog_thread(&line, &stop)
@@ -386,6 +397,7 @@ fn run(cfg: &RuntimeConfig, mut opts: RunOptions, stats_every: Option<f64>) -> a
         let _ = w.join();
     }
     drop(hmi);
+    drop(opcua);
     // Before the socket: its DDEATH and NDEATH go out while the gateway still answers.
     drop(sparkplug);
     drop(socket);

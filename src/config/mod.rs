@@ -12,12 +12,13 @@ pub use control_model::parse_control_model;
 pub use fdd::{FaultResponse, FddConfig, load_design, parse_design};
 pub use model_file::{load_state_space, parse_state_space};
 use sections::{
-    can, control, gauge, historian, hmi, lanemap, line, rt, scheduler, socket, sparkplug, tasks,
-    writer,
+    can, control, gauge, historian, hmi, lanemap, line, opcua, rt, scheduler, socket, sparkplug,
+    tasks, writer,
 };
 pub mod historian;
 pub mod hmi;
 pub mod line_signals;
+pub mod opcua;
 pub mod raw;
 pub mod recipe;
 pub mod schedule;
@@ -152,6 +153,8 @@ pub struct RuntimeConfig {
     pub hmi: Option<hmi::HmiConfig>,
     pub historian: Option<historian::HistorianConfig>,
     pub sparkplug: Option<sparkplug::SparkplugConfig>,
+    /// `[opcua]`: the OPC UA server for SCADA.
+    pub opcua: Option<opcua::OpcuaConfig>,
     /// `[line_signals]`: the line PLC's status message, and when the loop closes again.
     pub line_signals: line_signals::LineSignalsConfig,
     /// `[recipes]`: the product recipes, read and validated at start (docs/operations.md).
@@ -261,6 +264,7 @@ fn validate(path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldErr
     let hmi = hmi(raw.hmi, socket.is_some())?;
     let historian = historian(raw.historian)?;
     let sparkplug = sparkplug(raw.sparkplug, socket.is_some())?;
+    let opcua = opcua(raw.opcua, socket.is_some())?;
     let line_signals = line_signals::validate(&raw.line_signals, scheduler.period)?;
     if control.schedule.is_some() && line_signals.plc.is_none() {
         // The schedule follows the PLC's speed: without it there is nothing to schedule by.
@@ -286,6 +290,7 @@ fn validate(path: &Path, raw: raw::RawRuntime) -> Result<RuntimeConfig, FieldErr
         hmi,
         historian,
         sparkplug,
+        opcua,
         line_signals,
         // Set by `from_toml`, like `fdd`.
         recipes: Vec::new(),

@@ -32,6 +32,8 @@ pub struct RawRuntime {
     pub historian: Option<super::historian::RawHistorian>,
     /// Sparkplug B over MQTT; absent or `enabled = false` = not published.
     pub sparkplug: Option<super::sparkplug::RawSparkplug>,
+    /// The OPC UA server; absent or `enabled = false` = none.
+    pub opcua: Option<super::opcua::RawOpcua>,
     /// The line's signals (state, speed); absent = none, the line is taken as running.
     #[serde(default)]
     pub line_signals: super::line_signals::RawLineSignals,

@@ -267,6 +267,22 @@ pub(super) fn sparkplug(
     Ok(sp)
 }
 
+pub(super) fn opcua(
+    raw: Option<super::opcua::RawOpcua>,
+    has_socket: bool,
+) -> Result<Option<super::opcua::OpcuaConfig>, FieldError> {
+    let ua = raw.map_or(Ok(None), super::opcua::validate)?;
+    // Reads and writes go through the control socket's gateway, checks and audit.
+    if ua.is_some() && !has_socket {
+        return Err(FieldError::new(
+            "opcua.enabled",
+            "the OPC UA server needs the [socket] section: its writes go through the control \
+             socket's checks and audit, its values and alarms come from the socket",
+        ));
+    }
+    Ok(ua)
+}
+
 /// Milliseconds → whole cycles (at least one).
 fn cycles(key: &str, ms: f64, period: Duration) -> Result<u64, FieldError> {
     let ms = check::in_range(key, ms, 0.0, 86_400_000.0)?;

@@ -9,7 +9,8 @@ mod feed;
 mod metrics;
 mod serve;
 mod session;
-pub mod users;
+// The users file moved to `identity`, shared with the OPC UA server; its old path stays.
+pub use crate::identity::users;
 
 use std::net::SocketAddr;
 use std::sync::Arc;

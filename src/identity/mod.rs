@@ -1,8 +1,8 @@
 //! Who is on the other end of a front end, what they may do, how many of each may be connected,
 //! and the audit record of what they changed. One module for every front end: the control
-//! socket today (local processes by their kernel credentials), a web HMI and OPC UA sessions
-//! later (users authenticated by those front ends), so that roles, reserved connection slots and
-//! audit records mean the same everywhere.
+//! socket (local processes by their kernel credentials), the web HMI and OPC UA sessions (users
+//! of the one users file, [`users`], authenticated by those front ends), so that roles, reserved
+//! connection slots and audit records mean the same everywhere.
 //!
 //! Below the front ends in the dependency order: nothing here knows a socket, a protocol or the
 //! line; the front end turns its credentials into an [`Identity`], asks [`RoleMap::role_of`]
@@ -12,6 +12,7 @@
 mod accounting;
 mod audit;
 mod roles;
+pub mod users;
 
 pub use accounting::{Accounting, AdmitError, ConnectionLimits, LimitsError, Slot};
 pub use audit::{AuditRecord, refused_connection};
@@ -25,7 +26,7 @@ use std::fmt;
 pub enum Identity {
     /// A local process, as the kernel reported it at connect (Unix socket credentials).
     Local(LocalPeer),
-    /// A user who logged in to a front end with a password (the web HMI).
+    /// A user who logged in to a front end with a password (the web HMI, OPC UA).
     User(UserPeer),
     /// A front end reading on its own behalf (the HMI's live feed); never makes changes.
     Service(&'static str),
@@ -35,7 +36,7 @@ pub enum Identity {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct UserPeer {
     pub name: String,
-    /// Which front end authenticated them ("hmi").
+    /// Which front end authenticated them ("hmi", "opcua").
     pub front_end: &'static str,
     pub remote: Option<std::net::SocketAddr>,
 }

@@ -1,6 +1,7 @@
-//! The HMI's users file: one `[[user]]` table per person, with a role and an argon2id password
-//! hash (PHC string), never a password. `filmcd hmi-user` writes it; the runtime reads it at
-//! start. Why passwords rather than client certificates: docs/hmi.md.
+//! The users file of the front ends that log users in (the web HMI, the OPC UA server): one
+//! `[[user]]` table per person, with a role and an argon2id password hash (PHC string), never a
+//! password. `filmcd hmi-user` writes it; the runtime reads it at start. Why passwords rather
+//! than client certificates: docs/hmi.md.
 
 use std::path::{Path, PathBuf};
 
@@ -8,7 +9,7 @@ use argon2::Argon2;
 use argon2::password_hash::{PasswordHash, PasswordHasher, PasswordVerifier, SaltString};
 use serde::{Deserialize, Serialize};
 
-use crate::identity::Role;
+use super::Role;
 
 /// The file as written.
 #[derive(Debug, Default, Deserialize, Serialize)]
@@ -128,6 +129,11 @@ impl Users {
 
     pub fn is_empty(&self) -> bool {
         self.users.is_empty()
+    }
+
+    /// The user of that name, whatever their password (a front end that has already checked it).
+    pub fn get(&self, name: &str) -> Option<&User> {
+        self.users.iter().find(|u| u.name == name)
     }
 
     /// The user, when the name exists and the password matches its hash. Costly by design

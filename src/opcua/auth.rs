@@ -1,0 +1,140 @@
+//! Who may open a session: users of the shared users file by name and password (argon2id,
+//! checked off the async threads), and anonymous sessions only with `opcua.anonymous_read`.
+//! Viewers and anonymous sessions see every node read-only.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use async_trait::async_trait;
+use ua::nodes::AccessLevel;
+use ua::server::ServerEndpoint;
+use ua::server::authenticator::{AuthManager, Password, UserToken, user_pass_security_policy_id};
+use ua::types::{Error, NodeId, StatusCode, UAString, UserTokenPolicy, UserTokenType};
+
+use super::Health;
+use crate::identity::users::Users;
+use crate::identity::{self, Identity, Permission, Role, UserPeer};
+
+/// The anonymous token's policy id, as the server checks it (the crate keeps its own private).
+const POLICY_ID_ANONYMOUS: &str = "anonymous";
+
+/// A refused login waits this long before its answer: slows a password-guessing client down
+/// without holding anything shared.
+const REFUSAL_DELAY: Duration = Duration::from_millis(300);
+
+pub struct UsersAuth {
+    pub users: Arc<Users>,
+    pub anonymous_read: bool,
+    pub health: Arc<Health>,
+}
+
+pub fn identity(name: &str) -> Identity {
+    Identity::User(UserPeer {
+        name: name.to_string(),
+        front_end: "opcua",
+        remote: None,
+    })
+}
+
+impl UsersAuth {
+    /// The role of a session's user; `None` for an anonymous session or a user who has left
+    /// the file (it is read at start, so that cannot happen while the server runs).
+    pub fn role(&self, token: &UserToken) -> Option<Role> {
+        if token.is_anonymous() {
+            return None;
+        }
+        self.users.get(&token.0).map(|u| u.role)
+    }
+}
+
+#[async_trait]
+impl AuthManager for UsersAuth {
+    async fn authenticate_anonymous_token(&self, _endpoint: &ServerEndpoint) -> Result<(), Error> {
+        if self.anonymous_read {
+            return Ok(());
+        }
+        self.health
+            .refused_logins
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        identity::refused_connection(
+            &Identity::Service("opcua-anonymous"),
+            "anonymous sessions are off (opcua.anonymous_read)",
+        );
+        Err(Error::new(
+            StatusCode::BadIdentityTokenRejected,
+            "anonymous sessions are not allowed; log in as a user",
+        ))
+    }
+
+    async fn authenticate_username_identity_token(
+        &self,
+        _endpoint: &ServerEndpoint,
+        username: &str,
+        password: &Password,
+    ) -> Result<UserToken, Error> {
+        let (users, name, pw) = (
+            self.users.clone(),
+            username.to_string(),
+            password.get().to_string(),
+        );
+        // argon2id is slow on purpose: off the async threads.
+        let found =
+            tokio::task::spawn_blocking(move || users.verify(&name, &pw).map(|u| u.name.clone()))
+                .await
+                .ok()
+                .flatten();
+        match found {
+            Some(name) => {
+                tracing::info!(target: "filmcd::audit", user = %name, front_end = "opcua", "login");
+                Ok(UserToken(name))
+            }
+            None => {
+                self.health
+                    .refused_logins
+                    .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                identity::refused_connection(&identity(username), "unknown user or wrong password");
+                tokio::time::sleep(REFUSAL_DELAY).await;
+                Err(Error::new(
+                    StatusCode::BadUserAccessDenied,
+                    "unknown user or wrong password",
+                ))
+            }
+        }
+    }
+
+    fn effective_user_access_level(
+        &self,
+        token: &UserToken,
+        user_access_level: AccessLevel,
+        _node_id: &NodeId,
+    ) -> AccessLevel {
+        if self.role(token).is_some_and(|r| r.may(Permission::Operate)) {
+            user_access_level
+        } else {
+            user_access_level - AccessLevel::CURRENT_WRITE
+        }
+    }
+
+    fn user_token_policies(&self, endpoint: &ServerEndpoint) -> Vec<UserTokenPolicy> {
+        let mut p = Vec::with_capacity(2);
+        if self.anonymous_read {
+            p.push(UserTokenPolicy {
+                policy_id: UAString::from(POLICY_ID_ANONYMOUS),
+                token_type: UserTokenType::Anonymous,
+                issued_token_type: UAString::null(),
+                issuer_endpoint_url: UAString::null(),
+                security_policy_uri: UAString::null(),
+            });
+        }
+        // No policy URI of its own: the password is encrypted with the channel's policy, to the
+        // server's certificate, inside a channel that is encrypted too.
+        p.push(UserTokenPolicy {
+            policy_id: user_pass_security_policy_id(endpoint),
+            token_type: UserTokenType::UserName,
+            issued_token_type: UAString::null(),
+            issuer_endpoint_url: UAString::null(),
+            security_policy_uri: UAString::null(),
+        });
+        p
+    }
+}
