@@ -72,8 +72,8 @@ fn step(py: &Path, hil: &Hil, port: u16, name: &str) -> Value {
     let text = String::from_utf8_lossy(&out.stdout);
     let last = text
         .lines()
-        .filter_map(|l| serde_json::from_str(l).ok())
-        .last();
+        .rev()
+        .find_map(|l| serde_json::from_str(l).ok());
     last.unwrap_or_else(|| {
         panic!(
             "{name}: no result; stderr: {}",
