@@ -138,3 +138,67 @@ impl AuthManager for UsersAuth {
         p
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ua::crypto::SecurityPolicy;
+    use ua::server::ANONYMOUS_USER_TOKEN_ID;
+    use ua::types::MessageSecurityMode;
+
+    fn auth(anonymous_read: bool) -> UsersAuth {
+        let h = crate::identity::users::hash_password("operator-pass").unwrap();
+        let text = format!(
+            "[[user]]\nname = \"ana\"\nrole = \"operator\"\npassword_hash = \"{h}\"\n\
+             [[user]]\nname = \"vic\"\nrole = \"viewer\"\npassword_hash = \"{h}\"\n"
+        );
+        UsersAuth {
+            users: Arc::new(Users::parse(std::path::Path::new("/u.toml"), &text).unwrap()),
+            anonymous_read,
+            health: Arc::new(Health::default()),
+        }
+    }
+
+    fn endpoint() -> ServerEndpoint {
+        (
+            "/",
+            SecurityPolicy::Basic256Sha256,
+            MessageSecurityMode::SignAndEncrypt,
+            &[] as &[&str],
+        )
+            .into()
+    }
+
+    #[test]
+    fn anonymous_is_offered_only_when_configured() {
+        let types = |a: &UsersAuth| -> Vec<UserTokenType> {
+            a.user_token_policies(&endpoint())
+                .iter()
+                .map(|p| p.token_type)
+                .collect()
+        };
+        assert_eq!(types(&auth(false)), vec![UserTokenType::UserName]);
+        assert_eq!(
+            types(&auth(true)),
+            vec![UserTokenType::Anonymous, UserTokenType::UserName]
+        );
+    }
+
+    #[test]
+    fn only_operators_and_engineers_keep_write_access() {
+        let a = auth(true);
+        let rw = AccessLevel::CURRENT_READ | AccessLevel::CURRENT_WRITE;
+        let id = NodeId::new(2, "x".to_string());
+        // AccessLevel has no PartialEq: compare its bits.
+        let level = |who: &str| {
+            a.effective_user_access_level(&UserToken(who.into()), rw, &id)
+                .bits()
+        };
+        let (rw, ro) = (rw.bits(), AccessLevel::CURRENT_READ.bits());
+        assert_eq!(level("ana"), rw);
+        assert_eq!(level("vic"), ro);
+        assert_eq!(level(ANONYMOUS_USER_TOKEN_ID), ro);
+        assert_eq!(level("nobody"), ro);
+        assert_eq!(a.role(&UserToken("vic".into())), Some(Role::Viewer));
+    }
+}
