@@ -162,8 +162,14 @@ fn heater_fault_emergency_holds_its_zone_and_raises_heater_emcy_until_the_error_
         back.is_some(),
         "zones available again after the error reset"
     );
-    let a = emcy_alarm(&ctl_alarms(&hil), OVER_TEMP_ZONE).expect("returned, unacknowledged");
-    assert_eq!(a["active"], false, "{a}");
+    // The socket's alarm model sees the writer's status on its own poll, a few ms after this
+    // test's subscriber does: wait for it, bounded.
+    let a = wait_for(Duration::from_secs(5), || {
+        let a = emcy_alarm(&ctl_alarms(&hil), OVER_TEMP_ZONE)?;
+        (a["active"] == false).then_some(a)
+    })
+    .unwrap_or_else(|| panic!("never returned: {}", ctl_alarms(&hil)));
+    assert_eq!(a["acknowledged"], false, "returned, unacknowledged: {a}");
 
     // The runtime's log names the zone and the code, when it came and when it was reset.
     let log = strip_ansi(&(hil.read("runtime.log") + &hil.read("runtime.err")));
