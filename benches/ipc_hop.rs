@@ -59,6 +59,9 @@ struct Args {
     /// How the payload is written and read.
     #[arg(long, value_enum, default_value_t = Mode::InPlace)]
     mode: Mode,
+    /// One JSON object of the figures on stdout (the table goes to stderr).
+    #[arg(long)]
+    json: bool,
     /// Passed by `cargo bench` to benches without the libtest harness.
     #[arg(long, hide = true)]
     bench: bool,
@@ -300,20 +303,36 @@ fn subscriber<P: HopPayload>(
     Ok(hop_ns)
 }
 
-fn row(name: &str, ns: &[u64]) -> (f64, f64) {
+/// A line of the text report: stdout, or stderr under `--json`.
+fn say(json: bool, line: String) {
+    if json {
+        eprintln!("{line}");
+    } else {
+        println!("{line}");
+    }
+}
+
+/// Prints one table row and returns its figures (µs) as JSON.
+fn row(json: bool, name: &str, ns: &[u64]) -> serde_json::Value {
     let us = sorted_us(ns);
     let mean = us.iter().sum::<f64>() / us.len() as f64;
     let q = |p| quantile(&us, p);
-    println!(
-        "| {name} | {} | {mean:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
-        us.len(),
-        q(0.5),
-        q(0.9),
-        q(0.99),
-        q(0.999),
-        q(1.0)
+    say(
+        json,
+        format!(
+            "| {name} | {} | {mean:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
+            us.len(),
+            q(0.5),
+            q(0.9),
+            q(0.99),
+            q(0.999),
+            q(1.0)
+        ),
     );
-    (q(0.5), q(0.99))
+    serde_json::json!({
+        "samples": us.len(), "mean": mean, "p50": q(0.5), "p90": q(0.9), "p99": q(0.99),
+        "p999": q(0.999), "max": q(1.0),
+    })
 }
 
 fn main() -> anyhow::Result<()> {
@@ -356,28 +375,56 @@ fn run<P: HopPayload>(a: &Args, name: &str) -> anyhow::Result<()> {
         .map_err(|_| anyhow::anyhow!("subscriber thread panicked"))?;
     let (publish_ns, (hop_ns, sub_sched)) = (published?, received?);
 
-    println!(
-        "ipc_hop: {name} {} bytes, {} mode, {} hops after {} warm-up, line {line}; \
-         publisher {pub_sched}, subscriber {sub_sched}",
-        size_of::<P>(),
-        mode.name(),
-        a.hops,
-        a.warmup
+    say(
+        a.json,
+        format!(
+            "ipc_hop: {name} {} bytes, {} mode, {} hops after {} warm-up, line {line}; \
+             publisher {pub_sched}, subscriber {sub_sched}",
+            size_of::<P>(),
+            mode.name(),
+            a.hops,
+            a.warmup
+        ),
     );
-    println!();
-    println!("| µs | samples | mean | p50 | p90 | p99 | p99.9 | max |");
-    println!("|---|---|---|---|---|---|---|---|");
-    let (hop_p50, hop_p99) = row("hop: send → payload read", &hop_ns[warmup..]);
-    row(
+    say(a.json, String::new());
+    say(
+        a.json,
+        "| µs | samples | mean | p50 | p90 | p99 | p99.9 | max |".into(),
+    );
+    say(a.json, "|---|---|---|---|---|---|---|---|".into());
+    let hop = row(a.json, "hop: send → payload read", &hop_ns[warmup..]);
+    let send = row(
+        a.json,
         "send alone (loan, write, send / publish)",
         &publish_ns[warmup..],
     );
-    println!(
-        "RESULT hops={} priority={prio} mode={} bytes={} hop_p50_us={hop_p50:.2} \
-         hop_p99_us={hop_p99:.2}",
-        a.hops,
-        mode.name(),
-        size_of::<P>()
+    say(
+        a.json,
+        format!(
+            "RESULT hops={} priority={prio} mode={} bytes={} hop_p50_us={:.2} hop_p99_us={:.2}",
+            a.hops,
+            mode.name(),
+            size_of::<P>(),
+            hop["p50"].as_f64().unwrap_or(f64::NAN),
+            hop["p99"].as_f64().unwrap_or(f64::NAN)
+        ),
     );
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "bench": "ipc_hop",
+                "unit": "us",
+                "payload": name,
+                "bytes": size_of::<P>(),
+                "mode": mode.name(),
+                "priority": prio,
+                "hops": a.hops,
+                "statistic": "nearest-rank percentiles over the hops of one run",
+                "hop": hop,
+                "send": send,
+            })
+        );
+    }
     Ok(())
 }
