@@ -4,6 +4,8 @@
 
 #![allow(clippy::needless_range_loop)] // lane and zone indices are the domain here
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -60,42 +62,12 @@ fn traverse(i: u64) -> Row {
 
 /// A python with pyarrow: FILMCD_PYARROW_PYTHON, or a venv under target/ made here.
 fn pyarrow() -> Result<PathBuf, String> {
-    if let Ok(p) = std::env::var("FILMCD_PYARROW_PYTHON") {
-        return Ok(PathBuf::from(p));
-    }
-    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("pyarrow-venv");
-    let py = venv.join("bin/python");
-    let has = |py: &Path| {
-        Command::new(py)
-            .args(["-c", "import pyarrow.parquet"])
-            .status()
-            .is_ok_and(|s| s.success())
-    };
-    if has(&py) {
-        return Ok(py);
-    }
-    let out = Command::new("python3")
-        .args(["-m", "venv"])
-        .arg(&venv)
-        .output()
-        .map_err(|e| format!("python3 -m venv: {e}"))?;
-    if !out.status.success() {
-        return Err(format!(
-            "python3 -m venv: {}",
-            String::from_utf8_lossy(&out.stderr).trim()
-        ));
-    }
-    let out = Command::new(venv.join("bin/pip"))
-        .args(["install", "--quiet", "pyarrow"])
-        .output()
-        .map_err(|e| format!("pip: {e}"))?;
-    if !out.status.success() || !has(&py) {
-        return Err(format!(
-            "pip install pyarrow: {}",
-            String::from_utf8_lossy(&out.stderr).trim()
-        ));
-    }
-    Ok(py)
+    common::python_venv(
+        "FILMCD_PYARROW_PYTHON",
+        "pyarrow-venv",
+        "import pyarrow.parquet",
+        &["pyarrow"],
+    )
 }
 
 const CHECK: &str = r#"
