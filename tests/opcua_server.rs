@@ -6,7 +6,10 @@
 //! as the operator browses the line, reads the lane profile, sees the raw 2σ change by
 //! subscription, writes a zone's mode and manual setpoint — checked through `filmcdctl zones` and
 //! the audit trail — and receives the alarm event when the plant stops; a viewer's write is
-//! refused. Where the venv cannot be had, the test says SKIPPED with the reason.
+//! refused. A second bench allows anonymous reads on a server of 4 sessions with 1 kept for
+//! operators: 3 sessions without a user read and may not write, the 4th and a viewer are refused
+//! the kept slot, the operator gets it, and a closed session frees its slot. Where the venv
+//! cannot be had, the tests say SKIPPED with the reason.
 
 mod common;
 mod hmi_common;
@@ -136,16 +139,18 @@ impl Running {
     }
 }
 
-#[test]
-fn a_scada_client_browses_subscribes_writes_as_operator_and_is_refused_otherwise() {
-    let py = match python() {
-        Ok(p) => p,
-        Err(e) => {
-            println!("SKIPPED opcua server: no python with asyncua: {e}");
-            return;
-        }
-    };
-    let mut hil = Hil::new("opcua", 10.0, 50.0);
+/// A bench with the server on: plant and runtime started, the server serving, and the
+/// client's certificate trusted the way an engineer does it (first refused, then moved from
+/// rejected/ to trusted/). `extra`: more `[opcua]` keys.
+struct Bench {
+    hil: Hil,
+    plant: Child2,
+    _rt: Child2,
+    port: u16,
+}
+
+fn bench(py: &Path, tag: &str, extra: &[(&str, toml::Value)]) -> Bench {
+    let mut hil = Hil::new(tag, 10.0, 50.0);
     let users = hil.path("users.toml");
     add_user(&users, OPERATOR.0, "operator", OPERATOR.1);
     add_user(&users, VIEWER.0, "viewer", VIEWER.1);
@@ -157,12 +162,15 @@ fn a_scada_client_browses_subscribes_writes_as_operator_and_is_refused_otherwise
         ("opcua.users_file", users.display().to_string().into()),
         ("opcua.pki_dir", pki.display().to_string().into()),
         ("gauge.stale_timeout_s", 1.0.into()),
-    ] {
+    ]
+    .into_iter()
+    .chain(extra.iter().cloned())
+    {
         set(&mut hil.rt, k, v);
     }
     hil.write();
-    let mut plant = hil.start_plant(&[]);
-    let _rt = hil.start_runtime(&["run"], "runtime");
+    let plant = hil.start_plant(&[]);
+    let rt = hil.start_runtime(&["run"], "runtime");
     // The first start makes the server's RSA key pair: seconds in a debug build.
     wait_for(Duration::from_secs(180), || {
         hil.read("runtime.err")
@@ -176,7 +184,7 @@ fn a_scada_client_browses_subscribes_writes_as_operator_and_is_refused_otherwise
     );
 
     // An unknown client certificate is refused and kept for the engineer to trust.
-    let probe = step(&py, &hil, port, "probe");
+    let probe = step(py, &hil, port, "probe");
     assert_eq!(probe["connected"], false, "{probe}");
     println!("untrusted: {probe}");
     let rejected: Vec<PathBuf> = std::fs::read_dir(pki.join("rejected"))
@@ -189,6 +197,35 @@ fn a_scada_client_browses_subscribes_writes_as_operator_and_is_refused_otherwise
     );
     let name = rejected[0].file_name().unwrap();
     std::fs::rename(&rejected[0], pki.join("trusted").join(name)).unwrap();
+    Bench {
+        hil,
+        plant,
+        _rt: rt,
+        port,
+    }
+}
+
+fn venv_or_skip(what: &str) -> Option<PathBuf> {
+    match python() {
+        Ok(p) => Some(p),
+        Err(e) => {
+            println!("SKIPPED {what}: no python with asyncua: {e}");
+            None
+        }
+    }
+}
+
+#[test]
+fn a_scada_client_browses_subscribes_writes_as_operator_and_is_refused_otherwise() {
+    let Some(py) = venv_or_skip("opcua server") else {
+        return;
+    };
+    let Bench {
+        hil,
+        mut plant,
+        _rt,
+        port,
+    } = bench(&py, "opcua", &[]);
 
     // Trusted now, but without a user: anonymous sessions are off by default.
     let anon = step(&py, &hil, port, "anonymous");
@@ -267,4 +304,50 @@ fn a_scada_client_browses_subscribes_writes_as_operator_and_is_refused_otherwise
     assert!(ua["writes_applied"].as_u64() >= Some(2), "{status}");
     assert!(ua["refused_logins"].as_u64() >= Some(1), "{status}");
     drop(main);
+}
+
+#[test]
+fn viewers_and_anonymous_sessions_leave_the_operators_slots_free() {
+    let Some(py) = venv_or_skip("opcua session limits") else {
+        return;
+    };
+    // 4 sessions, 1 kept for operators: sessions without a user or a viewer's get 3.
+    let b = bench(
+        &py,
+        "opcua-slots",
+        &[
+            ("opcua.anonymous_read", true.into()),
+            ("opcua.max_sessions", 4.into()),
+            ("opcua.reserved_operator_sessions", 1.into()),
+            ("opcua.reserved_engineer_sessions", 0.into()),
+        ],
+    );
+    // Values are there once the first traverse is published.
+    wait_for(Duration::from_secs(60), || {
+        let z = b.hil.ctl(&["profile"]);
+        z.status.success().then_some(())
+    });
+    let crowd = step(&py, &b.hil, b.port, "crowd");
+    println!("crowd: {crowd}");
+    assert_eq!(crowd["anonymous"], 3, "{crowd}");
+    assert_eq!(crowd["anonymous_refused"], "BadTooManySessions", "{crowd}");
+    let lanes = b.hil.rt["line"]["lanes"].as_integer().unwrap() as u64;
+    assert_eq!(
+        crowd["anonymous_read"], lanes,
+        "anonymous sessions read: {crowd}"
+    );
+    assert_eq!(crowd["anonymous_write"], "BadUserAccessDenied", "{crowd}");
+    assert_eq!(crowd["viewer_while_full"], "BadTooManySessions", "{crowd}");
+    assert_eq!(crowd["operator_while_full"], "Good", "{crowd}");
+    assert!(crowd["operator_read"].as_f64().is_some(), "{crowd}");
+    assert_eq!(crowd["viewer_after_close"], "Good", "{crowd}");
+    let status = b.hil.ctl(&["status"]);
+    let status: Value = serde_json::from_slice(&status.stdout).unwrap();
+    let refused = status["services"]["opcua"]["refused_sessions"].as_u64();
+    assert!(refused >= Some(2), "{status}");
+    let log = b.hil.read("runtime.err");
+    assert!(
+        log.contains("are taken"),
+        "the refusals reach the audit target"
+    );
 }

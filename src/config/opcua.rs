@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use serde::Deserialize;
 
 use crate::config::{FieldError, check};
+use crate::identity::ConnectionLimits;
 
 /// The `[opcua]` table as written; every key has a default.
 #[derive(Debug, Clone, Deserialize)]
@@ -26,8 +27,15 @@ pub struct RawOpcua {
     /// The server's certificate and key (made at first start) and the trusted and rejected
     /// client certificates.
     pub pki_dir: String,
-    /// Sessions at once, whoever holds them.
+    /// Sessions at once, whoever holds them (activated or not), and the sessions lower roles
+    /// may not take: viewers and anonymous sessions leave the operators' and engineers' slots
+    /// free, operators the engineers'.
     pub max_sessions: i64,
+    pub reserved_operator_sessions: i64,
+    pub reserved_engineer_sessions: i64,
+    /// The longest a session may go without a request before the server drops it (a client
+    /// asking for longer gets this), s: how soon an abandoned session frees its slot.
+    pub session_timeout_s: f64,
 }
 
 impl Default for RawOpcua {
@@ -41,6 +49,9 @@ impl Default for RawOpcua {
             anonymous_read: false,
             pki_dir: "/var/lib/filmcd/opcua-pki".into(),
             max_sessions: 16,
+            reserved_operator_sessions: 2,
+            reserved_engineer_sessions: 1,
+            session_timeout_s: 60.0,
         }
     }
 }
@@ -62,7 +73,9 @@ pub struct OpcuaConfig {
     pub users_file: PathBuf,
     pub anonymous_read: bool,
     pub pki_dir: PathBuf,
-    pub max_sessions: usize,
+    /// `max` is `opcua.max_sessions`.
+    pub sessions: ConnectionLimits,
+    pub session_timeout_ms: u64,
 }
 
 fn absolute(key: &str, v: &str) -> Result<PathBuf, FieldError> {
@@ -104,7 +117,24 @@ pub fn validate(raw: RawOpcua) -> Result<Option<OpcuaConfig>, FieldError> {
     };
     let users_file = absolute("opcua.users_file", &raw.users_file)?;
     let pki_dir = absolute("opcua.pki_dir", &raw.pki_dir)?;
-    let max_sessions = check::int_in_range("opcua.max_sessions", raw.max_sessions, 1, 1024)?;
+    let max = check::int_in_range("opcua.max_sessions", raw.max_sessions, 1, 1024)? as usize;
+    let reserved = |key: &str, v: i64| check::int_in_range(key, v, 0, 1024).map(|v| v as usize);
+    let op = reserved(
+        "opcua.reserved_operator_sessions",
+        raw.reserved_operator_sessions,
+    )?;
+    let eng = reserved(
+        "opcua.reserved_engineer_sessions",
+        raw.reserved_engineer_sessions,
+    )?;
+    let sessions = ConnectionLimits::new(max, op, eng)
+        .map_err(|e| FieldError::new("opcua.reserved_operator_sessions", e.to_string()))?;
+    let timeout = check::in_range(
+        "opcua.session_timeout_s",
+        raw.session_timeout_s,
+        5.0,
+        3600.0,
+    )?;
     Ok(Some(OpcuaConfig {
         host: host.to_string(),
         port,
@@ -112,7 +142,8 @@ pub fn validate(raw: RawOpcua) -> Result<Option<OpcuaConfig>, FieldError> {
         users_file,
         anonymous_read: raw.anonymous_read,
         pki_dir,
-        max_sessions: max_sessions as usize,
+        sessions,
+        session_timeout_ms: (timeout * 1000.0).round() as u64,
     }))
 }
 
@@ -175,5 +206,29 @@ mod tests {
             }),
             "opcua.max_sessions"
         );
+        assert_eq!(
+            bad(RawOpcua {
+                max_sessions: 2,
+                ..on()
+            }),
+            "opcua.reserved_operator_sessions",
+            "2 + 1 reserved slots exceed 2 sessions"
+        );
+        assert_eq!(
+            bad(RawOpcua {
+                session_timeout_s: f64::NAN,
+                ..on()
+            }),
+            "opcua.session_timeout_s"
+        );
+    }
+
+    #[test]
+    fn viewers_leave_the_reserved_sessions_free() {
+        let c = validate(on()).unwrap().unwrap();
+        assert_eq!(c.sessions.share(crate::identity::Role::Viewer), 13);
+        assert_eq!(c.sessions.share(crate::identity::Role::Operator), 15);
+        assert_eq!(c.sessions.share(crate::identity::Role::Engineer), 16);
+        assert_eq!(c.session_timeout_ms, 60_000);
     }
 }

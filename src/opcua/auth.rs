@@ -1,19 +1,24 @@
 //! Who may open a session: users of the shared users file by name and password (argon2id,
 //! checked off the async threads), and anonymous sessions only with `opcua.anonymous_read`.
-//! Viewers and anonymous sessions see every node read-only.
+//! Viewers and anonymous sessions see every node read-only. A session is admitted when it logs
+//! in only while the sessions open leave its role's share free (`SessionGate`): the slots
+//! reserved for operators and engineers stay theirs.
 
-use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, OnceLock, Weak};
 use std::time::Duration;
 
 use async_trait::async_trait;
 use ua::nodes::AccessLevel;
-use ua::server::ServerEndpoint;
 use ua::server::authenticator::{AuthManager, Password, UserToken, user_pass_security_policy_id};
-use ua::types::{Error, NodeId, StatusCode, UAString, UserTokenPolicy, UserTokenType};
+use ua::server::{ServerEndpoint, ServerInfo};
+use ua::types::{
+    Error, NodeId, StatusCode, UAString, UserTokenPolicy, UserTokenType, VariableId, Variant,
+};
 
 use super::Health;
 use crate::identity::users::Users;
-use crate::identity::{self, Identity, Permission, Role, UserPeer};
+use crate::identity::{self, ConnectionLimits, Identity, Permission, Role, UserPeer};
 
 /// The anonymous token's policy id, as the server checks it (the crate keeps its own private).
 const POLICY_ID_ANONYMOUS: &str = "anonymous";
@@ -26,6 +31,50 @@ pub struct UsersAuth {
     pub users: Arc<Users>,
     pub anonymous_read: bool,
     pub health: Arc<Health>,
+    pub gate: SessionGate,
+}
+
+/// Sessions per role. The crate caps sessions at `limits.max` when they are created, before
+/// anyone has logged in; here, at login, a role is admitted only while the sessions open (its
+/// own included, activated or not) are within its share. Abandoned sessions free their slot at
+/// the session timeout.
+pub struct SessionGate {
+    pub limits: ConnectionLimits,
+    /// The running server's, for its session count; set once it is built (weak: the server
+    /// holds this authenticator).
+    pub server: OnceLock<Weak<ServerInfo>>,
+}
+
+impl SessionGate {
+    pub fn new(limits: ConnectionLimits) -> Self {
+        Self {
+            limits,
+            server: OnceLock::new(),
+        }
+    }
+
+    /// Sessions open now, from the server's diagnostics; `None` before it runs.
+    fn open(&self) -> Option<usize> {
+        let info = self.server.get()?.upgrade()?;
+        let v = info.diagnostics.get(
+            VariableId::Server_ServerDiagnostics_ServerDiagnosticsSummary_CurrentSessionCount,
+        )?;
+        match v.value {
+            Some(Variant::UInt32(n)) => Some(n as usize),
+            _ => None,
+        }
+    }
+
+    /// Whether a session of `role` (`None`: anonymous, a viewer's share) may log in now. Without
+    /// a count (not running yet) the crate's own cap is all there is.
+    pub fn admits(&self, role: Option<Role>) -> bool {
+        within_share(&self.limits, self.open(), role)
+    }
+}
+
+fn within_share(limits: &ConnectionLimits, open: Option<usize>, role: Option<Role>) -> bool {
+    let share = limits.share(role.unwrap_or(Role::Viewer));
+    open.is_none_or(|n| n <= share)
 }
 
 pub fn identity(name: &str) -> Identity {
@@ -37,6 +86,22 @@ pub fn identity(name: &str) -> Identity {
 }
 
 impl UsersAuth {
+    /// Refuses a login that would take a slot kept for a higher role.
+    fn check_share(&self, who: &Identity, role: Option<Role>) -> Result<(), Error> {
+        if self.gate.admits(role) {
+            return Ok(());
+        }
+        self.health.refused_sessions.fetch_add(1, Ordering::Relaxed);
+        let share = self.gate.limits.share(role.unwrap_or(Role::Viewer));
+        let reason = format!(
+            "the sessions a {} may hold ({share} of {}) are taken",
+            role.map_or("session without a user", Role::name),
+            self.gate.limits.max
+        );
+        identity::refused_connection(who, &reason);
+        Err(Error::new(StatusCode::BadTooManySessions, reason))
+    }
+
     /// The role of a session's user; `None` for an anonymous session or a user who has left
     /// the file (it is read at start, so that cannot happen while the server runs).
     pub fn role(&self, token: &UserToken) -> Option<Role> {
@@ -51,11 +116,9 @@ impl UsersAuth {
 impl AuthManager for UsersAuth {
     async fn authenticate_anonymous_token(&self, _endpoint: &ServerEndpoint) -> Result<(), Error> {
         if self.anonymous_read {
-            return Ok(());
+            return self.check_share(&Identity::Service("opcua-anonymous"), None);
         }
-        self.health
-            .refused_logins
-            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.health.refused_logins.fetch_add(1, Ordering::Relaxed);
         identity::refused_connection(
             &Identity::Service("opcua-anonymous"),
             "anonymous sessions are off (opcua.anonymous_read)",
@@ -85,13 +148,13 @@ impl AuthManager for UsersAuth {
                 .flatten();
         match found {
             Some(name) => {
+                let role = self.users.get(&name).map(|u| u.role);
+                self.check_share(&identity(&name), role)?;
                 tracing::info!(target: "filmcd::audit", user = %name, front_end = "opcua", "login");
                 Ok(UserToken(name))
             }
             None => {
-                self.health
-                    .refused_logins
-                    .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                self.health.refused_logins.fetch_add(1, Ordering::Relaxed);
                 identity::refused_connection(&identity(username), "unknown user or wrong password");
                 tokio::time::sleep(REFUSAL_DELAY).await;
                 Err(Error::new(
@@ -156,6 +219,7 @@ mod tests {
             users: Arc::new(Users::parse(std::path::Path::new("/u.toml"), &text).unwrap()),
             anonymous_read,
             health: Arc::new(Health::default()),
+            gate: SessionGate::new(ConnectionLimits::new(4, 1, 1).unwrap()),
         }
     }
 
@@ -200,5 +264,21 @@ mod tests {
         assert_eq!(level(ANONYMOUS_USER_TOKEN_ID), ro);
         assert_eq!(level("nobody"), ro);
         assert_eq!(a.role(&UserToken("vic".into())), Some(Role::Viewer));
+    }
+
+    #[test]
+    fn a_viewer_is_refused_the_slots_kept_for_operators_and_engineers() {
+        // 4 sessions, 1 kept for operators and engineers, 1 more for engineers alone; `open`
+        // counts the session logging in.
+        let l = ConnectionLimits::new(4, 1, 1).unwrap();
+        let ok = |open, role| within_share(&l, Some(open), role);
+        assert!(ok(2, None) && ok(2, Some(Role::Viewer)));
+        assert!(!ok(3, None) && !ok(3, Some(Role::Viewer)));
+        assert!(ok(3, Some(Role::Operator)) && !ok(4, Some(Role::Operator)));
+        assert!(ok(4, Some(Role::Engineer)));
+        assert!(
+            within_share(&l, None, None),
+            "no count yet: the crate's cap"
+        );
     }
 }

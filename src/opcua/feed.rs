@@ -1,7 +1,10 @@
 //! The server's one task on the line: at every event of the control socket (each traverse, each
 //! alarm transition) and after each applied write, take the socket's snapshot and alarm list,
 //! set every variable (subscriptions see the changes), and send an event for every alarm that
-//! became active or stopped being so since the last look.
+//! became active or stopped being so since the last look. A look every second besides catches
+//! what a look at an event can miss: an alarm the socket's view did not have yet when its event
+//! came, a snapshot the busy socket could not give — once the plant stops, no traverse brings
+//! another look.
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -22,6 +25,8 @@ use crate::control_socket::Gateway;
 
 /// How often the counters go to the socket (`filmcdctl status`, `services.opcua`).
 const REPORT_EVERY: Duration = Duration::from_millis(500);
+/// The longest between two looks.
+const LOOK_EVERY: Duration = Duration::from_secs(1);
 
 /// An alarm instance: its name and 1-based zone.
 type Key = (String, Option<u64>);
@@ -106,6 +111,8 @@ pub async fn run(
     let space = manager.inner().space.clone();
     let mut events = gw.events();
     let mut report = tokio::time::interval(REPORT_EVERY);
+    let mut look = tokio::time::interval(LOOK_EVERY);
+    look.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut alarms = BTreeMap::new();
     let mut ev = Events {
         seq: 0,
@@ -123,11 +130,13 @@ pub async fn run(
                 Err(RecvError::Closed) => return,
             },
             _ = refresh.notified() => {}
+            _ = look.tick() => {}
             _ = report.tick() => {
                 gw.report(health.report());
                 continue;
             }
         }
+        look.reset();
         let Ok((snap, view)) = gw.snapshot().await else {
             health.missed.fetch_add(1, Ordering::Relaxed);
             continue;

@@ -70,6 +70,8 @@ pub struct Health {
     /// Sessions refused for an unknown user or a wrong password (and anonymous ones, where the
     /// refusal reaches `auth` rather than the crate's own policy check).
     pub refused_logins: AtomicU64,
+    /// Logins refused because the sessions open left no slot of the user's role's share.
+    pub refused_sessions: AtomicU64,
 }
 
 impl Health {
@@ -85,6 +87,7 @@ impl Health {
                 "writes_applied": n(&self.writes_applied),
                 "writes_refused": n(&self.writes_refused),
                 "refused_logins": n(&self.refused_logins),
+                "refused_sessions": n(&self.refused_sessions),
             }),
         }
     }
@@ -174,7 +177,10 @@ fn builder(
             ),
         )
         .discovery_urls(vec!["/".to_string()])
-        .max_sessions(cfg.max_sessions)
+        .max_sessions(cfg.sessions.max)
+        .max_session_timeout_ms(cfg.session_timeout_ms)
+        // The session count the gate reads (`auth::SessionGate`); clients may read it too.
+        .diagnostics_enabled(true)
         .with_authenticator(auth)
         .with_node_manager(InMemoryNodeManagerBuilder::new(nodes))
 }
@@ -225,6 +231,7 @@ pub fn spawn(
         users,
         anonymous_read: cfg.anonymous_read,
         health: health.clone(),
+        gate: auth::SessionGate::new(cfg.sessions),
     });
     let nodes = manager::LineNodesBuilder {
         line_id: line.line_id.clone(),
@@ -238,13 +245,13 @@ pub fn spawn(
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel();
     let thread = {
-        let (health, cfg) = (health.clone(), cfg.clone());
+        let cfg = cfg.clone();
         // The crate's builder is not `Send`: made on the thread that runs the server.
         std::thread::Builder::new()
             .name("opcua".into())
             .spawn(move || {
-                let b = builder(&cfg, &line, nodes, auth);
-                serve(b, listener, gateway, refresh, health, ready_tx, stop_rx)
+                let b = builder(&cfg, &line, nodes, auth.clone());
+                serve(b, listener, gateway, refresh, ready_tx, stop_rx, auth)
             })
             .map_err(OpcuaError::Thread)?
     };
@@ -270,10 +277,11 @@ fn serve(
     listener: std::net::TcpListener,
     gateway: Gateway,
     refresh: Arc<Notify>,
-    health: Arc<Health>,
     ready: Ready,
     stop: tokio::sync::oneshot::Receiver<()>,
+    auth: Arc<auth::UsersAuth>,
 ) {
+    let health = auth.health.clone();
     let rt = match tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -304,6 +312,7 @@ fn serve(
             let _ = ready.send(Err("the line's node manager is missing".into()));
             return;
         };
+        let _ = auth.gate.server.set(Arc::downgrade(handle.info()));
         let _ = ready.send(Ok(()));
         let subs = handle.subscriptions().clone();
         tokio::task::spawn_local(feed::run(gateway, mgr, subs, refresh, health));

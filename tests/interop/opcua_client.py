@@ -6,6 +6,9 @@ of filmcd's server. One step per run (argv[1]); each prints JSON lines on stdout
   anonymous  connect without a user: refused unless the server allows anonymous reads
   wrongpass  connect as the operator with a wrong password: refused
   viewer     log in as a viewer, read, and try to write a zone's mode: refused
+  crowd      (a server with anonymous reads) open sessions without a user until one is refused;
+             read and try to write as one; then a viewer is refused the slot kept for operators,
+             the operator gets it; once it and one anonymous session have closed, a viewer gets in
   main       log in as the operator: browse the line, read the lane profile, subscribe to the
              raw 2 sigma until it changes, write a zone's mode and manual setpoint, then wait for
              an alarm event (the test stops the plant when it sees {"waiting": "events"})
@@ -109,6 +112,55 @@ async def step_viewer(args):
         await c.disconnect()
 
 
+def status_name(err):
+    for name in ("BadTooManySessions", "BadUserAccessDenied", "BadIdentityTokenRejected"):
+        if err and name in err:
+            return name
+    return err
+
+
+async def step_crowd(args):
+    held, refused = [], None
+    try:
+        for _ in range(args.crowd):
+            c, err = await try_connect(args)
+            if not c:
+                refused = status_name(err)
+                break
+            held.append(c)
+        result = {"anonymous": len(held), "anonymous_refused": refused}
+        if held:
+            ns, line = await line_node(held[0], args.line)
+            profile = await line.get_child([f"{ns}:Profile", f"{ns}:LaneProfile"])
+            result["anonymous_read"] = len(await profile.read_value())
+            zone = await line.get_child([f"{ns}:Zones", f"{ns}:{args.zone_name}"])
+            mode = await zone.get_child(f"{ns}:Mode")
+            result["anonymous_write"] = await write_refusal(
+                mode, ua.Variant("manual", ua.VariantType.String))
+        v, err = await try_connect(args, args.viewer, args.viewer_password)
+        if v:
+            held.append(v)
+        result["viewer_while_full"] = "Good" if v else status_name(err)
+        o, err = await try_connect(args, args.user, args.password)
+        if o:
+            ns, line = await line_node(o, args.line)
+            sigma = await line.get_child([f"{ns}:Statistics", f"{ns}:TwoSigmaRaw"])
+            result["operator_read"] = await sigma.read_value()
+            await o.disconnect()
+        result["operator_while_full"] = "Good" if o else status_name(err)
+        # The operator has gone; one session without a user closes: a viewer's share has room.
+        if held:
+            await held.pop(0).disconnect()
+        v, err = await try_connect(args, args.viewer, args.viewer_password)
+        if v:
+            held.append(v)
+        result["viewer_after_close"] = "Good" if v else status_name(err)
+        out(done="crowd", **result)
+    finally:
+        for c in held:
+            await c.disconnect()
+
+
 class Handler:
     def __init__(self):
         self.values = []
@@ -185,7 +237,8 @@ async def step_main(args):
 
 def main():
     p = argparse.ArgumentParser()
-    p.add_argument("step", choices=["probe", "anonymous", "wrongpass", "viewer", "main"])
+    p.add_argument("step",
+                   choices=["probe", "anonymous", "wrongpass", "viewer", "crowd", "main"])
     p.add_argument("--url", required=True)
     p.add_argument("--dir", required=True)
     p.add_argument("--line", required=True)
@@ -196,9 +249,10 @@ def main():
     p.add_argument("--zone-name", default="Zone_07")
     p.add_argument("--setpoint", type=float, default=42.5)
     p.add_argument("--alarm", default="gauge-stale")
+    p.add_argument("--crowd", type=int, default=8, help="most anonymous sessions tried")
     args = p.parse_args()
     step = {"probe": step_probe, "anonymous": step_anonymous, "wrongpass": step_wrongpass,
-            "viewer": step_viewer, "main": step_main}[args.step]
+            "viewer": step_viewer, "crowd": step_crowd, "main": step_main}[args.step]
     try:
         asyncio.run(asyncio.wait_for(step(args), 180))
     except Exception as e:  # noqa: BLE001 - reported to the test
