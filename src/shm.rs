@@ -11,7 +11,7 @@ use filmcd_core::zone::ZoneMode;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bump whenever any payload below changes layout or meaning.
-pub const SHM_VERSION: u32 = 9;
+pub const SHM_VERSION: u32 = 10;
 
 /// Largest configured lane count (the 1500-lane real-life case fits).
 pub const MAX_LANES: usize = 1536;
@@ -185,6 +185,8 @@ pub struct WriterStatus {
     /// The PLC's line speed, m/min, and draw; −1 where it has none or nothing was heard.
     pub line_speed_m_min: f64,
     pub line_draw: f64,
+    /// The line speed a grade change waits for before the loop closes, m/min; −1 outside one.
+    pub line_grade_speed_m_min: f64,
     /// Cycles since the last fresh status message; `u64::MAX` before the first.
     pub line_signal_age_cycles: u64,
     /// Line-state transitions since the writer started.
@@ -441,7 +443,7 @@ mod tests {
         assert_eq!(size_of::<Stamp>(), STAMP);
         assert_eq!(
             size_of::<WriterStatus>(),
-            STAMP + 8 * 8 + 4 + 4 + 2 + 6 + 8 * 8 + MAX_ZONES * (8 * 3 + 3 + 2 + 1)
+            STAMP + 8 * 8 + 4 + 4 + 2 + 6 + 9 * 8 + MAX_ZONES * (8 * 3 + 3 + 2 + 1)
         );
         assert_eq!(
             size_of::<Setpoints>(),

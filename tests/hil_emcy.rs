@@ -37,24 +37,6 @@ fn emcy_alarm(alarms: &serde_json::Value, zone: usize) -> Option<serde_json::Val
     })
 }
 
-/// The log without terminal colour sequences (ESC [ … m).
-fn strip_ansi(s: &str) -> String {
-    let mut out = String::with_capacity(s.len());
-    let mut chars = s.chars();
-    while let Some(c) = chars.next() {
-        if c == '\u{1b}' {
-            for d in chars.by_ref() {
-                if d == 'm' {
-                    break;
-                }
-            }
-        } else {
-            out.push(c);
-        }
-    }
-    out
-}
-
 fn emergencies(bus: &mut CannelloniBus, map: &ZoneMap, out: &mut Vec<Emergency>) {
     while let Ok(Some(f)) = bus.try_recv() {
         if let Ok(DieBoltMessage::Emergency(e)) = map.decode(&f) {

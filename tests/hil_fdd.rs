@@ -135,24 +135,6 @@ fn first_fault(
     first.2
 }
 
-/// The log without its terminal colours (ESC [ … m).
-fn plain(text: &str) -> String {
-    let mut out = String::with_capacity(text.len());
-    let mut chars = text.chars();
-    while let Some(c) = chars.next() {
-        if c == '\u{1b}' {
-            for d in chars.by_ref() {
-                if d == 'm' {
-                    break;
-                }
-            }
-        } else {
-            out.push(c);
-        }
-    }
-    out
-}
-
 fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 path")
 }
@@ -224,7 +206,8 @@ fn a_stuck_bolt_asked_to_move_raises_actuator_fault_naming_its_zone() {
         );
         if exclude {
             // The writer excluded the zone, and the socket audited it.
-            let log = plain(&std::fs::read_to_string(work.join("runtime.err")).unwrap());
+            let log =
+                common::strip_ansi(&std::fs::read_to_string(work.join("runtime.err")).unwrap());
             let excluded = log
                 .lines()
                 .find(|l| l.contains("zone excluded from control"))

@@ -8,7 +8,7 @@ mod common;
 use std::process::Command;
 use std::time::Duration;
 
-use common::{Child2, Hil, wait_for};
+use common::{Child2, Hil, strip_ansi, wait_for};
 
 /// Summary keys measured in wall time, which lockstep does not make reproducible.
 /// Figures of the run rather than of the process: wall-clock latency, the HMI's address
@@ -102,21 +102,6 @@ fn ends(c: &mut Child2, within: Duration) -> Option<std::process::ExitStatus> {
     wait_for(within, || c.child.try_wait().ok().flatten())
 }
 
-/// The log without its colour escapes.
-fn plain(log: &str) -> String {
-    let mut out = String::new();
-    let mut esc = false;
-    for ch in log.chars() {
-        match (esc, ch) {
-            (false, '\x1b') => esc = true,
-            (true, 'm') => esc = false,
-            (true, _) => {}
-            (false, c) => out.push(c),
-        }
-    }
-    out
-}
-
 #[test]
 fn the_runtime_stops_when_the_plant_ends_and_the_plant_when_the_runtime_stops() {
     let hil = Hil::new("lsend", 10.0, 100.0);
@@ -127,7 +112,7 @@ fn the_runtime_stops_when_the_plant_ends_and_the_plant_when_the_runtime_stops() 
     let mut rt = hil.start_runtime(&["run", "--lockstep", tick], "runtime");
     let p = ends(&mut plant, Duration::from_secs(20)).expect("plant did not end");
     let r = ends(&mut rt, Duration::from_secs(20)).expect("runtime did not end with the plant");
-    let log = plain(&hil.read("runtime.err"));
+    let log = strip_ansi(&hil.read("runtime.err"));
     assert!(p.success() && r.success(), "plant {p}, runtime {r}: {log}");
     let cycles: u64 = log
         .lines()

@@ -10,18 +10,13 @@
 //! one, both measured.
 
 mod common;
+mod fp_support;
 
 use std::path::Path;
 use std::process::Command;
 
-use filmcd_core::truth::{TrueResponse, TruthRecord};
-use filmcd_plant::config::{LineModelConfig, PlantConfig};
-use filmcd_plant::line::LineModel;
 use filmcd_plant::line::fp::{FirstPrinciplesLine, FpInputs};
-use nalgebra::{DMatrix, DVector};
-
-const ZONES: usize = 49;
-const LANES: usize = 245;
+use fp_support::{optimum, transport_s, two_sigma};
 /// The ramp: −20 % of the fast-nip speed over 100 s from 400 s; judged over the last 600 s.
 const RAMP_START_S: f64 = 400.0;
 const RAMP_END_S: f64 = 500.0;
@@ -31,103 +26,15 @@ const WINDOW_S: f64 = 600.0;
 /// The PLC's nominal line speed (plant-fp-sc1.toml [line_plc] speed_m_min).
 const NOMINAL_M_MIN: f64 = 150.0;
 
-/// The plant's line as the demo runs it (49 × 245), sped to `fast` × its fast-nip speed.
+/// The plant's line as the demo runs it, sped to `fast` × its fast-nip speed.
 fn line_at(plant: &Path, fast: f64) -> FirstPrinciplesLine {
-    let mut t: toml::Table = std::fs::read_to_string(plant).unwrap().parse().unwrap();
-    common::set(&mut t, "line.zones", ZONES as i64);
-    common::set(&mut t, "line.lanes", LANES as i64);
-    let cfg = PlantConfig::parse(&toml::to_string(&t).unwrap(), "plant-fp-sc1.toml").unwrap();
-    let LineModelConfig::FirstPrinciples {
-        params,
-        lip_error_pct,
-        seed,
-    } = cfg.line.model
-    else {
-        panic!("not the first-principles line");
-    };
-    let mut line = FirstPrinciplesLine::new(params, lip_error_pct, seed).unwrap();
-    let inputs = FpInputs {
-        fast_speed: fast,
-        ..line.inputs()
-    };
-    line.set_inputs(inputs).unwrap();
-    // One MD step carries the new widths to the gauge.
-    let u = vec![line.reference_pct(); ZONES];
-    line.step(line.params().md_step_s, &u).unwrap();
-    line
-}
-
-/// Die-to-gauge transport time at `fast` × the fast-nip speed, s.
-fn transport_s(line: &FirstPrinciplesLine, fast: f64) -> f64 {
-    let p = line.params();
-    p.units
-        .iter()
-        .map(|u| {
-            let v = match u.speed {
-                filmcd_plant::line::fp::params::SpeedGroup::Slow => p.slow_speed_m_s,
-                filmcd_plant::line::fp::params::SpeedGroup::Fast => p.fast_speed_m_s * fast,
-            };
-            u.length_m / v
-        })
-        .sum()
-}
-
-/// The optimum at the line's current inputs (its own response and disturbance), as
-/// hil_fp_demo.rs computes it from a truth header: min ‖W(d + R x)‖ with the automatic zones'
-/// mean at `mean`, edge zones at the reference; W the lanes an automatic zone owns. Returns
-/// its CD 2σ over those lanes and the lane mask.
-fn optimum(line: &FirstPrinciplesLine, edge: usize, mean: f64) -> (f64, Vec<bool>) {
-    let TrueResponse::SteadyState {
-        gain, zone_centres, ..
-    } = line.true_response()
-    else {
-        panic!("the first-principles line measures its response");
-    };
-    let d = line.true_disturbance_pct();
-    let (n, m) = (ZONES, LANES);
-    let auto: Vec<usize> = (edge..n - edge).collect();
-    let owner = |l: usize| {
-        (0..n)
-            .min_by(|&a, &b| {
-                let (da, db) = (zone_centres[a] - l as f64, zone_centres[b] - l as f64);
-                da.abs().total_cmp(&db.abs()).then(b.cmp(&a))
-            })
-            .unwrap()
-    };
-    let mask: Vec<bool> = (0..m).map(|l| auto.contains(&owner(l))).collect();
-    let w = DMatrix::from_diagonal(&DVector::from_iterator(
-        m,
-        mask.iter().map(|&c| if c { 1.0 } else { 0.0 }),
-    ));
-    let k = auto.len();
-    let ra = DMatrix::from_fn(m, k, |l, j| gain[auto[j]][l]);
-    let dv = DVector::from_column_slice(&d);
-    let mut kkt = DMatrix::zeros(k + 1, k + 1);
-    kkt.view_mut((0, 0), (k, k))
-        .copy_from(&(ra.transpose() * &w * &ra));
-    let mut rhs = DVector::zeros(k + 1);
-    rhs.rows_mut(0, k)
-        .copy_from(&(-(ra.transpose() * &w * &dv)));
-    for i in 0..k {
-        kkt[(i, k)] = 1.0;
-        kkt[(k, i)] = 1.0;
-    }
-    rhs[k] = (mean - line.reference_pct()) * k as f64;
-    let x = kkt.lu().solve(&rhs).expect("KKT system singular");
-    let y = dv + ra * x.rows(0, k);
-    (two_sigma(y.as_slice(), &mask), mask)
-}
-
-fn two_sigma(v: &[f64], mask: &[bool]) -> f64 {
-    let sel: Vec<f64> = v
-        .iter()
-        .zip(mask)
-        .filter(|(_, m)| **m)
-        .map(|(x, _)| *x)
-        .collect();
-    let mu = sel.iter().sum::<f64>() / sel.len() as f64;
-    let var = sel.iter().map(|x| (x - mu).powi(2)).sum::<f64>() / (sel.len() as f64 - 1.0);
-    2.0 * var.sqrt()
+    fp_support::line_with(plant, |line| {
+        let inputs = FpInputs {
+            fast_speed: fast,
+            ..line.inputs()
+        };
+        line.set_inputs(inputs).unwrap();
+    })
 }
 
 /// The config folder of a run: the shipped files, the plant's line PLC on, the scenario, and
@@ -194,7 +101,6 @@ fn run(dir: &Path, tag: &str) -> Run {
         out.status,
         String::from_utf8_lossy(&out.stderr)
     );
-    let truth = std::fs::read_to_string(work.join("truth.jsonl")).unwrap();
     let log = ["runtime.log", "runtime.err"]
         .iter()
         .map(|f| std::fs::read_to_string(work.join(f)).unwrap_or_default())
@@ -204,14 +110,7 @@ fn run(dir: &Path, tag: &str) -> Run {
     let summary: serde_json::Value =
         serde_json::from_str(stdout.lines().last().unwrap_or_default()).unwrap();
     let f = |k: &str| summary[k].as_f64().unwrap_or(f64::NAN);
-    let records = truth
-        .lines()
-        .skip(1)
-        .map(|l| {
-            let r: TruthRecord = serde_json::from_str(l).unwrap();
-            (r.t_s, r.lane_pct.into_owned())
-        })
-        .collect();
+    let records = fp_support::truth_records(&work);
     Run {
         records,
         switches,
@@ -274,7 +173,7 @@ fn a_speed_ramp_keeps_the_true_profile_near_the_optimum_with_the_scheduled_model
         .map(|(c, d)| (c + d).max(-0.5))
         .collect();
     let traverse_s = 21.0;
-    let extra = transport_s(&slower, SLOWER) - transport_s(&nominal, 1.0);
+    let extra = transport_s(&slower) - transport_s(&nominal);
     let slow_delay = delay + (extra / traverse_s).round() as i64;
     println!(
         "neck-in: zone centres move by up to {max_move:.3} lanes at {SLOWER} × the fast nip; \

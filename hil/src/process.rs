@@ -217,7 +217,7 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
                 running: st.line_running,
                 sheet_break: st.sheet_break,
                 gauge_on_sheet: !st.gauge_parked,
-                speed_multiplier: st.speed_multiplier,
+                speed_multiplier: st.speed_multiplier * st.line_speed_multiplier,
                 silent: plc
                     .as_ref()
                     .is_some_and(|p| st.silent_nodes.contains(&u32::from(p.node_id()))),

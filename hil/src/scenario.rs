@@ -29,6 +29,10 @@
 //!   the PLC reports it, no samples;
 //! - `speed-ramp` (`end_s` required), `amplitude_pct` in [−50, 50]: the line speed ramps
 //!   linearly by that much between `start_s` and `end_s` and stays there (thickness ∝ 1/speed);
+//! - `grade-change` (`end_s` required), `speed_pct` in [−70, 50]: the whole line — casting drum
+//!   and fast nip together, the draw unchanged — ramps linearly by that much between `start_s`
+//!   and `end_s` and stays there; the mass flow stays, so the film thickens as the line slows
+//!   (SC1's grade to SC2's: `speed_pct = -68.4`). The line PLC's speed follows;
 //! - `silent-node` with the line PLC's `node_id` silences the PLC (`line-signal-lost`).
 
 use std::path::Path;
@@ -114,6 +118,10 @@ pub enum EventKind {
     SpeedRamp {
         amplitude_pct: f64,
     },
+    /// The whole line's speed change reached at `end_s`, %.
+    GradeChange {
+        speed_pct: f64,
+    },
 }
 
 /// One disturbance or fault, active over `start_s <= t < end_s`.
@@ -140,6 +148,8 @@ pub struct ScenarioState {
     pub mass_flow_multiplier: f64,
     /// Multiplier on the fast-nip roll speed (1 = nominal); thickness goes as 1/speed.
     pub speed_multiplier: f64,
+    /// Multiplier on the whole line's speed, casting drum and fast nip (`grade-change`).
+    pub line_speed_multiplier: f64,
     /// Zones (0-based) whose bolts are stuck.
     pub stuck_zones: Vec<usize>,
     /// Zones (0-based) whose heater element is dead.
@@ -168,6 +178,7 @@ impl Default for ScenarioState {
         Self {
             mass_flow_multiplier: 1.0,
             speed_multiplier: 1.0,
+            line_speed_multiplier: 1.0,
             stuck_zones: Vec::new(),
             cd_steps: Vec::new(),
             dead_zones: Vec::new(),
@@ -232,6 +243,7 @@ impl Scenario {
     pub fn active_at_into(&self, t_s: f64, out: &mut ScenarioState) {
         out.mass_flow_multiplier = 1.0;
         out.speed_multiplier = 1.0;
+        out.line_speed_multiplier = 1.0;
         out.stuck_zones.clear();
         out.cd_steps.clear();
         out.dead_zones.clear();
@@ -249,6 +261,10 @@ impl Scenario {
                 EventKind::SpeedRamp { amplitude_pct } if t_s >= e.start_s => {
                     let frac = ((t_s - e.start_s) / (e.end_s - e.start_s)).min(1.0);
                     out.speed_multiplier *= 1.0 + amplitude_pct / 100.0 * frac;
+                }
+                EventKind::GradeChange { speed_pct } if t_s >= e.start_s => {
+                    let frac = ((t_s - e.start_s) / (e.end_s - e.start_s)).min(1.0);
+                    out.line_speed_multiplier *= 1.0 + speed_pct / 100.0 * frac;
                 }
                 EventKind::LineStop { restart_speed_pct } if t_s >= e.end_s => {
                     out.speed_multiplier *= 1.0 + restart_speed_pct / 100.0;
@@ -293,7 +309,7 @@ impl Scenario {
                 EventKind::LineStop { .. } => out.line_running = false,
                 EventKind::SheetBreak => out.sheet_break = true,
                 EventKind::GaugeParked => out.gauge_parked = true,
-                EventKind::SpeedRamp { .. } => {}
+                EventKind::SpeedRamp { .. } | EventKind::GradeChange { .. } => {}
             }
         }
     }
@@ -351,11 +367,12 @@ fn validate_event(e: &RawEvent) -> Result<Event, KeyReason> {
         "scan-gap" | "gauge-traverse-reset" | "sheet-break" | "gauge-parked" => &[],
         "line-stop" => &["speed_pct"],
         "speed-ramp" => &["amplitude_pct"],
+        "grade-change" => &["speed_pct"],
         other => {
             return Err((
                 "kind",
                 format!(
-                    "unknown kind {other:?}; expected one of mass-flow-variation, speed-variation, stuck-bolt, dead-element, cd-step, silent-node, heater-fault, gauge-bias, scan-gap, gauge-traverse-reset, line-stop, sheet-break, gauge-parked, speed-ramp"
+                    "unknown kind {other:?}; expected one of mass-flow-variation, speed-variation, stuck-bolt, dead-element, cd-step, silent-node, heater-fault, gauge-bias, scan-gap, gauge-traverse-reset, line-stop, sheet-break, gauge-parked, speed-ramp, grade-change"
                 ),
             ));
         }
@@ -477,7 +494,9 @@ fn validate_event(e: &RawEvent) -> Result<Event, KeyReason> {
             }
             EventKind::GaugeBias { bias_pct }
         }
-        "line-stop" | "sheet-break" | "gauge-parked" | "speed-ramp" if e.end_s.is_none() => {
+        "line-stop" | "sheet-break" | "gauge-parked" | "speed-ramp" | "grade-change"
+            if e.end_s.is_none() =>
+        {
             return Err(("end_s", format!("required for kind {:?}", e.kind)));
         }
         "line-stop" => {
@@ -501,6 +520,16 @@ fn validate_event(e: &RawEvent) -> Result<Event, KeyReason> {
                 ));
             }
             EventKind::SpeedRamp { amplitude_pct }
+        }
+        "grade-change" => {
+            let speed_pct = required(e.speed_pct, "speed_pct", &e.kind)?;
+            if !(speed_pct.is_finite() && speed_pct != 0.0 && (-70.0..=50.0).contains(&speed_pct)) {
+                return Err((
+                    "speed_pct",
+                    format!("must be a non-zero number in [-70, 50], got {speed_pct}"),
+                ));
+            }
+            EventKind::GradeChange { speed_pct }
         }
         "gauge-traverse-reset" => {
             if e.end_s.is_some() {

@@ -157,6 +157,14 @@ fn malformed_scenario_is_refused_with_file_key_and_reason() {
             "[[event]]\nkind = \"sheet-break\"\nend_s = 6.0\nspeed_pct = 1.0\n",
             "event[0].speed_pct",
         ),
+        (
+            "[[event]]\nkind = \"grade-change\"\nend_s = 6.0\nspeed_pct = -75.0\n",
+            "event[0].speed_pct",
+        ),
+        (
+            "[[event]]\nkind = \"grade-change\"\nspeed_pct = -68.4\n",
+            "event[0].end_s",
+        ),
     ];
     for (body, want) in bad {
         match Scenario::parse(&format!("name = \"x\"\n{body}"), "x.toml") {
@@ -276,4 +284,22 @@ fn line_events_set_the_plcs_picture_and_speed_changes_outlast_their_event() {
     assert!((at(1800.0).speed_multiplier - 1.1 * 0.8).abs() < 1e-12);
     assert_eq!(at(1575.0).silent_nodes, [112]);
     assert!(at(1700.0).silent_nodes.is_empty() && !at(1640.0).silent_nodes.is_empty());
+}
+
+#[test]
+fn a_grade_change_ramps_the_whole_lines_speed_and_stays() {
+    let s = Scenario::parse(
+        "name = \"g\"\n[[event]]\nkind = \"grade-change\"\nstart_s = 100.0\nend_s = 200.0\n\
+         speed_pct = -68.4\n",
+        "g.toml",
+    )
+    .unwrap();
+    assert_eq!(s.active_at(99.0).line_speed_multiplier, 1.0);
+    assert!((s.active_at(150.0).line_speed_multiplier - (1.0 - 0.342)).abs() < 1e-12);
+    let end = s.active_at(5000.0);
+    assert!((end.line_speed_multiplier - 0.316).abs() < 1e-12);
+    assert_eq!(
+        end.speed_multiplier, 1.0,
+        "the fast nip's own multiplier stays"
+    );
 }

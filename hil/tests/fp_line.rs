@@ -174,3 +174,32 @@ fn md_step_longer_than_a_units_residence_is_refused_naming_the_unit() {
         other => panic!("expected an MD-step error, got {:?}", other.map(|_| ())),
     }
 }
+
+#[test]
+fn a_grade_change_takes_the_sc1_line_to_sc2s_film() {
+    let u = vec![50.0; 10];
+    let mut sc2 = FirstPrinciplesLine::new(FpParams::sc2(10, 10), 0.0, 1).unwrap();
+    let mut line = FirstPrinciplesLine::new(FpParams::sc1(10, 10), 0.0, 1).unwrap();
+    let mean = |l: &FirstPrinciplesLine| l.profile().iter().sum::<f64>() / 10.0;
+    let before = mean(&line);
+    // SC2's speeds are 0.316 × SC1's; the film from before the change leaves the line in
+    // about 106 s (SC2's die-to-gauge time).
+    line.set_line_speed(0.316).unwrap();
+    let i = line.inputs();
+    assert!((i.slow_speed - 0.316).abs() < 1e-12 && (i.fast_speed - 0.316).abs() < 1e-12);
+    run(&mut line, 400, &u);
+    run(&mut sc2, 400, &u);
+    let (after, want) = (mean(&line), mean(&sc2));
+    assert!(
+        (after / want - 1.0).abs() < 0.01,
+        "after the change {after} µm, SC2 {want} µm (before {before} µm)"
+    );
+    for bad in [0.2, 1.6, f64::NAN] {
+        assert!(line.set_line_speed(bad).is_err(), "{bad}");
+    }
+    assert_eq!(
+        line.inputs().slow_speed,
+        i.slow_speed,
+        "a refusal changes nothing"
+    );
+}

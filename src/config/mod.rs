@@ -203,6 +203,9 @@ impl RuntimeConfig {
         cfg.fdd = fdd::validate(raw_fdd, path, cfg.zones, cfg.lanes)?;
         cfg.control.observer = observer::validate(raw_observer, path, &cfg.control.model)?;
         cfg.recipes = recipe::load(&raw_recipes, cfg.zones, cfg.lanes, cfg.writer.bolt.limits)?;
+        // A grade's `line_speed_m_min` needs no check here: without line signals there is no
+        // line state to open, and the recipe is applied in the running loop (the folder serves
+        // lines with and without a PLC).
         if cfg.line_signals.plc.is_none()
             && let Some(r) = cfg
                 .recipes

@@ -48,6 +48,9 @@ struct RawRecipe {
     imc: Option<ImcTuning>,
     /// The grade's speed schedule of its model (as `[control.schedule]`).
     schedule: Option<RawSchedule>,
+    /// The grade's line speed as the line PLC reports it, m/min: loading the recipe is a grade
+    /// change (the loop opens, and closes again at this speed).
+    line_speed_m_min: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -89,6 +92,10 @@ pub struct Recipe {
     pub target_pct: Vec<f64>,
     /// What the controllers run on for this grade; `None` keeps the line's.
     pub controllers: GradeControllers,
+    /// The grade's line speed, m/min: loading the recipe is a grade change — the loop opens and
+    /// closes again only once the line runs steadily at this speed (docs/operations.md).
+    /// `None`: applied in the running loop.
+    pub line_speed_m_min: Option<f64>,
 }
 
 /// A grade's controller settings, each `None` where the line's config stands.
@@ -293,6 +300,14 @@ fn validate(
     }
     let target_pct = target(&raw.target, lanes)?;
     let controllers = grade_controllers(&raw, zones, lanes, &limits, model)?;
+    if let Some(v) = raw.line_speed_m_min
+        && !(v.is_finite() && v > 0.0 && v <= 10_000.0)
+    {
+        return Err(FieldError::new(
+            "line_speed_m_min",
+            format!("must be a speed in (0, 10000] m/min, got {v}"),
+        ));
+    }
     Ok(Recipe {
         name,
         description: raw.description,
@@ -301,6 +316,7 @@ fn validate(
         limits,
         target_pct,
         controllers,
+        line_speed_m_min: raw.line_speed_m_min,
     })
 }
 
@@ -482,6 +498,8 @@ mod tests {
                 "setpoint_min_pct",
             ),
             ("name = \"x\"\nsetpoint_min_pct = nan\n", "setpoint_min_pct"),
+            ("name = \"x\"\nline_speed_m_min = nan\n", "line_speed_m_min"),
+            ("name = \"x\"\nline_speed_m_min = 0.0\n", "line_speed_m_min"),
             ("name = \"x\"\n[target]\nshape = \"wavy\"\n", "target.shape"),
             (
                 "name = \"x\"\n[target]\nshape = \"edges\"\nedge_lanes = 2.0\n",

@@ -87,6 +87,7 @@ pub fn line_signals(s: &Snapshot) -> Value {
         "gauge_on_sheet": w.line_bits & line_plc::GAUGE_ON_SHEET != 0,
         "speed_m_min": known(w.line_speed_m_min),
         "draw": known(w.line_draw),
+        "grade_speed_m_min": known(w.line_grade_speed_m_min),
         "engage_traverses_counted": w.line_engage_count,
         "signal_age_cycles": (w.line_signal_age_cycles != u64::MAX).then_some(w.line_signal_age_cycles),
         "transitions": w.line_transitions,
@@ -335,6 +336,7 @@ fn recipe_summary(r: &Recipe) -> Value {
         "controller": r.controller.map(|k| k.name()),
         "setpoint_min_pct": r.limits.min_pct, "setpoint_max_pct": r.limits.max_pct,
         "target": if r.flat() { "flat" } else { "shaped" },
+        "line_speed_m_min": r.line_speed_m_min,
     })
 }
 
@@ -391,6 +393,7 @@ mod tests {
                 operating_mean_pct: Some(45.0),
                 ..GradeControllers::default()
             },
+            line_speed_m_min: Some(47.4),
         };
         let v = recipe(&r);
         let c = &v["controllers"];

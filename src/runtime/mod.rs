@@ -33,7 +33,7 @@ use crate::tasks::ingest::{
 use crate::tasks::lanemap::{LaneMapSettings, LaneMapTask};
 use crate::tasks::line::{LineInterlock, LineSettings};
 use crate::tasks::solver::{GradeControl, Health, SolverLink};
-use crate::tasks::writer::{WriterTask, ZoneStart};
+use crate::tasks::writer::{RecipeLimits, WriterTask, ZoneStart};
 use filmcd_core::control::ControllerKind;
 use filmcd_core::wire::lockstep::WAIT_LIMIT;
 
@@ -304,7 +304,12 @@ fn build<C: Clock>(
         let t = t.with_recipes(
             cfg.recipes
                 .iter()
-                .map(|r| (r.limits.min_pct, r.limits.max_pct))
+                .map(|r| RecipeLimits {
+                    min_pct: r.limits.min_pct,
+                    max_pct: r.limits.max_pct,
+                    line_speed_m_min: r.line_speed_m_min,
+                    transport_traverses: r.controllers.model.as_ref().map_or(0, |m| m.delay as u32),
+                })
                 .collect(),
             opts.start.recipe,
         );

@@ -47,6 +47,21 @@ impl LineInterlock {
         self.machine.state()
     }
 
+    /// A grade change to `speed_m_min` (a recipe with its line speed was loaded): the loop
+    /// opens and closes again once film made at that speed reaches the gauge
+    /// (`transport_traverses` on) and the line runs steadily.
+    pub fn begin_grade(&mut self, speed_m_min: f64, transport_traverses: u32) {
+        let before = self.machine.state();
+        self.machine.begin_grade(speed_m_min, transport_traverses);
+        tracing::info!(
+            from = before.name(),
+            to = self.machine.state().name(),
+            grade_speed_m_min = speed_m_min,
+            transport_traverses,
+            "line state: a grade change"
+        );
+    }
+
     /// After the writer's cycle (its bus drained): advances the state machine; the state holds
     /// for the next cycle's write.
     pub fn update(&mut self, cycle: u64, report: &WriterReport) {
@@ -99,6 +114,7 @@ impl LineInterlock {
         m.line_engage_count = self.machine.counted().min(255) as u8;
         m.line_speed_m_min = last.and_then(|s| s.speed_m_min).unwrap_or(-1.0);
         m.line_draw = last.and_then(|s| s.draw).unwrap_or(-1.0);
+        m.line_grade_speed_m_min = self.machine.grade_speed().unwrap_or(-1.0);
         m.line_signal_age_cycles = report
             .line_status_cycle
             .map_or(u64::MAX, |c| cycle.saturating_sub(c));

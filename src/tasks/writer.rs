@@ -33,6 +33,17 @@ pub struct ZoneStart {
     pub hold: bool,
 }
 
+/// What the writer keeps of a recipe (`config::recipe::Recipe`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RecipeLimits {
+    pub min_pct: f64,
+    pub max_pct: f64,
+    /// A grade change's line speed, m/min, and its die-to-gauge delay in traverses (the
+    /// recipe's model's d; 0 without a model of its own).
+    pub line_speed_m_min: Option<f64>,
+    pub transport_traverses: u32,
+}
+
 pub struct WriterTask {
     writer: BoltWriter,
     bus: Box<dyn WriterBus>,
@@ -60,8 +71,8 @@ pub struct WriterTask {
     emcy_logged: Vec<u16>,
     /// The line interlock, with `[line_signals]`: only a running line takes the targets.
     line: Option<LineInterlock>,
-    /// Each recipe's operating setpoint limits (min, max), by index; and the one in force + 1.
-    recipe_limits: Vec<(f64, f64)>,
+    /// What the writer needs of each recipe, by index; and the one in force + 1.
+    recipe_limits: Vec<RecipeLimits>,
     recipe: u8,
 }
 
@@ -114,12 +125,12 @@ impl WriterTask {
 
     /// The line's recipes' setpoint limits, by index (`LOAD_RECIPE` names one), and the one
     /// in force at start (restored from the operator state).
-    pub fn with_recipes(mut self, limits: Vec<(f64, f64)>, start: Option<usize>) -> Self {
+    pub fn with_recipes(mut self, limits: Vec<RecipeLimits>, start: Option<usize>) -> Self {
         self.recipe_limits = limits;
         if let Some(i) = start
-            && let Some(&(lo, hi)) = self.recipe_limits.get(i)
+            && let Some(r) = self.recipe_limits.get(i)
             && i < 255
-            && self.writer.set_operating_limits(lo, hi)
+            && self.writer.set_operating_limits(r.min_pct, r.max_pct)
         {
             self.recipe = i as u8 + 1;
         }
@@ -127,10 +138,16 @@ impl WriterTask {
     }
 
     /// Loads a recipe's limits, unless a manual zone's setpoint lies outside them: the writer
-    /// would otherwise have to move a zone the operator holds.
+    /// would otherwise have to move a zone the operator holds. A recipe with a line speed starts
+    /// a grade change on the line interlock.
     fn load_recipe(&mut self, value: f64) -> u32 {
         let index = value as usize;
-        let Some(&(lo, hi)) = self
+        let Some(&RecipeLimits {
+            min_pct: lo,
+            max_pct: hi,
+            line_speed_m_min,
+            transport_traverses,
+        }) = self
             .recipe_limits
             .get(index)
             .filter(|_| value.is_finite() && value >= 0.0 && value.fract() == 0.0 && index < 255)
@@ -144,6 +161,9 @@ impl WriterTask {
             return Command::REFUSED_VALUE;
         }
         self.recipe = index as u8 + 1;
+        if let (Some(line), Some(v)) = (&mut self.line, line_speed_m_min) {
+            line.begin_grade(v, transport_traverses);
+        }
         0
     }
 

@@ -9,12 +9,16 @@
 //!            any state ── running, gauge off sheet ─▶ gauge-parked
 //!   stopped / sheet-break / gauge-parked / lost ── running, on sheet ──▶ starting
 //!   starting ── N consecutive valid traverses at a stable speed ──▶ running
+//!   running ── a grade change (a recipe with its line speed) ──▶ starting
 //! ```
 //!
 //! Only `running` closes the loop. A traverse that completes in `starting` counts toward the N
 //! only if the state was already `starting` when it began (the first one after entering may hold
 //! samples of the break or the stop), is valid, and its speed is within the tolerance of the
-//! first counted one; anything else starts the count again.
+//! first counted one; anything else starts the count again. During a grade change a traverse
+//! counts only at the grade's speed too, and the count is longer by the grade's transport delay
+//! in traverses: the loop closes once film made at the new speed has reached the gauge and the
+//! line runs steadily, not while it is still on its way.
 
 /// One of the line's states. Codes are stable: shared memory, the historian and files use them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -113,6 +117,10 @@ pub struct LineStateMachine {
     /// A traverse completing now began before the state was `starting`.
     discard_next: bool,
     transitions: u64,
+    /// The speed a grade change goes to, m/min, until the loop closes at it, and the traverses
+    /// it counts beyond the rule's.
+    grade_speed: Option<f64>,
+    grade_extra: u32,
 }
 
 impl LineStateMachine {
@@ -124,6 +132,29 @@ impl LineStateMachine {
             reference_speed: None,
             discard_next: true,
             transitions: 0,
+            grade_speed: None,
+            grade_extra: 0,
+        }
+    }
+
+    /// The speed a grade change waits for, m/min; `None` outside one.
+    pub fn grade_speed(&self) -> Option<f64> {
+        self.grade_speed
+    }
+
+    /// A grade change to a line speed of `speed_m_min`: the loop opens (from `running`, to
+    /// `starting`) and closes again only by the engage rule with every counted traverse at that
+    /// speed, within the rule's tolerance, and `transport_traverses` more (the film at the gauge
+    /// when the line reaches the speed was made on the way). Any stop or break on the way keeps
+    /// the grade's speed.
+    pub fn begin_grade(&mut self, speed_m_min: f64, transport_traverses: u32) {
+        self.grade_speed = Some(speed_m_min);
+        self.grade_extra = transport_traverses;
+        if self.state == LineState::Running {
+            self.enter(LineState::Starting);
+        } else {
+            self.counted = 0;
+            self.reference_speed = None;
         }
     }
 
@@ -176,8 +207,18 @@ impl LineStateMachine {
             self.reference_speed = None;
             return self.state;
         }
+        let near =
+            |r: f64, v: f64| (v - r).abs() <= self.rule.speed_tolerance_pct / 100.0 * r.abs();
+        if let Some(g) = self.grade_speed
+            && !speed_m_min.is_some_and(|v| near(g, v))
+        {
+            // Not at the grade's speed yet (or no speed to tell): nothing counts.
+            self.counted = 0;
+            self.reference_speed = None;
+            return self.state;
+        }
         let stable = match (self.reference_speed, speed_m_min) {
-            (Some(r), Some(v)) => (v - r).abs() <= self.rule.speed_tolerance_pct / 100.0 * r.abs(),
+            (Some(r), Some(v)) => near(r, v),
             _ => true,
         };
         if !stable {
@@ -188,7 +229,14 @@ impl LineStateMachine {
             self.reference_speed = speed_m_min;
         }
         self.counted += 1;
-        if self.counted >= self.rule.traverses.max(1) {
+        let needed = self.rule.traverses.max(1)
+            + if self.grade_speed.is_some() {
+                self.grade_extra
+            } else {
+                0
+            };
+        if self.counted >= needed {
+            self.grade_speed = None;
             self.enter(LineState::Running);
         }
         self.state
@@ -282,6 +330,50 @@ mod tests {
         m.on_traverse(true, Some(155.0));
         m.on_traverse(true, Some(154.0));
         assert_eq!(m.state(), LineState::Running);
+    }
+
+    #[test]
+    fn a_grade_change_opens_the_loop_until_the_line_runs_steadily_at_the_grades_speed() {
+        let mut m = LineStateMachine::new(EngageRule::default());
+        engage(&mut m, 150.0);
+        m.begin_grade(47.4, 2);
+        assert_eq!(
+            (m.state(), m.grade_speed()),
+            (LineState::Starting, Some(47.4))
+        );
+        // On the way down nothing counts, however steady a stretch of the ramp is.
+        for v in [150.0, 120.0, 100.0, 100.0, 100.0, 100.0, 80.0, 60.0] {
+            m.on_cycle(Some(&on(v)));
+            assert_eq!(m.on_traverse(true, Some(v)), LineState::Starting, "{v}");
+            assert_eq!(m.counted(), 0);
+        }
+        // There: three valid traverses within the tolerance of 47.4 m/min, and two more for
+        // the film made on the way.
+        m.on_traverse(true, Some(47.5));
+        m.on_traverse(true, Some(47.3));
+        assert_eq!(m.counted(), 2);
+        m.on_traverse(true, None);
+        assert_eq!(m.counted(), 0, "no speed: cannot tell it is there");
+        for _ in 0..4 {
+            m.on_traverse(true, Some(47.4));
+        }
+        assert_eq!(m.state(), LineState::Starting);
+        m.on_traverse(true, Some(47.4));
+        assert_eq!((m.state(), m.grade_speed()), (LineState::Running, None));
+        // A stop on the way keeps the grade's speed.
+        m.begin_grade(150.0, 0);
+        m.on_cycle(Some(&LineSignals {
+            running: false,
+            ..on(0.0)
+        }));
+        assert_eq!(m.grade_speed(), Some(150.0));
+        m.on_cycle(Some(&on(47.4)));
+        for _ in 0..10 {
+            m.on_traverse(true, Some(47.4));
+        }
+        assert_eq!(m.state(), LineState::Starting);
+        // The restart's first traverse was discarded among those ten.
+        assert_eq!(engage(&mut m, 150.0), 3);
     }
 
     #[test]

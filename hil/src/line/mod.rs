@@ -91,6 +91,18 @@ pub trait LineModel: SheetProfile + Send {
         speed: f64,
         stuck_zones: &[usize],
     ) -> Result<(), InputError>;
+    /// The whole line's speed, casting drum and fast nip together, × the preset's (a grade
+    /// change: same mass flow, so the film thickens as the line slows). Lines that have no
+    /// speeds of their own refuse any but 1.
+    fn set_line_speed(&mut self, multiplier: f64) -> Result<(), InputError> {
+        if multiplier == 1.0 {
+            Ok(())
+        } else {
+            Err(InputError::Unsupported {
+                what: "grade-change",
+            })
+        }
+    }
     /// Zones whose heater element is dead: it reports and applies its output, the film does
     /// not see it. Lines without it refuse any. Does not allocate.
     fn set_dead_elements(&mut self, dead_zones: &[usize]) -> Result<(), InputError> {
@@ -113,6 +125,7 @@ pub trait LineModel: SheetProfile + Send {
     }
     /// Convenience: apply what a scenario says applies now to the line (not the gauge/CAN parts).
     fn apply_scenario(&mut self, state: &ScenarioState) -> Result<(), InputError> {
+        self.set_line_speed(state.line_speed_multiplier)?;
         self.set_disturbances(
             state.mass_flow_multiplier,
             state.speed_multiplier,
@@ -120,6 +133,20 @@ pub trait LineModel: SheetProfile + Send {
         )?;
         self.set_dead_elements(&state.dead_zones)?;
         self.set_cd_steps(&state.cd_steps)
+    }
+}
+
+/// Slowest and fastest line speed the models take, × the preset's: a grade change runs a line
+/// at a third of its speed (SC1 → SC2, 0.316 ×).
+pub(crate) const SLOWEST_SPEED: f64 = 0.3;
+pub(crate) const FASTEST_SPEED: f64 = 1.5;
+
+/// Check a speed multiplier (roll speeds, the whole line's).
+pub(crate) fn check_speed(name: &'static str, value: f64) -> Result<(), InputError> {
+    if value.is_finite() && (SLOWEST_SPEED..=FASTEST_SPEED).contains(&value) {
+        Ok(())
+    } else {
+        Err(InputError::BadMultiplier { name, value })
     }
 }
 

@@ -32,6 +32,11 @@ pub struct DemoArgs {
     /// `set-controller` would: `SECONDS:CONTROLLER` (e.g. `900:observer`); repeatable, in order.
     #[arg(long = "switch", value_name = "SECONDS:CONTROLLER", value_parser = parse_switch)]
     pub switches: Vec<(f64, ControllerKind)>,
+    /// Load a recipe at a process time once the loop is closed, as an engineer's `filmcdctl
+    /// recipe load` would: `SECONDS:NAME` (e.g. `900:sc2`); repeatable, in order. The demo's
+    /// recipes are `recipes-fp/` on the first-principles line at 49 zones, else `recipes/`.
+    #[arg(long = "recipe", value_name = "SECONDS:NAME", value_parser = parse_recipe_at)]
+    pub recipe_loads: Vec<(f64, String)>,
     /// The observer-based controller's gains (`[control.observer] design_file`, from `filmcd
     /// design observer`); without it the runtime designs them at start.
     #[arg(long)]
@@ -120,6 +125,21 @@ fn parse_switch(s: &str) -> Result<(f64, ControllerKind), String> {
     let k = ControllerKind::from_name(name)
         .ok_or_else(|| format!("{name:?} is not industrial, imc or observer"))?;
     Ok((t, k))
+}
+
+fn parse_recipe_at(s: &str) -> Result<(f64, String), String> {
+    let (t, name) = s
+        .split_once(':')
+        .ok_or_else(|| format!("expected SECONDS:NAME, got {s:?}"))?;
+    let t: f64 = t
+        .parse()
+        .map_err(|_| format!("{t:?} is not a number of seconds"))?;
+    if !(t.is_finite() && t >= 0.0) || name.is_empty() {
+        return Err(format!(
+            "expected a non-negative time and a recipe name, got {s:?}"
+        ));
+    }
+    Ok((t, name.to_string()))
 }
 
 fn free_port(udp: bool) -> anyhow::Result<u16> {
@@ -260,6 +280,9 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     }
     if a.switches.windows(2).any(|w| w[1].0 < w[0].0) {
         bail!("--switch: give the switches in time order");
+    }
+    if a.recipe_loads.windows(2).any(|w| w[1].0 < w[0].0) {
+        bail!("--recipe: give the loads in time order");
     }
     if let Some(t) = a.steady_from
         && !(t.is_finite() && t >= 0.0 && t < a.duration)
@@ -612,6 +635,20 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         }
     }
     cmds.publish(&all(1, Command::SET_MANUAL))?;
+    let mut loads = a
+        .recipe_loads
+        .iter()
+        .map(|(t, name)| {
+            let i = cfg.recipes.iter().position(|r| &r.name == name);
+            let i = i.with_context(|| {
+                let known: Vec<&str> = cfg.recipes.iter().map(|r| r.name.as_str()).collect();
+                format!("--recipe: no recipe {name:?} on this line (it has {known:?})")
+            })?;
+            Ok((*t, i, name.as_str()))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?
+        .into_iter()
+        .peekable();
     let mut s = Summary::new(&a, &cfg);
     let mut last_profiles = 0;
     let mut closed_at: Option<f64> = None;
@@ -646,6 +683,28 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
                     println!("switching to {} at {now:.0} s", kind.name());
                 }
             }
+            if let Some(&(t, index, name)) = loads.peek()
+                && now >= t
+            {
+                loads.next();
+                let id = 1000 + s.recipe_loads.len() as u64;
+                cmds.publish(&Command {
+                    value: index as f64,
+                    ..all(id, Command::LOAD_RECIPE)
+                })?;
+                s.recipe_loads.push(summary::RecipeLoad {
+                    at_s: now,
+                    recipe: name.to_string(),
+                    command_id: id,
+                    status: None,
+                });
+                if !a.json {
+                    println!("loading recipe {name} at {now:.0} s");
+                }
+            }
+            if new_writer {
+                s.on_command_status(ws.last_command_id, ws.last_command_status);
+            }
             if new_setpoints && sp.initialised != 0 && sp.steps != last_steps {
                 last_steps = sp.steps;
                 s.setpoints.on_step(now, &sp.target_pct[..n]);
@@ -653,6 +712,9 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
             if new_writer {
                 s.setpoints.on_sent(&ws.sent_pct[..n]);
             }
+        }
+        if new_writer {
+            s.on_line_state(pace.now_s(), &ws);
         }
         let snap = &mut alarms.snap;
         snap.profile = Some(lp.clone());

@@ -62,6 +62,12 @@ pub struct Summary {
     /// Each `--switch`: how the true profile and the setpoints took it.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub switches: Vec<SwitchFigures>,
+    /// With `--line-signals`: the line's state from the start and each change (process s).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub line_states: Vec<LineStateAt>,
+    /// Each `--recipe`, and what the writer answered.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub recipe_loads: Vec<RecipeLoad>,
     #[serde(skip)]
     pub open_traverses: u64,
     #[serde(skip)]
@@ -76,6 +82,25 @@ pub struct Summary {
     roles: Vec<ZoneState>,
     #[serde(skip)]
     imc: ImcTuning,
+}
+
+/// The line's state from a process time on.
+#[derive(Debug, Clone, Serialize)]
+pub struct LineStateAt {
+    pub at_s: f64,
+    pub state: &'static str,
+}
+
+/// A recipe loaded during the run (`--recipe`).
+#[derive(Debug, Clone, Serialize)]
+pub struct RecipeLoad {
+    /// Process time of the load command, s.
+    pub at_s: f64,
+    pub recipe: String,
+    #[serde(skip)]
+    pub command_id: u64,
+    /// The writer's answer: 0 applied, else its refusal code; `None` if none was seen.
+    pub status: Option<u32>,
 }
 
 /// A controller switch during the run, judged on the plant's truth.
@@ -199,6 +224,8 @@ impl Summary {
             alarms: Vec::new(),
             setpoint_figures: None,
             switches: Vec::new(),
+            recipe_loads: Vec::new(),
+            line_states: Vec::new(),
             open_traverses: 0,
             setpoints: SetpointLog::default(),
             steady_from: a.steady_from,
@@ -213,6 +240,33 @@ impl Summary {
     }
 
     /// A switch command sent at process time `t_s` (figures filled in by `finish`).
+    /// Keeps the line's state when it changes (only with line signals).
+    pub fn on_line_state(&mut self, t_s: f64, w: &filmcd::shm::WriterStatus) {
+        if w.line_signals == 0 {
+            return;
+        }
+        let Some(state) = filmcd_core::line_state::LineState::from_code(w.line_state) else {
+            return;
+        };
+        if self
+            .line_states
+            .last()
+            .is_none_or(|l| l.state != state.name())
+        {
+            self.line_states.push(LineStateAt {
+                at_s: t_s,
+                state: state.name(),
+            });
+        }
+    }
+
+    /// The writer's answer to its last command, matched to a recipe load.
+    pub fn on_command_status(&mut self, id: u64, status: u32) {
+        if let Some(l) = self.recipe_loads.iter_mut().find(|l| l.command_id == id) {
+            l.status.get_or_insert(status);
+        }
+    }
+
     pub fn on_switch(&mut self, t_s: f64, kind: filmcd_core::control::ControllerKind) {
         self.switches.push(SwitchFigures {
             at_s: t_s,

@@ -89,10 +89,27 @@ impl LineModel for FirstPrinciplesLine {
         self.bolts.check_stuck(stuck_zones)?;
         let inputs = super::FpInputs {
             mass_flow,
-            fast_speed: speed,
+            fast_speed: speed * self.line_speed,
             ..self.inputs()
         };
         self.set_inputs(inputs)?;
         self.bolts.set_stuck(stuck_zones)
+    }
+
+    /// Both roll speeds move together: the draw ratio, and so the neck-in, stay the same.
+    fn set_line_speed(&mut self, multiplier: f64) -> Result<(), InputError> {
+        crate::line::check_speed("line speed", multiplier)?;
+        if multiplier == self.line_speed {
+            return Ok(());
+        }
+        let k = multiplier / self.line_speed;
+        let now = self.inputs();
+        self.set_inputs(super::FpInputs {
+            slow_speed: now.slow_speed * k,
+            fast_speed: now.fast_speed * k,
+            ..now
+        })?;
+        self.line_speed = multiplier;
+        Ok(())
     }
 }

@@ -16,8 +16,7 @@ use super::params::{UnitParams, emissivity, specific_heat};
 
 const STEFAN_BOLTZMANN: f64 = 5.670_374e-8;
 const KELVIN: f64 = 273.15;
-/// Lowest speed multiplier the line accepts (`check_multiplier`): sizes the parcel rings.
-const MIN_SPEED_MULTIPLIER: f64 = 0.5;
+use crate::line::SLOWEST_SPEED;
 
 /// Material constants the heat module needs.
 #[derive(Debug, Clone, Copy)]
@@ -53,7 +52,8 @@ pub(crate) struct Mesh {
 
 impl Mesh {
     pub(crate) fn new(unit: UnitParams, lanes: usize, nominal_speed: f64, step_s: f64) -> Self {
-        let slowest = nominal_speed * MIN_SPEED_MULTIPLIER * step_s;
+        // The slowest the line accepts (`check_speed`) sizes the parcel rings.
+        let slowest = nominal_speed * SLOWEST_SPEED * step_s;
         let capacity = (unit.length_m / slowest).ceil() as usize + 2;
         Self {
             unit,

@@ -9,7 +9,7 @@ use super::mesh::{Material, Mesh};
 use super::params::{Deformation, FpParams, SpeedGroup};
 use crate::line::bolts::DieBolts;
 use crate::line::disturbance::{CdDisturbanceParams, cd_disturbance_pct};
-use crate::line::{InputError, check_multiplier};
+use crate::line::{FASTEST_SPEED, InputError, check_multiplier, check_speed};
 
 /// Operating inputs the step tests of thesis Table 4.3 move (multipliers: 1 = the preset).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -76,6 +76,8 @@ pub struct FirstPrinciplesLine {
     pub(super) edges_mm: Vec<f64>,
     pub(super) pending_s: f64,
     pub(super) t_s: f64,
+    /// The whole line's speed multiplier (`set_line_speed`), in the roll speeds of `inputs`.
+    pub(super) line_speed: f64,
 }
 
 impl FirstPrinciplesLine {
@@ -97,7 +99,7 @@ impl FirstPrinciplesLine {
         // A parcel must not cross a whole unit within one MD step (mesh.rs hands on at most
         // one unit boundary per parcel and step).
         for u in &p.units {
-            let residence_s = u.length_m / (nominal_speed(&p, u.speed) * MAX_SPEED_MULTIPLIER);
+            let residence_s = u.length_m / (nominal_speed(&p, u.speed) * FASTEST_SPEED);
             if residence_s.partial_cmp(&p.md_step_s) != Some(std::cmp::Ordering::Greater) {
                 return Err(FpBuildError::MdStep {
                     unit: u.name,
@@ -176,6 +178,7 @@ impl FirstPrinciplesLine {
             edges_mm: vec![0.0; lanes + 1],
             pending_s: 0.0,
             t_s: 0.0,
+            line_speed: 1.0,
             p,
         };
         line.init_widths();
@@ -213,8 +216,8 @@ impl FirstPrinciplesLine {
     /// and multipliers lie in 0.5..=1.5; temperatures in 0..=400 °C.
     pub fn set_inputs(&mut self, inputs: FpInputs) -> Result<(), InputError> {
         check_multiplier("mass flow", inputs.mass_flow)?;
-        check_multiplier("casting speed", inputs.slow_speed)?;
-        check_multiplier("fast-nip roll speed", inputs.fast_speed)?;
+        check_speed("casting speed", inputs.slow_speed)?;
+        check_speed("fast-nip roll speed", inputs.fast_speed)?;
         check_multiplier("sideways draw", inputs.sideways_draw)?;
         for (name, v) in [
             ("melt", inputs.melt_c),
@@ -310,9 +313,6 @@ impl FirstPrinciplesLine {
         self.inlet_pa = self.die.solve(mass_in, &self.delta_f, &mut self.lip_mass);
     }
 }
-
-/// Highest speed multiplier the line accepts (`check_multiplier`).
-const MAX_SPEED_MULTIPLIER: f64 = 1.5;
 
 fn nominal_speed(p: &FpParams, group: SpeedGroup) -> f64 {
     match group {
