@@ -73,6 +73,17 @@ impl Lockstep {
     }
 
     fn attach_within(path: &Path, limit: Duration) -> Result<Arc<Self>, LockstepError> {
+        Self::attach_while(path, limit, || true)
+    }
+
+    /// As [`Lockstep::attach`], waiting up to `limit` while `starting` says the plant is still
+    /// on its way (its process alive): a plant that builds a large line model first may take
+    /// longer than [`WAIT_LIMIT`] on a loaded machine, one that has died is not waited for.
+    pub fn attach_while(
+        path: &Path,
+        limit: Duration,
+        mut starting: impl FnMut() -> bool,
+    ) -> Result<Arc<Self>, LockstepError> {
         let start = Instant::now();
         loop {
             match Self::try_attach(path) {
@@ -87,7 +98,7 @@ impl Lockstep {
                 }) => {}
                 Err(e) => return Err(e),
             }
-            if start.elapsed() >= limit {
+            if start.elapsed() >= limit || !starting() {
                 return Err(LockstepError::NotReady {
                     path: path.to_owned(),
                     waited_ms: start.elapsed().as_millis() as u64,

@@ -564,7 +564,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let plant_spawned = Instant::now();
     // Before the runtime starts, so it is held before its first cycle.
     let lockstep_pace = match &tick_path {
-        Some(p) => Some(Pace::lockstep(p, a.time_scale)?),
+        Some(p) => Some(Pace::lockstep(p, a.time_scale, &mut plant.0)?),
         None => None,
     };
     let mut runtime_cmd = Proc::new(std::env::current_exe()?);

@@ -10,6 +10,9 @@ use std::time::{Duration, Instant};
 use anyhow::anyhow;
 use filmcd::lockstep::Lockstep;
 
+/// The longest the demo waits for a plant that is still running to create its tick block.
+const PLANT_START_LIMIT: Duration = Duration::from_secs(180);
+
 pub enum Pace {
     Wall {
         started: Instant,
@@ -32,9 +35,12 @@ impl Pace {
     }
 
     /// Attaches to the plant's tick block and holds the runtime before its first cycle (call
-    /// before the runtime starts).
-    pub fn lockstep(path: &Path, scale: f64) -> anyhow::Result<Self> {
-        let link = Lockstep::attach(path)?;
+    /// before the runtime starts). Waits while the plant process runs, up to
+    /// [`PLANT_START_LIMIT`]: it builds its line model (and the truth log's response) first.
+    pub fn lockstep(path: &Path, scale: f64, plant: &mut Child) -> anyhow::Result<Self> {
+        let link = Lockstep::attach_while(path, PLANT_START_LIMIT, || {
+            matches!(plant.try_wait(), Ok(None))
+        })?;
         link.block().set_gate_ns(0);
         Ok(Self::Lockstep {
             link,
