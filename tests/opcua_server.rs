@@ -283,7 +283,8 @@ fn a_scada_client_browses_subscribes_writes_as_operator_and_is_refused_otherwise
         "the writes are audited under the user's name: {audit:?}"
     );
 
-    // The plant stops: gauge-stale is raised and reaches the client as an event.
+    // The plant stops: gauge-stale and heater-node-silent are raised and reach the client as
+    // events.
     main.wait("waiting", 30);
     plant.kill9();
     let done = main.wait("done", 90);
@@ -291,6 +292,12 @@ fn a_scada_client_browses_subscribes_writes_as_operator_and_is_refused_otherwise
     let events = done["events"].as_array().cloned().unwrap_or_default();
     let stale = events.iter().find(|e| e["source"] == "gauge-stale");
     let stale = stale.unwrap_or_else(|| panic!("no gauge-stale event: {done}"));
+    // The heaters went silent with the plant: raised with the gauge's alarm or within a cycle
+    // of it, the two must both arrive (an event queue of one would keep only the newer).
+    assert!(
+        events.iter().any(|e| e["source"] == "heater-node-silent"),
+        "no heater-node-silent event: {done}"
+    );
     assert!(
         stale["message"]
             .as_str()

@@ -40,6 +40,10 @@ const KEY: &str = "private/private.pem";
 const START_LIMIT: Duration = Duration::from_secs(60);
 /// On a stop, how long sessions get to be told.
 const STOP_LIMIT: Duration = Duration::from_secs(2);
+/// The longest queue a monitored item may ask for (the crate's default is 10): alarms come in
+/// bursts — a lost node raises one per zone — and an event item's queue must hold a burst
+/// between two publish responses. (An item that asks for 0 or 1 gets 1 from the crate.)
+const MAX_QUEUE: usize = 1000;
 
 #[derive(Debug, thiserror::Error)]
 pub enum OpcuaError {
@@ -147,8 +151,9 @@ fn builder(
     auth: Arc<auth::UsersAuth>,
 ) -> ServerBuilder {
     let uri = format!("urn:filmcd:{}", line.line_id);
-    ServerBuilder::new()
-        .application_name(format!("filmcd {}", line.line_id))
+    let mut b = ServerBuilder::new();
+    b.limits_mut().subscriptions.max_monitored_item_queue_size = MAX_QUEUE;
+    b.application_name(format!("filmcd {}", line.line_id))
         .application_uri(uri)
         .product_uri("urn:filmcd")
         .build_info(BuildInfo {

@@ -202,7 +202,9 @@ async def step_main(args):
         sub = await c.create_subscription(100, h)
         two_sigma = await line.get_child([f"{ns}:Statistics", f"{ns}:TwoSigmaRaw"])
         await sub.subscribe_data_change(two_sigma)
-        await sub.subscribe_events()  # the Server object, BaseEventType
+        # The Server object, BaseEventType, with a queue: alarms come in bursts, and an event
+        # item of queue size 0 or 1 keeps only the newest between two publish responses.
+        await sub.subscribe_events(queuesize=200)
         changed = await wait_until(lambda: len(set(h.values)) >= 2, 60)
         out(two_sigma=h.values[:5], changed=changed)
 
@@ -224,8 +226,9 @@ async def step_main(args):
             write_read_only=w_ro, mode=now_mode, manual_setpoint=now_sp, read_back=seen)
 
         out(waiting="events")
-        alarm = lambda e: str(getattr(e, "SourceName", "")) == args.alarm  # noqa: E731
-        await wait_until(lambda: any(alarm(e) for e in h.events), 60)
+        wanted = set(args.alarm.split(","))
+        seen = lambda: {str(getattr(e, "SourceName", "")) for e in h.events}  # noqa: E731
+        await wait_until(lambda: wanted <= seen(), 60)
         evs = [
             {"source": str(e.SourceName), "message": e.Message.Text, "severity": e.Severity}
             for e in h.events
@@ -248,7 +251,8 @@ def main():
     p.add_argument("--viewer-password", default="")
     p.add_argument("--zone-name", default="Zone_07")
     p.add_argument("--setpoint", type=float, default=42.5)
-    p.add_argument("--alarm", default="gauge-stale")
+    p.add_argument("--alarm", default="gauge-stale,heater-node-silent",
+                   help="the alarms (comma-separated) main waits for as events")
     p.add_argument("--crowd", type=int, default=8, help="most anonymous sessions tried")
     args = p.parse_args()
     step = {"probe": step_probe, "anonymous": step_anonymous, "wrongpass": step_wrongpass,
