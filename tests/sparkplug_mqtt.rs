@@ -253,12 +253,42 @@ fn a_sparkplug_host_sees_births_data_reconnects_rebirths_and_the_death() {
     // (a new process: 0 again), then DISCONNECT, so the broker sends no will after it.
     let mut rt = hil.start_runtime(&["run"], "runtime2");
     let nb4 = host.wait(nd, "NBIRTH of the restarted runtime", is("NBIRTH"));
-    assert_eq!(metric(&host.all()[nb4], "bdSeq"), Some(&Value::from(0)));
     let db4 = host.wait(nb4, "its DBIRTH", is("DBIRTH"));
     rt.term().expect("the runtime ends on SIGTERM");
     let dd = host.wait(db4, "DDEATH", is("DDEATH"));
     let nd4 = host.wait(dd, "NDEATH after DDEATH", is("NDEATH"));
-    assert_eq!(metric(&host.all()[nd4], "bdSeq"), Some(&Value::from(0)));
+    // The new process's first session has bdSeq 0. Under load the test's gate has been seen
+    // to hand the broker a second connection with the node's id at once, which takes over the
+    // first; the node then reconnects with 1. Either way the goodbye carries the bdSeq of the
+    // births of the session it ends.
+    let sessions: Vec<String> = common::strip_ansi(&hil.read("runtime2.err"))
+        .lines()
+        .filter(|l| l.contains("sparkplug: connected"))
+        .map(str::to_string)
+        .collect();
+    assert!(
+        sessions.first().is_some_and(|l| l.contains("bd_seq=0")),
+        "the restarted runtime's first session: {sessions:?}"
+    );
+    let all = host.all();
+    let last_birth = (nb4..dd)
+        .rev()
+        .find(|&i| is("NBIRTH")(&all[i]))
+        .unwrap_or(nb4);
+    let bd4 = metric(&all[last_birth], "bdSeq").cloned();
+    let logged = |l: &String| {
+        let n = l.split("bd_seq=").nth(1)?;
+        n.split(|c: char| !c.is_ascii_digit())
+            .next()?
+            .parse::<u64>()
+            .ok()
+    };
+    assert_eq!(
+        bd4.as_ref().and_then(Value::as_u64),
+        sessions.last().and_then(logged),
+        "the births' bdSeq is that of the runtime's last session: {sessions:?}"
+    );
+    assert_eq!(metric(&all[nd4], "bdSeq"), bd4.as_ref());
     // Keepalive 2 s: a will would come within about 3 s.
     std::thread::sleep(Duration::from_secs(4));
     let all = host.all();
