@@ -52,7 +52,9 @@ impl LineInterlock {
     /// (`transport_traverses` on) and the line runs steadily.
     pub fn begin_grade(&mut self, speed_m_min: f64, transport_traverses: u32) {
         let before = self.machine.state();
-        self.machine.begin_grade(speed_m_min, transport_traverses);
+        let now = self.signals.and_then(|s| s.speed_m_min);
+        self.machine
+            .begin_grade(speed_m_min, transport_traverses, now);
         tracing::info!(
             from = before.name(),
             to = self.machine.state().name(),

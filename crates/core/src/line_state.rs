@@ -146,8 +146,20 @@ impl LineStateMachine {
     /// `starting`) and closes again only by the engage rule with every counted traverse at that
     /// speed, within the rule's tolerance, and `transport_traverses` more (the film at the gauge
     /// when the line reaches the speed was made on the way). Any stop or break on the way keeps
-    /// the grade's speed.
-    pub fn begin_grade(&mut self, speed_m_min: f64, transport_traverses: u32) {
+    /// the grade's speed. A running line already at that speed (`now_m_min`, within the rule's
+    /// tolerance) changes no grade: the loop stays closed.
+    pub fn begin_grade(
+        &mut self,
+        speed_m_min: f64,
+        transport_traverses: u32,
+        now_m_min: Option<f64>,
+    ) {
+        let tolerance = self.rule.speed_tolerance_pct / 100.0 * speed_m_min.abs();
+        if self.state == LineState::Running
+            && now_m_min.is_some_and(|v| (v - speed_m_min).abs() <= tolerance)
+        {
+            return;
+        }
         self.grade_speed = Some(speed_m_min);
         self.grade_extra = transport_traverses;
         if self.state == LineState::Running {
@@ -336,7 +348,10 @@ mod tests {
     fn a_grade_change_opens_the_loop_until_the_line_runs_steadily_at_the_grades_speed() {
         let mut m = LineStateMachine::new(EngageRule::default());
         engage(&mut m, 150.0);
-        m.begin_grade(47.4, 2);
+        // Already at 150 m/min: loading that grade again changes nothing.
+        m.begin_grade(150.0, 2, Some(150.5));
+        assert_eq!((m.state(), m.grade_speed()), (LineState::Running, None));
+        m.begin_grade(47.4, 2, Some(150.0));
         assert_eq!(
             (m.state(), m.grade_speed()),
             (LineState::Starting, Some(47.4))
@@ -361,7 +376,7 @@ mod tests {
         m.on_traverse(true, Some(47.4));
         assert_eq!((m.state(), m.grade_speed()), (LineState::Running, None));
         // A stop on the way keeps the grade's speed.
-        m.begin_grade(150.0, 0);
+        m.begin_grade(150.0, 0, Some(47.4));
         m.on_cycle(Some(&LineSignals {
             running: false,
             ..on(0.0)
