@@ -12,6 +12,8 @@
 //! contact at any τ. The exit state (the location means of Table 4.3) is the front parcel heated
 //! on to the exit, so it is exact at any phase of the parcels.
 
+use multiversion::multiversion;
+
 use super::params::{UnitParams, emissivity, specific_heat};
 
 const STEFAN_BOLTZMANN: f64 = 5.670_374e-8;
@@ -101,9 +103,7 @@ impl Mesh {
             let t = &mut self.t[row.clone()];
             let (w, rad) = (&self.w[row.clone()], &self.rad[row.clone()]);
             let (hwp, hsp) = (&self.hwp[row.clone()], &self.hsp[row]);
-            for ((((t, w), rad), hwp), hsp) in t.iter_mut().zip(w).zip(rad).zip(hwp).zip(hsp) {
-                *t = c.step_fixed(*w, *t, *rad, (*hwp, *hsp), inside);
-            }
+            heat_run(&c, inside, t, w, rad, hwp, hsp);
             hand_on(w, t, h - inside);
             self.head = (self.head + 1) % self.capacity;
             self.count -= 1;
@@ -135,9 +135,7 @@ impl Mesh {
             let t = &mut self.t[cells.clone()];
             let (w, rad) = (&self.w[cells.clone()], &self.rad[cells.clone()]);
             let (hwp, hsp) = (&self.hwp[cells.clone()], &self.hsp[cells]);
-            for ((((t, w), rad), hwp), hsp) in t.iter_mut().zip(w).zip(rad).zip(hwp).zip(hsp) {
-                *t = c.step_fixed(*w, *t, *rad, (*hwp, *hsp), h);
-            }
+            heat_run(&c, h, t, w, rad, hwp, hsp);
         }
     }
 
@@ -160,18 +158,22 @@ impl Mesh {
         let s = self.slot(self.count);
         self.count += 1;
         self.x[s] = speed * time_s;
-        let lanes = self.lanes;
+        let row = s * self.lanes..(s + 1) * self.lanes;
         let c = HeatCoeffs::of(&self.unit, m);
-        for j in 0..lanes {
-            let wj = w[j] * w_factor(j);
-            let rad = HeatCoeffs::radiation_of(&self.unit, wj, m);
-            let k = s * lanes + j;
-            self.w[k] = wj;
-            self.rad[k] = rad;
-            let fixed = c.fixed_of(wj);
-            (self.hwp[k], self.hsp[k]) = fixed;
-            self.t[k] = c.step_fixed(wj, t[j], rad, fixed, time_s);
+        // In passes, so that all but the emissivity's `exp` vectorise (each parcel's arithmetic
+        // is the same as in one pass).
+        let w_row = &mut self.w[row.clone()];
+        for (j, (w_row, w)) in w_row.iter_mut().zip(w).enumerate() {
+            *w_row = w * w_factor(j);
         }
+        let rad = &mut self.rad[row.clone()];
+        for (rad, w) in rad.iter_mut().zip(&*w_row) {
+            *rad = HeatCoeffs::radiation_of(&self.unit, *w, m);
+        }
+        let (hwp, hsp) = (&mut self.hwp[row.clone()], &mut self.hsp[row.clone()]);
+        fixed_run(&c, w_row, hwp, hsp);
+        let fixed = (&*hwp, &*hsp);
+        heat_into(&c, time_s, t, &mut self.t[row], w_row, rad, fixed);
     }
 
     /// Refresh the exit state: the front parcel heated on to the exit.
@@ -179,16 +181,18 @@ impl Mesh {
         if self.count == 0 {
             return;
         }
-        let lanes = self.lanes;
         let s = self.head;
+        let row = s * self.lanes..(s + 1) * self.lanes;
         let to_exit = ((self.unit.length_m - self.x[s]) / speed).max(0.0);
         let c = HeatCoeffs::of(&self.unit, m);
-        for j in 0..lanes {
-            let k = s * lanes + j;
-            self.exit_w[j] = self.w[k];
-            let fixed = (self.hwp[k], self.hsp[k]);
-            self.exit_t[j] = c.step_fixed(self.w[k], self.t[k], self.rad[k], fixed, to_exit);
-        }
+        let (w, t, rad) = (
+            &self.w[row.clone()],
+            &self.t[row.clone()],
+            &self.rad[row.clone()],
+        );
+        let fixed = (&self.hwp[row.clone()], &self.hsp[row]);
+        self.exit_w.copy_from_slice(w);
+        heat_into(&c, to_exit, t, &mut self.exit_t, w, rad, fixed);
     }
 
     /// Fill the unit with its steady state for a constant entry row (`w_in`, `t_in`) at
@@ -234,6 +238,76 @@ impl Mesh {
     }
 }
 
+/// Heat a contiguous run of parcels for `dt` (the hot loop). Also compiled for AVX2 and picked
+/// at run time: the build targets baseline x86-64, whose SSE2 holds two f64 per instruction,
+/// AVX2 four. FMA stays off: a fused multiply-add rounds once where mul then add rounds twice,
+/// so the results would differ from the baseline build's; packed mul, add and div round each
+/// element as the scalar ones do, so both copies give the same bits.
+#[multiversion(targets("x86_64+avx2"))]
+fn heat_run(
+    c: &HeatCoeffs,
+    dt: f64,
+    t: &mut [f64],
+    w: &[f64],
+    rad: &[f64],
+    hwp: &[f64],
+    hsp: &[f64],
+) {
+    // At 1500 lanes the rows outgrow the caches and every load costs: a unit without a roll or
+    // without radiation stores exact zeros there, so its loop does not read them.
+    match (c.roll.is_some(), c.radiation) {
+        (true, true) => heat_cells::<true, true>(c, dt, t, w, rad, hwp, hsp),
+        (true, false) => heat_cells::<true, false>(c, dt, t, w, rad, hwp, hsp),
+        (false, true) => heat_cells::<false, true>(c, dt, t, w, rad, hwp, hsp),
+        (false, false) => heat_cells::<false, false>(c, dt, t, w, rad, hwp, hsp),
+    }
+}
+
+/// [`heat_run`]'s loop; without `ROLL` (`RAD`) h_wp (rad) is the 0 the unit stores for every
+/// parcel, so the arithmetic is the same and only the load goes.
+#[inline(always)]
+fn heat_cells<const ROLL: bool, const RAD: bool>(
+    c: &HeatCoeffs,
+    dt: f64,
+    t: &mut [f64],
+    w: &[f64],
+    rad: &[f64],
+    hwp: &[f64],
+    hsp: &[f64],
+) {
+    for ((((t, w), rad), hwp), hsp) in t.iter_mut().zip(w).zip(rad).zip(hwp).zip(hsp) {
+        let rad = if RAD { *rad } else { 0.0 };
+        let hwp = if ROLL { *hwp } else { 0.0 };
+        *t = c.step_fixed(*w, *t, rad, (hwp, *hsp), dt);
+    }
+}
+
+/// A row's [`HeatCoeffs::fixed_of`] for its W (with [`heat_run`]'s AVX2 copy).
+#[multiversion(targets("x86_64+avx2"))]
+fn fixed_run(c: &HeatCoeffs, w: &[f64], hwp: &mut [f64], hsp: &mut [f64]) {
+    for ((w, hwp), hsp) in w.iter().zip(hwp).zip(hsp) {
+        (*hwp, *hsp) = c.fixed_of(*w);
+    }
+}
+
+/// A row heated for `dt` from `t_in` into `out` (with [`heat_run`]'s AVX2 copy); `fixed` the
+/// rows of h_wp and faces·h_sp.
+#[multiversion(targets("x86_64+avx2"))]
+fn heat_into(
+    c: &HeatCoeffs,
+    dt: f64,
+    t_in: &[f64],
+    out: &mut [f64],
+    w: &[f64],
+    rad: &[f64],
+    fixed: (&[f64], &[f64]),
+) {
+    let cells = t_in.iter().zip(w).zip(rad).zip(fixed.0).zip(fixed.1);
+    for (out, ((((t, w), rad), hwp), hsp)) in out.iter_mut().zip(cells) {
+        *out = c.step_fixed(*w, *t, *rad, (*hwp, *hsp), dt);
+    }
+}
+
 /// The parts of Eq. 3.23–3.26 that do not depend on the parcel, gathered once per unit and
 /// step. A parcel's W is constant inside a unit, so what depends on W alone is cached per parcel
 /// (the thickness-dependent emissivity, the contact and surface conductances): a parcel's step
@@ -242,6 +316,8 @@ impl Mesh {
 struct HeatCoeffs {
     /// Roll contact: 1/h_irp + 1/h_iwr + d_r/k_r (Eq. 3.26 without the polymer term), water °C.
     roll: Option<(f64, f64)>,
+    /// Eq. 3.23's radiation term is on (else every parcel's `rad` is 0).
+    radiation: bool,
     inv_h_isp: f64,
     faces: f64,
     air_c: f64,
@@ -261,6 +337,7 @@ impl HeatCoeffs {
                     r.water_c,
                 )
             }),
+            radiation: u.air.radiation,
             inv_h_isp: 1.0 / u.air.h_isp,
             faces: u.air.faces,
             air_c: u.air.air_c,
