@@ -12,11 +12,8 @@
 mod common;
 mod fp_support;
 
-use std::process::Command;
-
 use filmcd_plant::line::LineModel;
 use fp_support::{optimum, two_sigma};
-use serde_json::Value;
 
 const LOAD_S: f64 = 900.0;
 const RAMP_END_S: f64 = 1020.0;
@@ -28,43 +25,31 @@ const BACK_WITHIN_TRAVERSES: usize = 30;
 
 #[test]
 fn a_grade_change_from_sc1_to_sc2_re_engages_by_itself_and_settles_near_the_new_optimum() {
-    common::plant_bin();
     let shipped = common::repo().join("runtime-config");
     let work = std::env::temp_dir().join(common::unique("grade"));
-    let out = Command::new(common::filmcd_bin())
-        .args([
-            "demo",
-            "--lockstep",
-            "--plant",
-            "first-principles",
-            "--json",
-        ])
-        .args(["--line-signals", "--controller", "imc"])
-        .args(["--time-scale", "30", "--duration", &DURATION_S.to_string()])
-        .arg("--scenario")
-        .arg(shipped.join("scenarios/grade-sc1-sc2.toml"))
-        .args(["--recipe", &format!("{LOAD_S}:sc2")])
-        .arg("--config-dir")
-        .arg(&shipped)
-        .arg("--work-dir")
-        .arg(&work)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "demo failed ({}): {}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
+    let (duration, load) = (DURATION_S.to_string(), format!("{LOAD_S}:sc2"));
+    let scenario = shipped.join("scenarios/grade-sc1-sc2.toml");
+    let s = fp_support::lockstep_demo(
+        &work,
+        &[
+            "--line-signals".as_ref(),
+            "--controller".as_ref(),
+            "imc".as_ref(),
+            "--time-scale".as_ref(),
+            "30".as_ref(),
+            "--duration".as_ref(),
+            duration.as_ref(),
+            "--scenario".as_ref(),
+            scenario.as_os_str(),
+            "--recipe".as_ref(),
+            load.as_ref(),
+            "--config-dir".as_ref(),
+            shipped.as_os_str(),
+        ],
     );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let s: Value = serde_json::from_str(stdout.lines().last().unwrap_or_default()).unwrap();
     let records = fp_support::truth_records(&work);
     // The controllers took the grade's model (delay 6) when the recipe came in.
-    let log: String = ["runtime.log", "runtime.err"]
-        .iter()
-        .map(|f| std::fs::read_to_string(work.join(f)).unwrap_or_default())
-        .collect();
-    let plain = common::strip_ansi(&log);
+    let plain = fp_support::runtime_log(&work);
     assert!(
         plain
             .lines()

@@ -13,7 +13,6 @@ mod common;
 mod fp_support;
 
 use std::path::Path;
-use std::process::Command;
 
 use filmcd_plant::line::fp::{FirstPrinciplesLine, FpInputs};
 use fp_support::{optimum, transport_s, two_sigma};
@@ -77,38 +76,26 @@ struct Run {
 /// One lockstep demo run.
 fn run(dir: &Path, tag: &str) -> Run {
     let work = dir.join(format!("work-{tag}"));
-    let out = Command::new(common::filmcd_bin())
-        .args([
-            "demo",
-            "--lockstep",
-            "--plant",
-            "first-principles",
-            "--json",
-        ])
-        .args(["--line-signals", "--controller", "imc"])
-        .args(["--time-scale", "30", "--duration", &DURATION_S.to_string()])
-        .arg("--scenario")
-        .arg(dir.join("ramp.toml"))
-        .arg("--config-dir")
-        .arg(dir)
-        .arg("--work-dir")
-        .arg(&work)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{tag}: demo failed ({}): {}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
+    let (duration, scenario) = (DURATION_S.to_string(), dir.join("ramp.toml"));
+    let summary = fp_support::lockstep_demo(
+        &work,
+        &[
+            "--line-signals".as_ref(),
+            "--controller".as_ref(),
+            "imc".as_ref(),
+            "--time-scale".as_ref(),
+            "30".as_ref(),
+            "--duration".as_ref(),
+            duration.as_ref(),
+            "--scenario".as_ref(),
+            scenario.as_os_str(),
+            "--config-dir".as_ref(),
+            dir.as_os_str(),
+        ],
     );
-    let log = ["runtime.log", "runtime.err"]
-        .iter()
-        .map(|f| std::fs::read_to_string(work.join(f)).unwrap_or_default())
-        .collect::<String>();
-    let switches = log.matches("speed schedule: the controllers take").count();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let summary: serde_json::Value =
-        serde_json::from_str(stdout.lines().last().unwrap_or_default()).unwrap();
+    let switches = fp_support::runtime_log(&work)
+        .matches("speed schedule: the controllers take")
+        .count();
     let f = |k: &str| summary[k].as_f64().unwrap_or(f64::NAN);
     let records = fp_support::truth_records(&work);
     Run {

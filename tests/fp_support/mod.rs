@@ -1,12 +1,13 @@
-//! The first-principles line as the plant runs it in the demo, and the optimum on its own
-//! response (for the HIL tests that judge the loop on the plant's truth after the line's speed
-//! has changed: hil_speed_schedule.rs, hil_grade_change.rs).
+//! The first-principles line as the plant runs it in the demo, the optimum on the line's own
+//! response, and the lockstep demo run: what the HIL tests that judge the loop on the plant's
+//! truth share (hil_fp_demo.rs, hil_speed_schedule.rs, hil_grade_change.rs).
 
 #![allow(dead_code)]
 
 use std::path::Path;
+use std::process::Command;
 
-use filmcd_core::truth::{TrueResponse, TruthRecord};
+use filmcd_core::truth::{TrueResponse, TruthHeader, TruthRecord};
 use filmcd_plant::config::{LineModelConfig, PlantConfig};
 use filmcd_plant::line::LineModel;
 use filmcd_plant::line::fp::FirstPrinciplesLine;
@@ -55,19 +56,33 @@ pub fn transport_s(line: &FirstPrinciplesLine) -> f64 {
         .sum()
 }
 
-/// The optimum at the line's current inputs (its own response and disturbance), as
-/// hil_fp_demo.rs computes it from a truth header: min ‖W(d + R x)‖ with the automatic zones'
-/// mean at `mean`, edge zones at the reference; W the lanes an automatic zone owns. Returns
-/// its CD 2σ over those lanes and the lane mask.
+/// The optimum at the line's current inputs, on its own response and disturbance (its truth
+/// header, as the plant writes it into the truth log).
 pub fn optimum(line: &FirstPrinciplesLine, edge: usize, mean: f64) -> (f64, Vec<bool>) {
+    let o = optimum_of(&line.truth_header(), edge, mean);
+    (o.two_sigma, o.mask)
+}
+
+/// The optimum of a truth header.
+pub struct Optimum {
+    /// CD 2σ over the lanes the automatic zones own, %.
+    pub two_sigma: f64,
+    /// Those lanes.
+    pub mask: Vec<bool>,
+    /// The automatic zones (from `edge` to `zones − edge`) and their optimal setpoints, %.
+    pub setpoints: Vec<(usize, f64)>,
+}
+
+/// min ‖W(d + R x)‖ with the automatic zones' mean at `mean` and the edge zones at the
+/// reference, by its KKT system; W the lanes whose nearest response peak is an automatic zone's.
+pub fn optimum_of(head: &TruthHeader, edge: usize, mean: f64) -> Optimum {
     let TrueResponse::SteadyState {
         gain, zone_centres, ..
-    } = line.true_response()
+    } = &head.response
     else {
-        panic!("the first-principles line measures its response");
+        panic!("the first-principles plant must write its measured response");
     };
-    let d = line.true_disturbance_pct();
-    let (n, m) = (ZONES, LANES);
+    let (n, m) = (head.zones, head.lanes);
     let auto: Vec<usize> = (edge..n - edge).collect();
     let owner = |l: usize| {
         (0..n)
@@ -82,9 +97,10 @@ pub fn optimum(line: &FirstPrinciplesLine, edge: usize, mean: f64) -> (f64, Vec<
         m,
         mask.iter().map(|&c| if c { 1.0 } else { 0.0 }),
     ));
+    // Free variables: the automatic zones' offsets x from the reference; y = d + R_a x.
     let k = auto.len();
     let ra = DMatrix::from_fn(m, k, |l, j| gain[auto[j]][l]);
-    let dv = DVector::from_column_slice(&d);
+    let dv = DVector::from_column_slice(&head.disturbance_pct);
     let mut kkt = DMatrix::zeros(k + 1, k + 1);
     kkt.view_mut((0, 0), (k, k))
         .copy_from(&(ra.transpose() * &w * &ra));
@@ -95,10 +111,19 @@ pub fn optimum(line: &FirstPrinciplesLine, edge: usize, mean: f64) -> (f64, Vec<
         kkt[(i, k)] = 1.0;
         kkt[(k, i)] = 1.0;
     }
-    rhs[k] = (mean - line.reference_pct()) * k as f64;
+    rhs[k] = (mean - head.reference_pct) * k as f64;
     let x = kkt.lu().solve(&rhs).expect("KKT system singular");
-    let y = dv + ra * x.rows(0, k);
-    (two_sigma(y.as_slice(), &mask), mask)
+    let y = dv + &ra * x.rows(0, k);
+    let setpoints = auto
+        .iter()
+        .zip(x.rows(0, k).iter())
+        .map(|(&z, xi)| (z, head.reference_pct + xi))
+        .collect();
+    Optimum {
+        two_sigma: two_sigma(y.as_slice(), &mask),
+        mask,
+        setpoints,
+    }
 }
 
 /// 2σ of the lanes in `mask`.
@@ -125,4 +150,42 @@ pub fn truth_records(work: &Path) -> Vec<(f64, Vec<f64>)> {
             (r.t_s, r.lane_pct.into_owned())
         })
         .collect()
+}
+
+/// `filmcd demo --lockstep --plant first-principles --json` with `args`, its work folder kept at
+/// `work`; the summary (its last stdout line). A failed demo fails the test, naming the folder.
+pub fn lockstep_demo(work: &Path, args: &[&std::ffi::OsStr]) -> serde_json::Value {
+    crate::common::plant_bin();
+    let out = Command::new(crate::common::filmcd_bin())
+        .args([
+            "demo",
+            "--lockstep",
+            "--plant",
+            "first-principles",
+            "--json",
+        ])
+        .args(args)
+        .arg("--work-dir")
+        .arg(work)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "demo failed ({}): {}\nlogs in {}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr),
+        work.display()
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    serde_json::from_str(stdout.lines().last().unwrap_or_default())
+        .unwrap_or_else(|e| panic!("demo summary is not JSON ({e}): {stdout}"))
+}
+
+/// The runtime's log in a demo's work folder, without its colour codes.
+pub fn runtime_log(work: &Path) -> String {
+    let log: String = ["runtime.log", "runtime.err"]
+        .iter()
+        .map(|f| std::fs::read_to_string(work.join(f)).unwrap_or_default())
+        .collect();
+    crate::common::strip_ansi(&log)
 }
