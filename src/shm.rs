@@ -11,7 +11,7 @@ use filmcd_core::zone::ZoneMode;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bump whenever any payload below changes layout or meaning.
-pub const SHM_VERSION: u32 = 10;
+pub const SHM_VERSION: u32 = 11;
 
 /// Largest configured lane count (the 1500-lane real-life case fits).
 pub const MAX_LANES: usize = 1536;
@@ -149,7 +149,7 @@ pub const ZONE_MANUAL: u8 = ZoneMode::Manual.code();
 /// bolt-writer → everyone: what was sent, what the heaters report, zone modes and availability.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("filmcd.WriterStatus.v4")]
+#[type_name("filmcd.WriterStatus.v5")]
 pub struct WriterStatus {
     pub stamp: Stamp,
     pub frames_sent: u64,
@@ -211,6 +211,13 @@ pub struct WriterStatus {
     pub emcy_code: [u16; MAX_ZONES],
     /// Per zone, the node's error register (object 0x1001) with that emergency.
     pub emcy_register: [u8; MAX_ZONES],
+    /// Per zone, the heater's output as last reported, %; −1 before its first status.
+    pub output_pct: [f64; MAX_ZONES],
+    /// Per zone, the fault bits of the heater's last status (`wire::diebolt::FaultBits`).
+    pub status_faults: [u8; MAX_ZONES],
+    /// Per zone, the device diagnostics' standing conditions (`fdd::device::READBACK`,
+    /// `SATURATED`): `actuator-readback` and `actuator-saturated`.
+    pub device: [u8; MAX_ZONES],
 }
 
 /// Operator commands, applied at the start of the cycle that receives them.
@@ -443,7 +450,7 @@ mod tests {
         assert_eq!(size_of::<Stamp>(), STAMP);
         assert_eq!(
             size_of::<WriterStatus>(),
-            STAMP + 8 * 8 + 4 + 4 + 2 + 6 + 9 * 8 + MAX_ZONES * (8 * 3 + 3 + 2 + 1)
+            STAMP + 8 * 8 + 4 + 4 + 2 + 6 + 9 * 8 + MAX_ZONES * (8 * 4 + 3 + 2 + 1 + 2)
         );
         assert_eq!(
             size_of::<Setpoints>(),

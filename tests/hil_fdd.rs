@@ -35,6 +35,8 @@ const FAULTY_S: f64 = 2400.0;
 const SETTLED_S: f64 = 450.0;
 const FAULTY_SEEDS: [u64; 3] = [2, 3, 4];
 const FAULT_ALARMS: [&str; 2] = ["actuator-fault", "gauge-fault"];
+/// The device diagnostics beside the model (the writer's readback and saturation checks).
+const DEVICE_ALARMS: [&str; 2] = ["actuator-readback", "actuator-saturated"];
 
 fn demo(work: &Path, seed: u64, duration_s: f64, extra: &[&str]) -> serde_json::Value {
     let repo = common::repo();
@@ -132,6 +134,21 @@ fn first_fault(
         ("actuator-fault", Some(u64::from(bolt))),
         "seed {seed}: the first fault alarm after the onset names bolt {bolt}: {faults:?}"
     );
+    // The stuck heater reports the setpoint it keeps: the device check names the same zone
+    // once the loop has asked it to move, and nothing else.
+    let device: Vec<_> = all
+        .iter()
+        .filter(|(n, _, _)| DEVICE_ALARMS.contains(&n.as_str()))
+        .collect();
+    assert!(
+        matches!(device.as_slice(), [(n, Some(z), t)] if n == "actuator-readback" && *z == u64::from(bolt) && *t > ONSET_S),
+        "seed {seed}: one actuator-readback, in zone {bolt}, after the onset: {device:?}"
+    );
+    eprintln!(
+        "FIGURE seed {seed}: stuck bolt {bolt}: actuator-readback at {:.1} s, {:.1} traverses after the step at {STEP_S} s",
+        device[0].2,
+        (device[0].2 - STEP_S) / TRAVERSE_S
+    );
     first.2
 }
 
@@ -156,6 +173,14 @@ fn a_stuck_bolt_asked_to_move_raises_actuator_fault_naming_its_zone() {
     assert!(
         clean_faults.is_empty(),
         "no monitor yet, no fault alarm: {clean_faults:?}"
+    );
+    let clean_device: Vec<_> = alarms(&v)
+        .into_iter()
+        .filter(|(n, _, _)| DEVICE_ALARMS.contains(&n.as_str()))
+        .collect();
+    assert!(
+        clean_device.is_empty(),
+        "{CLEAN_S} s fault-free: no device alarm: {clean_device:?}"
     );
 
     // 2. The design, thresholds from that run.
@@ -245,6 +270,40 @@ fn a_stuck_bolt_asked_to_move_raises_actuator_fault_naming_its_zone() {
         rows.lines().count() > 200,
         "a residual row per traverse: {} rows",
         rows.lines().count()
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// A CD disturbance beyond a bolt's reach (a 15 % step shaped like bolt 20's response: the
+/// loop would need a move of about 100 %) drives that bolt to its limit: the heater follows,
+/// so no readback alarm, but its output sits at the end of its range and `actuator-saturated`
+/// names the zone; no other zone and nothing before the step.
+#[test]
+fn a_disturbance_beyond_a_bolts_reach_raises_actuator_saturated_in_its_zone() {
+    const BOLT: u32 = 20;
+    const STEP_AT_S: f64 = 600.0;
+    let root: PathBuf = std::env::temp_dir().join(common::unique("hilsat"));
+    std::fs::create_dir_all(&root).unwrap();
+    let scenario = root.join("step.toml");
+    std::fs::write(
+        &scenario,
+        format!(
+            "name = \"beyond-reach\"\nseed = 3\n\
+             [[event]]\nkind = \"cd-step\"\nstart_s = {STEP_AT_S}\nbolt = {BOLT}\namplitude_pct = 15.0\n"
+        ),
+    )
+    .unwrap();
+    let v = demo(&root.join("run"), 3, 1500.0, &["--scenario", s(&scenario)]);
+    let all = alarms(&v);
+    assert!(
+        matches!(all.as_slice(), [(n, Some(z), t)] if n == "actuator-saturated" && *z == u64::from(BOLT) && *t > STEP_AT_S),
+        "one alarm, actuator-saturated in zone {BOLT} after the step: {all:?}"
+    );
+    eprintln!(
+        "FIGURE beyond reach: actuator-saturated in zone {BOLT} at {:.1} s ({:.1} traverses after the step; the shipped 60 s debounce is {:.1} of them)",
+        all[0].2,
+        (all[0].2 - STEP_AT_S) / TRAVERSE_S,
+        60.0 / TRAVERSE_S
     );
     let _ = std::fs::remove_dir_all(&root);
 }

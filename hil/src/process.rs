@@ -186,6 +186,7 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
     let mut state = setup.scenario.as_ref().map(|s| s.new_state());
     let mut silent: Vec<u32> = Vec::new();
     let mut heater_faults: Vec<(usize, crate::heaters::HeaterFault)> = Vec::new();
+    let mut stuck: Vec<usize> = Vec::new();
     let mut out_frames = Vec::new();
     let mut samples: Vec<GaugeSample> = Vec::new();
     let mut frame = [0u8; MAX_FRAME_LEN];
@@ -251,6 +252,18 @@ pub fn run(setup: PlantSetup, opts: RunOptions, stop: Arc<AtomicBool>) -> Result
                     heaters.set_silent(*n as u8, true);
                 }
                 silent.clone_from(&st.silent_nodes);
+            }
+            if st.stuck_zones != stuck {
+                // A stuck bolt's heater keeps its applied setpoint and reports it, whatever it
+                // is sent (the line model holds the bolt as well).
+                for &z in &stuck {
+                    heaters.set_stuck(z, false);
+                }
+                for &z in &st.stuck_zones {
+                    heaters.set_stuck(z, true);
+                    tracing::info!(t_s = t, zone = z + 1, "heater stuck (scenario)");
+                }
+                stuck.clone_from(&st.stuck_zones);
             }
             if st.heater_faults != heater_faults {
                 // Faults that went are reset, those in force (re)stated: the nodes send an

@@ -242,6 +242,32 @@ pub const LINE_SIGNAL_LOST: Definition = line(24, "line-signal-lost", High);
 /// failed login): the rows wait in SQLite and are sent when it is back, the line runs on.
 pub const HISTORIAN_SERVER_UNREACHABLE: Definition = line(25, "historian-server-unreachable", Low);
 
+/// A heater does not follow what it was sent: its applied setpoint off the sent one, or its
+/// output off its applied setpoint, past `writer.readback_deadband_pct` for longer than
+/// `writer.readback_alarm_ms`, or its status reports "does not follow" (`fdd::device`; a stuck
+/// bolt shows here as soon as the loop asks it to move). Zoned; not while the zone's node is
+/// unavailable or in an emergency (those have their own alarms) and not at start-up.
+pub const ACTUATOR_READBACK: Definition = Definition {
+    zoned: true,
+    suppress: Suppress {
+        start_up: true,
+        ..Suppress::NEVER
+    },
+    ..line(26, "actuator-readback", High)
+};
+
+/// A heater's output has stayed within `writer.saturation_band_pct` of 0 % or 100 % for longer
+/// than `writer.saturated_alarm_ms`: the bolt has no authority left in one direction. Zoned; not
+/// at start-up.
+pub const ACTUATOR_SATURATED: Definition = Definition {
+    zoned: true,
+    suppress: Suppress {
+        start_up: true,
+        ..Suppress::NEVER
+    },
+    ..line(27, "actuator-saturated", Medium)
+};
+
 /// Conditions the services around the cycle report to the control socket (not bits of a
 /// payload): the socket takes only these from them.
 pub const SERVICE_CONDITIONS: u64 =
@@ -279,6 +305,8 @@ pub const ALL: &[Definition] = &[
     SPARKPLUG_DISCONNECTED,
     LINE_SIGNAL_LOST,
     HISTORIAN_SERVER_UNREACHABLE,
+    ACTUATOR_READBACK,
+    ACTUATOR_SATURATED,
 ];
 
 /// Names of the alarms set in `bits`, in bit order, without allocating.

@@ -109,6 +109,8 @@ pub struct WriterConfig {
     pub bolt: writer::BoltWriterConfig,
     pub control_timeout_cycles: u64,
     pub connect_timeout: Duration,
+    /// Device diagnostics (`actuator-readback`, `actuator-saturated`).
+    pub device: filmcd_core::fdd::device::DeviceLimits,
 }
 
 #[derive(Debug, Clone)]

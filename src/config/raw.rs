@@ -174,6 +174,10 @@ pub struct RawWriter {
     pub connect_timeout_ms: f64,
     pub setpoint_min_pct: f64,
     pub setpoint_max_pct: f64,
+    pub readback_deadband_pct: f64,
+    pub readback_alarm_ms: f64,
+    pub saturation_band_pct: f64,
+    pub saturated_alarm_ms: f64,
 }
 impl Default for RawWriter {
     fn default() -> Self {
@@ -189,6 +193,10 @@ impl Default for RawWriter {
             connect_timeout_ms: 5.0,
             setpoint_min_pct: 0.0,
             setpoint_max_pct: 100.0,
+            readback_deadband_pct: 3.0,
+            readback_alarm_ms: 30_000.0,
+            saturation_band_pct: 0.5,
+            saturated_alarm_ms: 60_000.0,
         }
     }
 }

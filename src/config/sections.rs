@@ -1,6 +1,7 @@
 //! Validation of each section of the runtime config: raw values in, typed values out, every
 //! error naming its key. `validate` in the parent module calls these in turn.
 
+use filmcd_core::fdd::device::DeviceLimits;
 use std::net::SocketAddr;
 use std::time::Duration;
 
@@ -337,10 +338,27 @@ pub(super) fn writer(
         0.1,
         10_000.0,
     )?;
+    let device = DeviceLimits {
+        deadband_pct: check::in_range(
+            "writer.readback_deadband_pct",
+            w.readback_deadband_pct,
+            0.1,
+            50.0,
+        )?,
+        readback_after_cycles: cycles("writer.readback_alarm_ms", w.readback_alarm_ms, period)?,
+        saturation_band_pct: check::in_range(
+            "writer.saturation_band_pct",
+            w.saturation_band_pct,
+            0.0,
+            10.0,
+        )?,
+        saturated_after_cycles: cycles("writer.saturated_alarm_ms", w.saturated_alarm_ms, period)?,
+    };
     Ok(WriterConfig {
         bolt,
         control_timeout_cycles: cycles("writer.control_timeout_ms", w.control_timeout_ms, period)?,
         connect_timeout: Duration::from_secs_f64(connect_ms / 1e3),
+        device,
     })
 }
 

@@ -2,6 +2,7 @@
 //! latest payloads. This file only derives the model's inputs (conditions and plant context)
 //! from a [`Snapshot`]; what the states mean lives in the model.
 
+use filmcd_core::fdd::device::{READBACK, SATURATED};
 use filmcd_core::line_state::LineState;
 use filmcd_core::zone::{ZoneFacts, ZoneMode, ZoneState};
 
@@ -66,6 +67,15 @@ impl AlarmLog {
                     self.zone_bits[z] = alarm::HEATER_EMCY.bit;
                 } else if bus_up && !available {
                     self.zone_bits[z] = alarm::ZONE_UNAVAILABLE.bit;
+                } else {
+                    // The writer judges only zones it can trust the report of.
+                    let d = w.device[z];
+                    if d & READBACK != 0 {
+                        self.zone_bits[z] |= alarm::ACTUATOR_READBACK.bit;
+                    }
+                    if d & SATURATED != 0 {
+                        self.zone_bits[z] |= alarm::ACTUATOR_SATURATED.bit;
+                    }
                 }
                 let mode = if w.mode[z] == ZONE_MANUAL {
                     ZoneMode::Manual
@@ -255,6 +265,45 @@ mod tests {
         assert_eq!(
             seen,
             [("heater-emcy", Some(1), State::ReturnedUnacknowledged)]
+        );
+    }
+
+    #[test]
+    fn device_conditions_raise_readback_and_saturated_in_their_zones_unless_the_node_is_away() {
+        use filmcd_core::fdd::device::{READBACK, SATURATED};
+        let mut log = AlarmLog::new(4);
+        let mut seen = Vec::new();
+        let mut s = snap(1);
+        s.setpoints = Some(Box::default());
+        s.setpoints.as_mut().unwrap().initialised = 1;
+        let w = s.writer.as_mut().unwrap();
+        w.device[0] = READBACK;
+        w.device[3] = READBACK | SATURATED;
+        log.observe(&s, 100, |t| seen.push((t.def.name, t.zone, t.to)));
+        seen.sort_by_key(|e| (e.1, e.0));
+        assert_eq!(
+            seen,
+            [
+                ("actuator-readback", Some(0), State::Unacknowledged),
+                ("actuator-readback", Some(3), State::Unacknowledged),
+                ("actuator-saturated", Some(3), State::Unacknowledged),
+            ]
+        );
+        // The node of zone 4 goes silent: its stale report is not judged, zone-unavailable says
+        // what is wrong.
+        seen.clear();
+        for c in 2..=4 {
+            let w = s.writer.as_mut().unwrap();
+            w.stamp.cycle = c;
+            w.available[3] = 0;
+            log.observe(&s, c * 100, |t| seen.push((t.def.name, t.zone, t.to)));
+        }
+        assert!(seen.contains(&("actuator-readback", Some(3), State::ReturnedUnacknowledged)));
+        assert!(seen.contains(&("actuator-saturated", Some(3), State::ReturnedUnacknowledged)));
+        assert!(seen.contains(&("zone-unavailable", Some(3), State::Unacknowledged)));
+        assert!(
+            !seen.iter().any(|e| e.1 == Some(0)),
+            "zone 1 stands: {seen:?}"
         );
     }
 

@@ -208,6 +208,7 @@ pub fn alarms(log: &AlarmLog, snap: &Snapshot) -> Value {
             let mut v = instance(i);
             fault_values(&mut v, i, snap);
             emergency_values(&mut v, i, snap);
+            readback_values(&mut v, i, snap);
             if i.def.name == "can-bus-off"
                 && let Some(w) = snap.writer.as_deref()
                 && let Some(state) = filmcd_core::wire::can::ControllerState::from_code(w.bus_state)
@@ -255,6 +256,23 @@ fn emergency_values(v: &mut Value, i: &Instance, snap: &Snapshot) {
     v["error_code"] = json!(format!("{:#06X}", code.0));
     v["error_register"] = json!(register);
     v["error"] = json!(code.meaning());
+}
+
+/// A device diagnostic alarm carries what its heater was sent and what it reports.
+fn readback_values(v: &mut Value, i: &Instance, snap: &Snapshot) {
+    let (Some(w), Some(z)) = (snap.writer.as_deref(), i.zone) else {
+        return;
+    };
+    let z = z as usize;
+    if !matches!(i.def.name, "actuator-readback" | "actuator-saturated") || z >= w.zones as usize {
+        return;
+    }
+    // −1: nothing heard yet.
+    let heard = |x: f64| if x >= 0.0 { json!(x) } else { Value::Null };
+    v["sent_pct"] = json!(w.sent_pct[z]);
+    v["applied_pct"] = heard(w.applied_pct[z]);
+    v["output_pct"] = heard(w.output_pct[z]);
+    v["status_faults"] = json!(w.status_faults[z]);
 }
 
 /// The fault monitor's recent evaluations (oldest first): per traverse the diagnosis and every

@@ -295,6 +295,7 @@ fn build<C: Clock>(
                 ..opts.start.zones.clone()
             },
         );
+        let t = t.with_device_limits(cfg.writer.device);
         let t = match (&cfg.fdd.design, cfg.fdd.response) {
             (Some(_), crate::config::FaultResponse::Exclude) => {
                 t.exclude_on_fault(ipc.subscriber(topic::FDD)?)

@@ -14,8 +14,10 @@ use crate::shm::{Command, FDD_BOLT, FddStatus, Setpoints, Stamp, WriterStatus};
 use crate::tasks::busrec::CycleAware;
 use crate::tasks::line::LineInterlock;
 use filmcd_core::control::ControllerKind;
+use filmcd_core::fdd::device::{DeviceLimits, DeviceMonitor, HeaterReading};
 use filmcd_core::line_state::LineState;
 use filmcd_core::wire::can::ControllerState;
+use filmcd_core::wire::diebolt::FaultBits;
 use filmcd_core::zone::{ZoneLayout, ZoneMode, ZoneState};
 
 /// A bus the writer can tell which cycle it is in (for recording and replay).
@@ -74,6 +76,9 @@ pub struct WriterTask {
     /// What the writer needs of each recipe, by index; and the one in force + 1.
     recipe_limits: Vec<RecipeLimits>,
     recipe: u8,
+    /// Each heater's readback and output against what it was sent (`actuator-readback`,
+    /// `actuator-saturated`).
+    device: DeviceMonitor,
 }
 
 impl WriterTask {
@@ -120,7 +125,14 @@ impl WriterTask {
             line: None,
             recipe_limits: Vec::new(),
             recipe: 0,
+            device: DeviceMonitor::new(zones, DeviceLimits::default()),
         }
+    }
+
+    /// The device diagnostics' deadbands and times (`[writer]` in the runtime config).
+    pub fn with_device_limits(mut self, limits: DeviceLimits) -> Self {
+        self.device = DeviceMonitor::new(self.zones, limits);
+        self
     }
 
     /// The line's recipes' setpoint limits, by index (`LOAD_RECIPE` names one), and the one
@@ -311,6 +323,17 @@ impl WriterTask {
             m.state[z] = ZoneState::derive(facts).code();
             m.emcy_code[z] = r.emcy_code[z].0;
             m.emcy_register[z] = r.emcy_register[z];
+            m.output_pct[z] = r.heater_output_pct[z].unwrap_or(-1.0);
+            m.status_faults[z] = r.faults[z].0;
+            let reading = HeaterReading {
+                sent_pct: r.sent_pct[z],
+                applied_pct: r.applied_pct[z],
+                output_pct: r.heater_output_pct[z],
+                stuck_bit: r.faults[z].0 & FaultBits::STUCK != 0,
+                // A silent node's report is stale and an emergency has its own alarm.
+                trusted: r.started && r.zone_available[z] && r.emcy_code[z].is_reset(),
+            };
+            m.device[z] = self.device.step(cycle, z, &reading);
         }
         let c = &r.counters;
         m.frames_sent = c.frames_sent;

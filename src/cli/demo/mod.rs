@@ -412,6 +412,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         &["control", "solve_deadline_ms"],
         deadline_ms.into(),
     )?;
+    scale_device_times(&mut rt, a.time_scale)?;
     let rt_path = work.join("line.toml");
     std::fs::write(&rt_path, toml::to_string(&rt)?)?;
     let mut cfg =
@@ -1029,4 +1030,32 @@ fn tempdir() -> anyhow::Result<PathBuf> {
     let d = std::env::temp_dir().join(format!("filmcd-demo-{}", std::process::id()));
     std::fs::create_dir_all(&d)?;
     Ok(d)
+}
+
+/// The device diagnostics' debounce times are the line's: a heater lags in process time, and
+/// the runtime here runs `scale` process seconds per wall second, so its times shrink with it
+/// (to no less than two cycles).
+fn scale_device_times(rt: &mut toml::Table, scale: f64) -> anyhow::Result<()> {
+    let period_ms = rt
+        .get("scheduler")
+        .and_then(|s| s.get("period_ms"))
+        .and_then(toml::Value::as_float)
+        .unwrap_or(100.0);
+    let d = filmcd::config::raw::RawWriter::default();
+    for (key, default_ms) in [
+        ("readback_alarm_ms", d.readback_alarm_ms),
+        ("saturated_alarm_ms", d.saturated_alarm_ms),
+    ] {
+        let ms = rt
+            .get("writer")
+            .and_then(|w| w.get(key))
+            .and_then(toml::Value::as_float)
+            .unwrap_or(default_ms);
+        set(
+            rt,
+            &["writer", key],
+            (ms / scale).max(2.0 * period_ms).into(),
+        )?;
+    }
+    Ok(())
 }

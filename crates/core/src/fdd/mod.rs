@@ -9,6 +9,8 @@
 //! - [`modal`]: the same design restricted to the model's spatial modes, which scales to 300 zones;
 //! - [`threshold`]: thresholds from fault-free residuals for a false-alarm rate;
 //! - [`monitor`]: the allocation-free residual evaluation per traverse;
+//! - [`device`]: device diagnostics beside the model: a heater's readback against what it was
+//!   sent, and its output at 0 % or 100 %;
 //! - [`file`]: the design file.
 //!
 //! **Normalisation.** The thesis leaves the scale of p free (p → 0 minimises J₁) and states
@@ -18,6 +20,7 @@
 //! so J₁ and J₂ compare designs on one scale. With pᵀW = 0, J₁ = ‖pᵀL‖.
 
 pub mod design;
+pub mod device;
 pub mod file;
 pub mod modal;
 pub mod moi;
