@@ -77,8 +77,8 @@ pub struct WriterTask {
     recipe_limits: Vec<RecipeLimits>,
     recipe: u8,
     /// Each heater's readback and output against what it was sent (`actuator-readback`,
-    /// `actuator-saturated`).
-    device: DeviceMonitor,
+    /// `actuator-saturated`); `None`: not checked.
+    device: Option<DeviceMonitor>,
 }
 
 impl WriterTask {
@@ -125,13 +125,13 @@ impl WriterTask {
             line: None,
             recipe_limits: Vec::new(),
             recipe: 0,
-            device: DeviceMonitor::new(zones, DeviceLimits::default()),
+            device: None,
         }
     }
 
     /// The device diagnostics' deadbands and times (`[writer]` in the runtime config).
     pub fn with_device_limits(mut self, limits: DeviceLimits) -> Self {
-        self.device = DeviceMonitor::new(self.zones, limits);
+        self.device = Some(DeviceMonitor::new(self.zones, limits));
         self
     }
 
@@ -333,7 +333,7 @@ impl WriterTask {
                 // A silent node's report is stale and an emergency has its own alarm.
                 trusted: r.started && r.zone_available[z] && r.emcy_code[z].is_reset(),
             };
-            m.device[z] = self.device.step(cycle, z, &reading);
+            m.device[z] = self.device.as_mut().map_or(0, |d| d.step(cycle, z, &reading));
         }
         let c = &r.counters;
         m.frames_sent = c.frames_sent;

@@ -24,18 +24,6 @@ pub struct DeviceLimits {
     pub saturated_after_cycles: u64,
 }
 
-impl Default for DeviceLimits {
-    /// The shipped settings at a 100 ms cycle.
-    fn default() -> Self {
-        Self {
-            deadband_pct: 3.0,
-            readback_after_cycles: 300,
-            saturation_band_pct: 0.5,
-            saturated_after_cycles: 600,
-        }
-    }
-}
-
 /// What the writer knows of one zone's heater this cycle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HeaterReading {
