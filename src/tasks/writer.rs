@@ -333,7 +333,10 @@ impl WriterTask {
                 // A silent node's report is stale and an emergency has its own alarm.
                 trusted: r.started && r.zone_available[z] && r.emcy_code[z].is_reset(),
             };
-            m.device[z] = self.device.as_mut().map_or(0, |d| d.step(cycle, z, &reading));
+            m.device[z] = self
+                .device
+                .as_mut()
+                .map_or(0, |d| d.step(cycle, z, &reading));
         }
         let c = &r.counters;
         m.frames_sent = c.frames_sent;
