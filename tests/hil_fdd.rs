@@ -12,7 +12,10 @@
 //!    transient before `SETTLED_S` is printed, not judged: with another seed than the
 //!    calibration run's it can raise a false alarm (BENCHMARKS.md). With
 //!    `--fdd-response exclude` (last seed) the zone is excluded and the exclusion audited;
-//! 4. `filmcd fdd evaluate` on the fault-free recording finds the runtime's own traverses.
+//! 4. runs with a dead element from `ONSET_S` (`DEAD_BOLTS`: a zone in auto and an edge zone):
+//!    the first fault alarm after the onset is `actuator-fault` naming that bolt, and no
+//!    device alarm but that zone's saturation (its heater reports normally);
+//! 5. `filmcd fdd evaluate` on the fault-free recording finds the runtime's own traverses.
 //!
 //! Figures (traverses from the step to the alarm) are printed for BENCHMARKS.md.
 
@@ -34,6 +37,8 @@ const FAULTY_S: f64 = 2400.0;
 /// The loop closes after 4 open-loop traverses (~90 s); its start transient is over by then.
 const SETTLED_S: f64 = 450.0;
 const FAULTY_SEEDS: [u64; 3] = [2, 3, 4];
+/// Dead elements from `ONSET_S` (bolt, disturbance seed): a zone in auto and an edge zone.
+const DEAD_BOLTS: [(u32, u64); 2] = [(20, 2), (1, 4)];
 const FAULT_ALARMS: [&str; 2] = ["actuator-fault", "gauge-fault"];
 /// The device diagnostics beside the model (the writer's readback and saturation checks).
 const DEVICE_ALARMS: [&str; 2] = ["actuator-readback", "actuator-saturated"];
@@ -95,8 +100,11 @@ fn alarms(v: &serde_json::Value) -> Vec<(String, Option<u64>, f64)> {
         .collect()
 }
 
+type Alarm = (String, Option<u64>, f64);
+
 /// Runs `scenario` with the monitor on: no fault alarm from `SETTLED_S` to the onset, and the
-/// first one after the onset is `actuator-fault` naming `bolt`. Returns when it was raised.
+/// first one after the onset is `actuator-fault` naming `bolt`. Returns when it was raised, and
+/// the device alarms of the run.
 fn first_fault(
     work: &Path,
     seed: u64,
@@ -104,7 +112,7 @@ fn first_fault(
     design: &Path,
     bolt: u32,
     extra: &[&str],
-) -> f64 {
+) -> (f64, Vec<Alarm>) {
     let mut args = vec!["--scenario", s(scenario), "--fdd-design", s(design)];
     args.extend_from_slice(extra);
     let v = demo(work, seed, FAULTY_S, &args);
@@ -134,22 +142,12 @@ fn first_fault(
         ("actuator-fault", Some(u64::from(bolt))),
         "seed {seed}: the first fault alarm after the onset names bolt {bolt}: {faults:?}"
     );
-    // The stuck heater reports the setpoint it keeps: the device check names the same zone
-    // once the loop has asked it to move, and nothing else.
-    let device: Vec<_> = all
+    let device = all
         .iter()
         .filter(|(n, _, _)| DEVICE_ALARMS.contains(&n.as_str()))
+        .cloned()
         .collect();
-    assert!(
-        matches!(device.as_slice(), [(n, Some(z), t)] if n == "actuator-readback" && *z == u64::from(bolt) && *t > ONSET_S),
-        "seed {seed}: one actuator-readback, in zone {bolt}, after the onset: {device:?}"
-    );
-    eprintln!(
-        "FIGURE seed {seed}: stuck bolt {bolt}: actuator-readback at {:.1} s, {:.1} traverses after the step at {STEP_S} s",
-        device[0].2,
-        (device[0].2 - STEP_S) / TRAVERSE_S
-    );
-    first.2
+    (first.2, device)
 }
 
 fn s(p: &Path) -> &str {
@@ -224,7 +222,18 @@ fn a_stuck_bolt_asked_to_move_raises_actuator_fault_naming_its_zone() {
         } else {
             &[]
         };
-        let t = first_fault(&work, seed, &scenario, &design, STUCK_BOLT, extra);
+        let (t, device) = first_fault(&work, seed, &scenario, &design, STUCK_BOLT, extra);
+        // The stuck heater reports the setpoint it keeps: the device check names the same zone
+        // once the loop has asked it to move, and nothing else.
+        assert!(
+            matches!(device.as_slice(), [(n, Some(z), t)] if n == "actuator-readback" && *z == u64::from(STUCK_BOLT) && *t > ONSET_S),
+            "seed {seed}: one actuator-readback, in zone {STUCK_BOLT}, after the onset: {device:?}"
+        );
+        eprintln!(
+            "FIGURE seed {seed}: stuck bolt {STUCK_BOLT}: actuator-readback at {:.1} s, {:.1} traverses after the step at {STEP_S} s",
+            device[0].2,
+            (device[0].2 - STEP_S) / TRAVERSE_S
+        );
         eprintln!(
             "FIGURE seed {seed}: stuck bolt {STUCK_BOLT}: actuator-fault at {t:.1} s, {:.1} traverses after the step at {STEP_S} s (onset {ONSET_S} s)",
             (t - STEP_S) / TRAVERSE_S
@@ -250,7 +259,36 @@ fn a_stuck_bolt_asked_to_move_raises_actuator_fault_naming_its_zone() {
         }
     }
 
-    // 4. Offline evaluation of the recording through the same design.
+    // 4. A dead element (the heater reports normally, no heat reaches the die): only the
+    //    model-based residual can name it, in a zone the loop drives and in an edge zone, which
+    //    the loop never moves.
+    for (bolt, seed) in DEAD_BOLTS {
+        let scenario = root.join(format!("dead{bolt}.toml"));
+        std::fs::write(
+            &scenario,
+            format!(
+                "name = \"dead-element\"\nseed = 3\n\
+                 [[event]]\nkind = \"dead-element\"\nstart_s = {ONSET_S}\nbolt = {bolt}\n"
+            ),
+        )
+        .unwrap();
+        let work = faulty.join(format!("dead{bolt}"));
+        let (t, device) = first_fault(&work, seed, &scenario, &design, bolt, &[]);
+        eprintln!(
+            "FIGURE seed {seed}: dead element on bolt {bolt}: actuator-fault at {t:.1} s, {:.1} traverses after the onset at {ONSET_S} s; device alarms {device:?}",
+            (t - ONSET_S) / TRAVERSE_S
+        );
+        // Its heater follows what it is sent: no readback alarm; the loop may drive the zone
+        // to its limit trying to make up the lost heat, which is the zone's own saturation.
+        assert!(
+            device
+                .iter()
+                .all(|(n, z, _)| n == "actuator-saturated" && *z == Some(u64::from(bolt))),
+            "seed {seed}: dead bolt {bolt}: device alarms only its own saturation: {device:?}"
+        );
+    }
+
+    // 5. Offline evaluation of the recording through the same design.
     let csv = root.join("residuals.csv");
     let printed = filmcd(&[
         "fdd",

@@ -129,26 +129,29 @@ fn malformed_datagrams_are_counted_and_dropped_without_disturbing_the_cycle() {
     let to: std::net::SocketAddr = hil.rt["gauge"]["listen"].as_str().unwrap().parse().unwrap();
     let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let junk: [&[u8]; 4] = [b"", b"FCDG", &[0xff; 1500], b"FCDG\x01\x00\xff\xff garbage"];
-    // Paced, so the socket's receive buffer is not what drops them.
-    for _ in 0..50 {
+    // Each batch counted before the next is sent, so the kernel's receive buffer never holds
+    // more than four: on a loaded machine (the runtime descheduled for a few hundred ms) a
+    // fixed pace overflowed it, and the kernel, not the runtime, dropped datagrams.
+    let before = g.malformed_frames;
+    for batch in 1..=50u64 {
         for j in junk {
             sock.send_to(j, to).unwrap();
         }
-        std::thread::sleep(Duration::from_millis(2));
+        let counted = wait_for(Duration::from_secs(5), || {
+            gsub.latest(&mut g).unwrap();
+            (g.malformed_frames >= before + 4 * batch).then_some(())
+        });
+        assert!(
+            counted.is_some(),
+            "batch {batch}: malformed frames counted {} of {}",
+            g.malformed_frames - before,
+            4 * batch
+        );
     }
     let (frames_before, cycle_before) = (g.frames, g.stamp.cycle);
-    let counted = wait_for(Duration::from_secs(5), || {
-        gsub.latest(&mut g).unwrap();
-        (g.malformed_frames >= 200).then_some(g.malformed_frames)
-    });
-    assert!(
-        counted.is_some(),
-        "malformed frames counted: {}",
-        g.malformed_frames
-    );
     assert!(
         g.stamp.alarms & alarm::GAUGE_MALFORMED_FRAMES.bit != 0,
-        "200 malformed frames within 2 s raise gauge-malformed-frames"
+        "200 malformed frames, more than 10 in each 2 s, raise gauge-malformed-frames"
     );
     std::thread::sleep(Duration::from_millis(500));
     gsub.latest(&mut g).unwrap();

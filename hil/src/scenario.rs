@@ -6,8 +6,9 @@
 //! - `mass-flow-variation`, `speed-variation`: `amplitude_pct`, `hold_s` — a seeded random
 //!   multiplier within ±amplitude, linear between knots every `hold_s` seconds (thesis §5.3.2–3);
 //! - `stuck-bolt`: `bolt` (1-based die bolt number): the zone keeps its last applied output;
-//! - `dead-element`: `bolt`: the heater reports and applies its output normally, but the film
-//!   no longer sees it (a failed element): the profile changes at once (die-response line only);
+//! - `dead-element`: `bolt`: the heater reports and applies its output normally, but no heat
+//!   reaches the die (a failed element): the zone acts as if at 0 % output, so the profile
+//!   changes at once by the zone's whole output (die-response line only);
 //! - `cd-step`: `bolt`, `amplitude_pct`: a CD disturbance step shaped like that bolt's own
 //!   response (peak `amplitude_pct` % of mean thickness), so the loop asks the bolt and its
 //!   neighbours to move (die-response line only);

@@ -48,8 +48,10 @@ impl Delay {
 /// Plant states in which a definition is suppressed (not annunciated, but recorded).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Suppress {
-    /// The instance's zone is not in [`filmcd_core::zone::ZoneState::Auto`] (zoned alarms only).
-    pub zone_not_auto: bool,
+    /// The instance's zone is held off control: neither in
+    /// [`filmcd_core::zone::ZoneState::Auto`] nor an edge zone, whose setpoint the configuration
+    /// holds still (zoned alarms only).
+    pub zone_held: bool,
     pub line_stopped: bool,
     /// Start-up or open loop: the writer or the controller has not taken its start values yet.
     pub start_up: bool,
@@ -62,7 +64,7 @@ pub struct Suppress {
 
 impl Suppress {
     pub const NEVER: Suppress = Suppress {
-        zone_not_auto: false,
+        zone_held: false,
         line_stopped: false,
         start_up: false,
         open_loop: false,
@@ -115,7 +117,7 @@ pub const SOLVER_FAILURE: Definition = line(5, "solver-failure", Medium);
 /// found yet), so they are not annunciated then.
 pub const PROFILE_INVALID: Definition = Definition {
     suppress: Suppress {
-        zone_not_auto: false,
+        zone_held: false,
         line_stopped: true,
         start_up: true,
         open_loop: false,
@@ -134,7 +136,7 @@ pub const ZONE_UNAVAILABLE: Definition = Definition {
     on_delay: Delay::Cycles(2),
     zoned: true,
     suppress: Suppress {
-        zone_not_auto: false,
+        zone_held: false,
         line_stopped: true,
         start_up: true,
         open_loop: false,
@@ -179,13 +181,15 @@ pub const HISTORIAN_LAGGING: Definition = Definition {
 /// The fault monitor (thesis §6.4) names this zone's die bolt: its generator exceeds its
 /// threshold by the largest ratio. Raised per evaluated traverse (the thresholds are set for the
 /// configured false-alarm rate per test, so no on-delay); the off-delay keeps a stuck bolt,
-/// which shows only while the loop asks it to move, one alarm. Suppressed while the zone is not
-/// in auto (the residual then mostly sees the operator's moves) and at start-up or line stop.
+/// which shows only while the loop asks it to move, one alarm. Suppressed while the zone is held
+/// off control (manual: the residual then mostly sees the operator's moves; unavailable,
+/// disabled, excluded: the zone's own alarm or the engineer says more) and at start-up or line
+/// stop. An edge zone is judged: its setpoint stands still, so a dead element there is seen.
 pub const ACTUATOR_FAULT: Definition = Definition {
     off_delay: Delay::Traverses(5),
     zoned: true,
     suppress: Suppress {
-        zone_not_auto: true,
+        zone_held: true,
         line_stopped: true,
         start_up: true,
         open_loop: false,
@@ -198,7 +202,7 @@ pub const ACTUATOR_FAULT: Definition = Definition {
 pub const GAUGE_FAULT: Definition = Definition {
     off_delay: Delay::Traverses(5),
     suppress: Suppress {
-        zone_not_auto: false,
+        zone_held: false,
         line_stopped: true,
         start_up: true,
         open_loop: true,

@@ -222,12 +222,12 @@ impl Instance {
         let zone_held = self.zone.is_some_and(|z| {
             c.zone_states
                 .get(z as usize)
-                .is_some_and(|&st| st != ZoneState::Auto)
+                .is_some_and(|&st| !matches!(st, ZoneState::Auto | ZoneState::Edge))
         });
         (s.line_stopped && c.line_stopped)
             || (s.start_up && c.start_up)
             || (s.open_loop && c.open_loop)
-            || (s.zone_not_auto && zone_held)
+            || (s.zone_held && zone_held)
             || (s.gauge_off_sheet && c.gauge_off_sheet)
     }
 

@@ -35,7 +35,7 @@ const STOPPABLE: Definition = Definition {
     bit: 4,
     name: "stoppable",
     suppress: Suppress {
-        zone_not_auto: false,
+        zone_held: false,
         line_stopped: true,
         start_up: true,
         open_loop: false,
@@ -48,7 +48,7 @@ const ZONED: Definition = Definition {
     name: "zoned",
     zoned: true,
     suppress: Suppress {
-        zone_not_auto: true,
+        zone_held: true,
         line_stopped: false,
         start_up: false,
         open_loop: false,
@@ -268,6 +268,17 @@ fn zoned_instances_follow_their_zone_state() {
     assert_eq!(
         r.m.ack("plain", Some(0), at, |_| {}),
         Err(AlarmError::NotZoned("plain"))
+    );
+    // An edge zone's setpoint stands still: judged like a zone in auto; a disabled one is not.
+    r.zone_states[0] = ZoneState::Edge;
+    r.zone_states[1] = ZoneState::Disabled;
+    r.zone_bits = [8, 8, 8];
+    assert_eq!(
+        r.step(0),
+        [
+            ("zoned", Some(0), State::Unacknowledged, Cause::Raised),
+            ("zoned", Some(1), State::Suppressed, Cause::Suppressed),
+        ]
     );
 }
 

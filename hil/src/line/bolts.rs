@@ -15,10 +15,11 @@ pub(crate) struct DieBolts {
     /// Last output each zone actually applied (what a stuck bolt keeps).
     last_applied: Vec<f64>,
     stuck: Vec<bool>,
-    /// Dead elements: the heater reports and applies its output, but the film does not see it
-    /// (a failed element or a mechanical fault): the zone acts as if at the reference output.
+    /// Dead elements: the heater reports and applies its output, but no heat reaches the die
+    /// (a failed element or a mechanical fault): the die sees 0 % from then on, through the
+    /// same delay and lag as any output change (thesis §6.5: the profile moves by the zone's
+    /// whole output, wherever it sat, within a traverse or two of the failure).
     dead: Vec<bool>,
-    reference_pct: f64,
     /// Input of the delay this step: applied outputs (stuck zones held) and mass flow.
     input: Vec<f64>,
     time_constant_s: f64,
@@ -43,7 +44,6 @@ impl DieBolts {
             last_applied: vec![reference_pct; zones],
             stuck: vec![false; zones],
             dead: vec![false; zones],
-            reference_pct,
             input,
             time_constant_s,
             mass_flow_at_gauge: 1.0,
@@ -75,27 +75,17 @@ impl DieBolts {
         Ok(())
     }
 
-    /// The output zone `z` has on the film now: its lagged output, or the reference for a dead
-    /// element (at once: the element's heat is gone).
-    pub(crate) fn effective(&self, z: usize) -> f64 {
-        if self.dead[z] {
-            self.reference_pct
-        } else {
-            self.lagged[z]
-        }
-    }
-
     /// Takes the heater outputs applied from now (one per zone; a stuck zone keeps its last) and
     /// the mass-flow multiplier at the die. The caller has checked the length.
     pub(crate) fn apply(&mut self, applied_pct: &[f64], mass_flow: f64) {
         let zones = self.stuck.len();
         let held = self.last_applied.iter_mut().zip(&self.stuck);
-        for ((last, stuck), (&applied, input)) in held.zip(applied_pct.iter().zip(&mut self.input))
-        {
+        let inputs = applied_pct.iter().zip(&mut self.input).zip(&self.dead);
+        for ((last, stuck), ((&applied, input), dead)) in held.zip(inputs) {
             if !stuck {
                 *last = applied;
             }
-            *input = *last;
+            *input = if *dead { 0.0 } else { *last };
         }
         self.input[zones] = mass_flow;
     }
@@ -153,11 +143,14 @@ mod tests {
         assert_eq!(l[1], 50.0, "stuck zone moved");
         assert!((l[2] - (50.0 - moved)).abs() < 1e-9, "{l:?}");
         assert_eq!(b.mass_flow_at_gauge(), 1.2);
-        // A dead element: the output is still applied and lagged, the film sees the reference.
+        // A dead element: the die sees 0 % from the next input on, after the delay.
         b.set_dead(&[0]).unwrap();
-        assert!((b.lagged()[0] - (50.0 + moved)).abs() < 1e-9);
-        assert_eq!(b.effective(0), 50.0);
-        assert_eq!(b.effective(2), b.lagged()[2]);
+        b.apply(&[60.0, 60.0, 40.0], 1.2);
+        let before = b.lagged()[0];
+        b.advance(4.9);
+        assert_eq!(b.lagged()[0], before, "inside the delay");
+        b.advance(100.0);
+        assert!(b.lagged()[0] < 0.5, "{:?}", b.lagged());
         assert!(b.set_dead(&[3]).is_err());
     }
 }

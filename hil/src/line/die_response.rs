@@ -169,8 +169,8 @@ impl DieResponseLine {
             let row = &self.kp_gr[m * zones..(m + 1) * zones];
             let y: f64 = row
                 .iter()
-                .enumerate()
-                .map(|(n, g)| g * (self.bolts.effective(n) - self.p.reference_pct))
+                .zip(self.bolts.lagged())
+                .map(|(g, x)| g * (x - self.p.reference_pct))
                 .sum();
             *shape = y + self.cd_pct[m] + self.cd_step_pct[m];
             *prof = mean * (1.0 + *shape / 100.0);

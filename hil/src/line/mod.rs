@@ -103,8 +103,8 @@ pub trait LineModel: SheetProfile + Send {
             })
         }
     }
-    /// Zones whose heater element is dead: it reports and applies its output, the film does
-    /// not see it. Lines without it refuse any. Does not allocate.
+    /// Zones whose heater element is dead: it reports and applies its output, no heat reaches
+    /// the die. Lines without it refuse any. Does not allocate.
     fn set_dead_elements(&mut self, dead_zones: &[usize]) -> Result<(), InputError> {
         if dead_zones.is_empty() {
             Ok(())
