@@ -146,9 +146,10 @@ mod tests {
         // A dead element: the die sees 0 % from the next input on, after the delay.
         b.set_dead(&[0]).unwrap();
         b.apply(&[60.0, 60.0, 40.0], 1.2);
-        let before = b.lagged()[0];
         b.advance(4.9);
-        assert_eq!(b.lagged()[0], before, "inside the delay");
+        // Inside the delay it still follows its earlier step up, as zone 2 its step down.
+        let l = b.lagged();
+        assert!(((l[0] - 50.0) - (50.0 - l[2])).abs() < 1e-9, "{l:?}");
         b.advance(100.0);
         assert!(b.lagged()[0] < 0.5, "{:?}", b.lagged());
         assert!(b.set_dead(&[3]).is_err());
