@@ -8,10 +8,10 @@
 //!    `ONSET_S`, and a CD disturbance step shaped like that bolt's response from `STEP_S`, so
 //!    the loop asks it to move. The demo's `alarms` (the runtime's own alarm model) must hold
 //!    an `actuator-fault` naming that zone as the first fault alarm after the onset, and no
-//!    fault alarm from `SETTLED_S` (the loop settled) to the onset. The closed-loop start
-//!    transient before `SETTLED_S` is printed, not judged: with another seed than the
-//!    calibration run's it can raise a false alarm (BENCHMARKS.md). With
-//!    `--fdd-response exclude` (last seed) the zone is excluded and the exclusion audited;
+//!    fault alarm annunciated before it. In the closed-loop start transient a fault alarm may
+//!    be raised suppressed (the loop settling, `fdd.settle_traverses`): printed, and none
+//!    after the settle. With `--fdd-response exclude` (last seed) the zone is excluded and the
+//!    exclusion audited;
 //! 4. runs with a dead element from `ONSET_S` (`DEAD_BOLTS`: a zone in auto and an edge zone):
 //!    the first fault alarm after the onset is `actuator-fault` naming that bolt, and no
 //!    device alarm but that zone's saturation (its heater reports normally);
@@ -34,8 +34,9 @@ const STEP_S: f64 = 1600.0;
 /// The fault-free run: over 200 closed-loop traverses for the thresholds.
 const CLEAN_S: f64 = 5500.0;
 const FAULTY_S: f64 = 2400.0;
-/// The loop closes after 4 open-loop traverses (~90 s); its start transient is over by then.
-const SETTLED_S: f64 = 450.0;
+/// The loop closes after 4 open-loop traverses (~90 s) and settles for the shipped
+/// `fdd.settle_traverses` (20): the fault alarms are suppressed until about traverse 24.
+const SETTLE_END_S: f64 = 25.0 * TRAVERSE_S;
 const FAULTY_SEEDS: [u64; 3] = [2, 3, 4];
 /// Dead elements from `ONSET_S` (bolt, disturbance seed): a zone in auto and an edge zone.
 const DEAD_BOLTS: [(u32, u64); 2] = [(20, 2), (1, 4)];
@@ -86,10 +87,22 @@ fn filmcd(args: &[&str]) -> String {
 }
 
 fn alarms(v: &serde_json::Value) -> Vec<(String, Option<u64>, f64)> {
+    raised(v, |_| true)
+}
+
+/// The summary's alarms raised as `suppressed` (`true`) or annunciated (`false`).
+fn alarms_raised_suppressed(v: &serde_json::Value, suppressed: bool) -> Vec<Alarm> {
+    raised(v, |a| {
+        (a["raised_as"].as_str() == Some("suppressed")) == suppressed
+    })
+}
+
+fn raised(v: &serde_json::Value, keep: impl Fn(&serde_json::Value) -> bool) -> Vec<Alarm> {
     v["alarms"]
         .as_array()
         .expect("alarms in the summary")
         .iter()
+        .filter(|a| keep(a))
         .map(|a| {
             (
                 a["name"].as_str().unwrap_or_default().to_string(),
@@ -102,9 +115,10 @@ fn alarms(v: &serde_json::Value) -> Vec<(String, Option<u64>, f64)> {
 
 type Alarm = (String, Option<u64>, f64);
 
-/// Runs `scenario` with the monitor on: no fault alarm from `SETTLED_S` to the onset, and the
-/// first one after the onset is `actuator-fault` naming `bolt`. Returns when it was raised, and
-/// the device alarms of the run.
+/// Runs `scenario` with the monitor on: no fault alarm annunciated before the onset (those of
+/// the closed-loop start transient are suppressed while the loop settles), and the first one
+/// after the onset is `actuator-fault` naming `bolt`. Returns when it was raised, and the
+/// device alarms of the run.
 fn first_fault(
     work: &Path,
     seed: u64,
@@ -117,21 +131,22 @@ fn first_fault(
     args.extend_from_slice(extra);
     let v = demo(work, seed, FAULTY_S, &args);
     let all = alarms(&v);
-    let faults: Vec<_> = all
-        .iter()
-        .filter(|(n, _, _)| FAULT_ALARMS.contains(&n.as_str()))
-        .collect();
-    let transient: Vec<_> = faults.iter().filter(|(_, _, t)| *t < SETTLED_S).collect();
+    let is_fault = |(n, _, _): &&Alarm| FAULT_ALARMS.contains(&n.as_str());
+    let suppressed = alarms_raised_suppressed(&v, true);
+    let settling: Vec<_> = suppressed.iter().filter(is_fault).collect();
     eprintln!(
-        "FIGURE seed {seed}: fault alarms in the start transient (before {SETTLED_S} s): {transient:?}"
+        "FIGURE seed {seed}: fault alarms raised suppressed (the loop settling): {settling:?}"
     );
-    let before: Vec<_> = faults
-        .iter()
-        .filter(|(_, _, t)| (SETTLED_S..ONSET_S).contains(t))
-        .collect();
+    assert!(
+        settling.iter().all(|(_, _, t)| *t < SETTLE_END_S),
+        "seed {seed}: fault alarms suppressed after the settle: {settling:?}"
+    );
+    let annunciated = alarms_raised_suppressed(&v, false);
+    let faults: Vec<_> = annunciated.iter().filter(is_fault).collect();
+    let before: Vec<_> = faults.iter().filter(|(_, _, t)| *t < ONSET_S).collect();
     assert!(
         before.is_empty(),
-        "seed {seed}: fault alarms between {SETTLED_S} s and the onset: {before:?}"
+        "seed {seed}: fault alarms annunciated before the onset: {before:?}"
     );
     let first = faults
         .iter()

@@ -60,6 +60,9 @@ pub struct Suppress {
     /// The line's signals say the gauge cannot measure (line stopped, sheet break, head
     /// parked; `[line_signals]` only — without them nothing sets it).
     pub gauge_off_sheet: bool,
+    /// The closed-loop start transient: fewer than `fdd.settle_traverses` traverses since the
+    /// loop last closed (from start-up, open loop or a line stop).
+    pub settling: bool,
 }
 
 impl Suppress {
@@ -69,6 +72,7 @@ impl Suppress {
         start_up: false,
         open_loop: false,
         gauge_off_sheet: false,
+        settling: false,
     };
 }
 
@@ -105,6 +109,7 @@ pub const CONTROL_TASK_LOST: Definition = line(0, "control-task-lost", Critical)
 pub const GAUGE_STALE: Definition = Definition {
     suppress: Suppress {
         gauge_off_sheet: true,
+        settling: false,
         ..Suppress::NEVER
     },
     ..line(1, "gauge-stale", High)
@@ -122,6 +127,7 @@ pub const PROFILE_INVALID: Definition = Definition {
         start_up: true,
         open_loop: false,
         gauge_off_sheet: false,
+        settling: false,
     },
     ..line(6, "profile-invalid", Low)
 };
@@ -141,6 +147,7 @@ pub const ZONE_UNAVAILABLE: Definition = Definition {
         start_up: true,
         open_loop: false,
         gauge_off_sheet: false,
+        settling: false,
     },
     ..line(11, "zone-unavailable", Medium)
 };
@@ -152,6 +159,7 @@ pub const GAUGE_TRAVERSE_RESET: Definition = line(12, "gauge-traverse-reset", Hi
 pub const NO_NEW_TRAVERSE: Definition = Definition {
     suppress: Suppress {
         gauge_off_sheet: true,
+        settling: false,
         ..Suppress::NEVER
     },
     ..line(13, "no-new-traverse", High)
@@ -183,8 +191,9 @@ pub const HISTORIAN_LAGGING: Definition = Definition {
 /// configured false-alarm rate per test, so no on-delay); the off-delay keeps a stuck bolt,
 /// which shows only while the loop asks it to move, one alarm. Suppressed while the zone is held
 /// off control (manual: the residual then mostly sees the operator's moves; unavailable,
-/// disabled, excluded: the zone's own alarm or the engineer says more) and at start-up or line
-/// stop. An edge zone is judged: its setpoint stands still, so a dead element there is seen.
+/// disabled, excluded: the zone's own alarm or the engineer says more), at start-up or line
+/// stop, and while the loop settles (`fdd.settle_traverses`). An edge zone is judged: its
+/// setpoint stands still, so a dead element there is seen.
 pub const ACTUATOR_FAULT: Definition = Definition {
     off_delay: Delay::Traverses(5),
     zoned: true,
@@ -194,11 +203,12 @@ pub const ACTUATOR_FAULT: Definition = Definition {
         start_up: true,
         open_loop: false,
         gauge_off_sheet: false,
+        settling: true,
     },
     ..line(19, "actuator-fault", High)
 };
 /// The fault monitor names the gauge (a sensor fault, Eq. 6.31). Suppressed with the loop
-/// open, at start-up and with the line stopped.
+/// open, at start-up, with the line stopped and while the loop settles.
 pub const GAUGE_FAULT: Definition = Definition {
     off_delay: Delay::Traverses(5),
     suppress: Suppress {
@@ -207,6 +217,7 @@ pub const GAUGE_FAULT: Definition = Definition {
         start_up: true,
         open_loop: true,
         gauge_off_sheet: false,
+        settling: true,
     },
     ..line(20, "gauge-fault", High)
 };

@@ -91,6 +91,8 @@ pub struct Context<'a> {
     pub open_loop: bool,
     /// The line's signals say the gauge cannot measure (stopped, sheet break, parked).
     pub gauge_off_sheet: bool,
+    /// The loop closed fewer than the configured traverses ago (`fdd.settle_traverses`).
+    pub settling: bool,
     /// Per zone (0-based); a zone not listed suppresses nothing.
     pub zone_states: &'a [ZoneState],
 }
@@ -229,6 +231,7 @@ impl Instance {
             || (s.open_loop && c.open_loop)
             || (s.zone_held && zone_held)
             || (s.gauge_off_sheet && c.gauge_off_sheet)
+            || (s.settling && c.settling)
     }
 
     /// Applies the on-/off-delay; returns the new debounced condition when it changed.

@@ -40,6 +40,7 @@ const STOPPABLE: Definition = Definition {
         start_up: true,
         open_loop: false,
         gauge_off_sheet: false,
+        settling: false,
     },
     ..PLAIN
 };
@@ -53,6 +54,7 @@ const ZONED: Definition = Definition {
         start_up: false,
         open_loop: false,
         gauge_off_sheet: false,
+        settling: false,
     },
     ..PLAIN
 };
@@ -65,6 +67,7 @@ struct Rig {
     traverses: u64,
     line_stopped: bool,
     start_up: bool,
+    settling: bool,
     zone_states: [ZoneState; 3],
     zone_bits: [u64; 3],
     seen: Vec<(&'static str, Option<u32>, State, Cause)>,
@@ -78,6 +81,7 @@ impl Rig {
             traverses: 0,
             line_stopped: false,
             start_up: false,
+            settling: false,
             zone_states: [ZoneState::Auto; 3],
             zone_bits: [0; 3],
             seen: Vec::new(),
@@ -104,6 +108,7 @@ impl Rig {
                 start_up: self.start_up,
                 open_loop: false,
                 gauge_off_sheet: false,
+                settling: self.settling,
                 zone_states: &self.zone_states,
             },
         };

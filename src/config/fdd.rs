@@ -27,10 +27,16 @@ pub struct RawFdd {
     pub design_file: Option<String>,
     #[serde(default = "d_response")]
     pub response: String,
+    #[serde(default = "d_settle_traverses")]
+    pub settle_traverses: u64,
 }
 
 fn d_response() -> String {
     "alarm".into()
+}
+
+fn d_settle_traverses() -> u64 {
+    20
 }
 
 /// A line.toml without `[fdd]` reads as the section with every key left out (the derived
@@ -40,6 +46,7 @@ impl Default for RawFdd {
         Self {
             design_file: None,
             response: d_response(),
+            settle_traverses: d_settle_traverses(),
         }
     }
 }
@@ -50,11 +57,16 @@ pub struct FddConfig {
     pub design_file: Option<PathBuf>,
     pub design: Option<Arc<FddDesign>>,
     pub response: FaultResponse,
+    /// Traverses after the loop closes (from start-up, open loop or a line stop) during which
+    /// the fault alarms are suppressed: the closed-loop start transient.
+    pub settle_traverses: u64,
 }
 
 impl PartialEq for FddConfig {
     fn eq(&self, o: &Self) -> bool {
-        self.design_file == o.design_file && self.response == o.response
+        self.design_file == o.design_file
+            && self.response == o.response
+            && self.settle_traverses == o.settle_traverses
     }
 }
 
@@ -80,6 +92,7 @@ pub(super) fn validate(
     let Some(name) = raw.design_file else {
         return Ok(FddConfig {
             response,
+            settle_traverses: raw.settle_traverses,
             ..FddConfig::default()
         });
     };
@@ -120,6 +133,7 @@ pub(super) fn validate(
         design_file: Some(file),
         design: Some(Arc::new(design)),
         response,
+        settle_traverses: raw.settle_traverses,
     })
 }
 

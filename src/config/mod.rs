@@ -222,6 +222,7 @@ impl RuntimeConfig {
         }
         if let Some(s) = &mut cfg.socket {
             s.recipes = cfg.recipes.clone();
+            s.fdd_settle_traverses = cfg.fdd.settle_traverses;
         }
         Ok(cfg)
     }

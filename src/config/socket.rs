@@ -96,6 +96,8 @@ pub struct SocketConfig {
     /// The line's recipes (`[recipes]`), for `recipes`, `recipe` and `load-recipe`: the index
     /// of one travels in the load command.
     pub recipes: Vec<super::recipe::Recipe>,
+    /// `fdd.settle_traverses`, for the alarm log's suppression of the fault alarms.
+    pub fdd_settle_traverses: u64,
 }
 
 /// Validates the raw table. Group names are resolved here (getgrnam), so a typo fails at start.
@@ -182,8 +184,9 @@ pub fn validate(raw: RawSocket) -> Result<SocketConfig, FieldError> {
             raw.manual_min_pct,
             raw.manual_max_pct,
         )?,
-        // Set once the recipe folder is read (`RuntimeConfig::from_toml`).
+        // Set once the recipe folder and `[fdd]` are read (`RuntimeConfig::from_toml`).
         recipes: Vec::new(),
+        fdd_settle_traverses: 0,
     })
 }
 

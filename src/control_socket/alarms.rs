@@ -19,6 +19,10 @@ pub struct AlarmLog {
     /// Conditions of the services around the cycle (`historian-lagging`,
     /// `sparkplug-disconnected`), as last reported.
     external: u64,
+    /// `fdd.settle_traverses`: the fault alarms wait this many traverses after the loop closes.
+    settle_traverses: u64,
+    /// The traverse count when the loop last closed; `None` while it is open.
+    closed_at: Option<u64>,
 }
 
 impl AlarmLog {
@@ -29,7 +33,14 @@ impl AlarmLog {
             zone_states: vec![ZoneState::Auto; zones],
             events: 0,
             external: 0,
+            settle_traverses: 0,
+            closed_at: None,
         }
+    }
+
+    /// The fault alarms are suppressed for `n` traverses after the loop closes (0: never).
+    pub fn set_settle_traverses(&mut self, n: u64) {
+        self.settle_traverses = n;
     }
 
     /// The conditions the services around the cycle report (bits of
@@ -116,19 +127,34 @@ impl AlarmLog {
             ),
             None => (bits & alarm::GAUGE_STALE.bit != 0, false),
         };
+        let traverses = s.profile.as_ref().map_or(0, |p| p.profiles);
+        let open_loop = !self.zone_states.contains(&ZoneState::Auto);
+        // The loop closes when it leaves start-up, open loop and a line stop behind; the
+        // traverse count restarts with the runtime (a gauge reboot keeps the lane map's count).
+        self.closed_at = if start_up || open_loop || line_stopped {
+            None
+        } else {
+            self.closed_at
+                .filter(|&t| t <= traverses)
+                .or(Some(traverses))
+        };
+        let settling = self
+            .closed_at
+            .is_none_or(|t| traverses < t + self.settle_traverses);
         let inputs = Inputs {
             at: At {
                 cycle: s.cycle(),
                 utc_ms,
             },
-            traverses: s.profile.as_ref().map_or(0, |p| p.profiles),
+            traverses,
             bits,
             zone_bits: &self.zone_bits,
             context: Context {
                 line_stopped,
                 gauge_off_sheet,
                 start_up,
-                open_loop: !self.zone_states.contains(&ZoneState::Auto),
+                open_loop,
+                settling,
                 zone_states: &self.zone_states,
             },
         };
@@ -146,7 +172,7 @@ impl AlarmLog {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::alarm::State;
+    use crate::alarm::{Cause, State};
     use crate::shm::WriterStatus;
 
     fn snap(cycle: u64) -> Snapshot {
@@ -338,6 +364,51 @@ mod tests {
         assert!(
             seen.contains(&("actuator-fault", Some(1), State::Suppressed)),
             "{seen:?}"
+        );
+    }
+
+    #[test]
+    fn fault_alarms_wait_the_settle_traverses_after_the_loop_closes() {
+        let mut log = AlarmLog::new(4);
+        log.set_settle_traverses(3);
+        let mut seen = Vec::new();
+        let at = |log: &mut AlarmLog, cycle: u64, traverses: u64, manual: bool| {
+            let mut s = snap(cycle);
+            s.setpoints = Some(Box::default());
+            s.setpoints.as_mut().unwrap().initialised = 1;
+            let mut p: Box<crate::shm::LaneProfile> = Box::default();
+            p.profiles = traverses;
+            s.profile = Some(p);
+            if manual {
+                s.writer.as_mut().unwrap().mode[..4].fill(ZONE_MANUAL);
+            }
+            s.fdd = Some(fdd_diagnosing(2, cycle));
+            let mut out = Vec::new();
+            log.observe(&s, cycle * 100, |t| out.push((t.to, t.cause)));
+            out
+        };
+        // The loop closes at traverse 10: recorded, not annunciated, until traverse 13.
+        seen.push(at(&mut log, 1, 10, false));
+        seen.push(at(&mut log, 2, 12, false));
+        seen.push(at(&mut log, 3, 13, false));
+        assert_eq!(
+            seen,
+            [
+                vec![(State::Suppressed, Cause::Suppressed)],
+                vec![],
+                vec![(State::Unacknowledged, Cause::Unsuppressed)]
+            ]
+        );
+        // Open loop (every zone manual), then closed again at 15: the count starts afresh.
+        assert_eq!(
+            at(&mut log, 4, 14, true),
+            [(State::Suppressed, Cause::Suppressed)]
+        );
+        assert_eq!(at(&mut log, 5, 15, false), []);
+        assert_eq!(at(&mut log, 6, 17, false), []);
+        assert_eq!(
+            at(&mut log, 7, 18, false),
+            [(State::Unacknowledged, Cause::Unsuppressed)]
         );
     }
 

@@ -199,6 +199,7 @@ where
                     clock,
                 );
                 line.alarms.raise_events(start_events);
+                line.alarms.set_settle_traverses(cfg.fdd_settle_traverses);
                 line.historian = historian;
                 line.recipes = cfg.recipes.clone();
                 let (gateway, gateway_server) =

@@ -27,9 +27,12 @@ pub struct DemoAlarms {
 }
 
 impl DemoAlarms {
-    pub fn new(zones: usize) -> Self {
+    /// `settle_traverses`: the line's `fdd.settle_traverses`.
+    pub fn new(zones: usize, settle_traverses: u64) -> Self {
+        let mut log = AlarmLog::new(zones);
+        log.set_settle_traverses(settle_traverses);
         Self {
-            log: AlarmLog::new(zones),
+            log,
             snap: Snapshot::default(),
             runs: Vec::new(),
         }

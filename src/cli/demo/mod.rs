@@ -592,7 +592,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let setpoints = ipc.subscriber::<Setpoints>(topic::SETPOINTS)?;
     let fdd = ipc.subscriber::<FddStatus>(topic::FDD)?;
     let mut fdd_status = Box::<FddStatus>::default();
-    let mut alarms = alarms::DemoAlarms::new(a.zones);
+    let mut alarms = alarms::DemoAlarms::new(a.zones, cfg.fdd.settle_traverses);
     let (mut lp, mut ws, mut stats, mut sp) = (
         Box::<LaneProfile>::default(),
         Box::<WriterStatus>::default(),
