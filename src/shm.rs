@@ -11,7 +11,7 @@ use filmcd_core::zone::ZoneMode;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bump whenever any payload below changes layout or meaning.
-pub const SHM_VERSION: u32 = 11;
+pub const SHM_VERSION: u32 = 12;
 
 /// Largest configured lane count (the 1500-lane real-life case fits).
 pub const MAX_LANES: usize = 1536;
@@ -121,7 +121,7 @@ pub struct LaneProfile {
 /// so the writer can tell a live control task from a lost one.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("filmcd.Setpoints.v2")]
+#[type_name("filmcd.Setpoints.v3")]
 pub struct Setpoints {
     pub stamp: Stamp,
     /// Count of controller steps taken (increases once per used traverse).
@@ -133,7 +133,14 @@ pub struct Setpoints {
     pub held: u8,
     /// 1 once the controller has taken its start values from the writer (bumpless start).
     pub initialised: u8,
-    pub _pad: u8,
+    /// 1 while the last step's setpoints picket (`fdd::picketing`): the zones below say where.
+    pub picketing: u8,
+    /// The longest picketing run, 0-based zones inclusive (0, 0 without one).
+    pub picket_first_zone: u16,
+    pub picket_last_zone: u16,
+    pub _pad: [u8; 4],
+    /// Its largest |second difference|, % (0 without one).
+    pub picket_amplitude_pct: f64,
     /// CD 2σ (%) the controller's model predicts at steady state for `target_pct` (over the
     /// lanes of `ShmProfileStats::filtered_2sigma_pct`): the model's prediction, not a
     /// measurement. NaN when not known (before the first step, a held step, a controller

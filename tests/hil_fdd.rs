@@ -45,6 +45,22 @@ const FAULT_ALARMS: [&str; 2] = ["actuator-fault", "gauge-fault"];
 const DEVICE_ALARMS: [&str; 2] = ["actuator-readback", "actuator-saturated"];
 
 fn demo(work: &Path, seed: u64, duration_s: f64, extra: &[&str]) -> serde_json::Value {
+    demo_in(
+        &common::repo().join("runtime-config"),
+        work,
+        seed,
+        duration_s,
+        extra,
+    )
+}
+
+fn demo_in(
+    config_dir: &Path,
+    work: &Path,
+    seed: u64,
+    duration_s: f64,
+    extra: &[&str],
+) -> serde_json::Value {
     let repo = common::repo();
     let out = Command::new(common::filmcd_bin())
         .current_dir(&repo)
@@ -52,7 +68,7 @@ fn demo(work: &Path, seed: u64, duration_s: f64, extra: &[&str]) -> serde_json::
         .args(["--zones", &ZONES.to_string(), "--seed", &seed.to_string()])
         .args(["--duration", &duration_s.to_string()])
         .arg("--config-dir")
-        .arg(repo.join("runtime-config"))
+        .arg(config_dir)
         .arg("--work-dir")
         .arg(work)
         .args(extra)
@@ -194,6 +210,11 @@ fn a_stuck_bolt_asked_to_move_raises_actuator_fault_naming_its_zone() {
     assert!(
         clean_device.is_empty(),
         "{CLEAN_S} s fault-free: no device alarm: {clean_device:?}"
+    );
+    assert!(
+        alarms(&v).is_empty(),
+        "{CLEAN_S} s fault-free: no alarm at all (no picketing either): {:?}",
+        alarms(&v)
     );
 
     // 2. The design, thresholds from that run.
@@ -357,6 +378,66 @@ fn a_disturbance_beyond_a_bolts_reach_raises_actuator_saturated_in_its_zone() {
         all[0].2,
         (all[0].2 - STEP_AT_S) / TRAVERSE_S,
         60.0 / TRAVERSE_S
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// The controllers' model misaligned with the bolts by half a zone (`[control.model]`
+/// `centre_offset` −2 → 0.5 lanes: every response centred 2.5 lanes off the bolt's true one;
+/// the plant unchanged): the IMC makes the setpoints alternate zone to zone where the error
+/// tells most, and `picketing` is raised; the shipped model, with the same seed and controller,
+/// raises nothing (the fault-free run of the test above).
+#[test]
+fn a_zone_map_half_a_zone_off_makes_the_imc_picket_and_raises_picketing() {
+    let root: PathBuf = std::env::temp_dir().join(common::unique("hilpicket"));
+    let config = root.join("config");
+    std::fs::create_dir_all(config.join("recipes")).unwrap();
+    let shipped = common::repo().join("runtime-config");
+    for dir in ["", "recipes"] {
+        for e in std::fs::read_dir(shipped.join(dir)).unwrap() {
+            let e = e.unwrap();
+            if e.file_type().unwrap().is_file() {
+                std::fs::copy(e.path(), config.join(dir).join(e.file_name())).unwrap();
+            }
+        }
+    }
+    let line = std::fs::read_to_string(config.join("line.toml")).unwrap();
+    assert!(line.contains("\ncentre_offset = -2.0\n"), "the shipped map");
+    std::fs::write(
+        config.join("line.toml"),
+        line.replace("\ncentre_offset = -2.0\n", "\ncentre_offset = 0.5\n"),
+    )
+    .unwrap();
+    let work = root.join("run");
+    let v = demo_in(&config, &work, 1, 1800.0, &[]);
+    let all = alarms(&v);
+    assert!(
+        matches!(all.as_slice(), [(n, None, t)] if n == "picketing" && *t > 450.0),
+        "one alarm, picketing, once the loop has settled: {all:?}"
+    );
+    let log = common::strip_ansi(&std::fs::read_to_string(work.join("runtime.err")).unwrap());
+    let start = log
+        .lines()
+        .find(|l| l.contains("picketing: the setpoints alternate"))
+        .expect("the control task logs where the picketing is");
+    eprintln!(
+        "FIGURE misaligned map: picketing raised at {:.1} s ({:.1} traverses); {start}",
+        all[0].2,
+        all[0].2 / TRAVERSE_S
+    );
+    // Where the misaligned map errs most on this line: the right-hand zones.
+    let zone = |key: &str| -> u64 {
+        let at = start.find(key).expect(key) + key.len();
+        start[at..]
+            .split(|c: char| !c.is_ascii_digit())
+            .next()
+            .and_then(|d| d.parse().ok())
+            .expect("a zone number")
+    };
+    let (first, last) = (zone("first_zone="), zone("last_zone="));
+    assert!(
+        last - first + 1 >= 4 && first > 25 && last < 49,
+        "zones {first}..={last}"
     );
     let _ = std::fs::remove_dir_all(&root);
 }

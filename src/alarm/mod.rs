@@ -283,6 +283,23 @@ pub const ACTUATOR_SATURATED: Definition = Definition {
     ..line(27, "actuator-saturated", Medium)
 };
 
+/// The controller's setpoints picket: a run of zones in auto alternating high, low, high
+/// (`fdd::picketing`, `[fdd] picketing_*`), the pattern of a controller correcting what the
+/// bolts cannot resolve (a misaligned zone map, a model narrower than the line's). Line-wide;
+/// the `alarms` view names the zones and the amplitude. On- and off-delay of three traverses so
+/// one step's pattern is not an alarm; not at start-up, with the loop open or the line stopped.
+pub const PICKETING: Definition = Definition {
+    on_delay: Delay::Traverses(3),
+    off_delay: Delay::Traverses(3),
+    suppress: Suppress {
+        start_up: true,
+        open_loop: true,
+        line_stopped: true,
+        ..Suppress::NEVER
+    },
+    ..line(28, "picketing", Medium)
+};
+
 /// Conditions the services around the cycle report to the control socket (not bits of a
 /// payload): the socket takes only these from them.
 pub const SERVICE_CONDITIONS: u64 =
@@ -322,6 +339,7 @@ pub const ALL: &[Definition] = &[
     HISTORIAN_SERVER_UNREACHABLE,
     ACTUATOR_READBACK,
     ACTUATOR_SATURATED,
+    PICKETING,
 ];
 
 /// Names of the alarms set in `bits`, in bit order, without allocating.

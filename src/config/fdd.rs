@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use filmcd_core::fdd::picketing::PicketingLimits;
 use filmcd_core::fdd::{FddDesign, FddFile};
 use serde::Deserialize;
 
@@ -29,6 +30,10 @@ pub struct RawFdd {
     pub response: String,
     #[serde(default = "d_settle_traverses")]
     pub settle_traverses: u64,
+    #[serde(default = "d_picketing_amplitude_pct")]
+    pub picketing_amplitude_pct: f64,
+    #[serde(default = "d_picketing_min_zones")]
+    pub picketing_min_zones: usize,
 }
 
 fn d_response() -> String {
@@ -39,6 +44,14 @@ fn d_settle_traverses() -> u64 {
     20
 }
 
+fn d_picketing_amplitude_pct() -> f64 {
+    2.0
+}
+
+fn d_picketing_min_zones() -> usize {
+    4
+}
+
 /// A line.toml without `[fdd]` reads as the section with every key left out (the derived
 /// `Default` would leave `response` empty, which no file can say).
 impl Default for RawFdd {
@@ -47,12 +60,14 @@ impl Default for RawFdd {
             design_file: None,
             response: d_response(),
             settle_traverses: d_settle_traverses(),
+            picketing_amplitude_pct: d_picketing_amplitude_pct(),
+            picketing_min_zones: d_picketing_min_zones(),
         }
     }
 }
 
 /// The validated section: the design already loaded and checked against the line.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct FddConfig {
     pub design_file: Option<PathBuf>,
     pub design: Option<Arc<FddDesign>>,
@@ -60,6 +75,8 @@ pub struct FddConfig {
     /// Traverses after the loop closes (from start-up, open loop or a line stop) during which
     /// the fault alarms are suppressed: the closed-loop start transient.
     pub settle_traverses: u64,
+    /// The picketing detector on the controller's setpoints (runs with or without a design).
+    pub picketing: PicketingLimits,
 }
 
 impl PartialEq for FddConfig {
@@ -67,6 +84,24 @@ impl PartialEq for FddConfig {
         self.design_file == o.design_file
             && self.response == o.response
             && self.settle_traverses == o.settle_traverses
+            && self.picketing == o.picketing
+    }
+}
+
+impl Default for FddConfig {
+    /// What a line.toml without `[fdd]` means.
+    fn default() -> Self {
+        let raw = RawFdd::default();
+        Self {
+            design_file: None,
+            design: None,
+            response: FaultResponse::Alarm,
+            settle_traverses: raw.settle_traverses,
+            picketing: PicketingLimits {
+                amplitude_pct: raw.picketing_amplitude_pct,
+                min_zones: raw.picketing_min_zones,
+            },
+        }
     }
 }
 
@@ -89,11 +124,35 @@ pub(super) fn validate(
             .in_file(config));
         }
     };
+    let a = raw.picketing_amplitude_pct;
+    if !(a.is_finite() && a > 0.0 && a <= 100.0) {
+        return Err(FieldError::new(
+            "fdd.picketing_amplitude_pct",
+            format!("must be in (0, 100] %, got {a}"),
+        )
+        .in_file(config));
+    }
+    if raw.picketing_min_zones < 3 {
+        return Err(FieldError::new(
+            "fdd.picketing_min_zones",
+            format!(
+                "must be at least 3 (a bow or a step already alternates over two), got {}",
+                raw.picketing_min_zones
+            ),
+        )
+        .in_file(config));
+    }
+    let picketing = PicketingLimits {
+        amplitude_pct: a,
+        min_zones: raw.picketing_min_zones,
+    };
     let Some(name) = raw.design_file else {
         return Ok(FddConfig {
+            design_file: None,
+            design: None,
             response,
             settle_traverses: raw.settle_traverses,
-            ..FddConfig::default()
+            picketing,
         });
     };
     if name.trim().is_empty() {
@@ -134,6 +193,7 @@ pub(super) fn validate(
         design: Some(Arc::new(design)),
         response,
         settle_traverses: raw.settle_traverses,
+        picketing,
     })
 }
 

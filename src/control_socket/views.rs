@@ -215,6 +215,14 @@ pub fn alarms(log: &AlarmLog, snap: &Snapshot) -> Value {
             {
                 v["bus_state"] = json!(state.name());
             }
+            if i.def.name == "picketing"
+                && let Some(s) = snap.setpoints.as_deref()
+                && s.picketing != 0
+            {
+                v["first_zone"] = json!(s.picket_first_zone + 1);
+                v["last_zone"] = json!(s.picket_last_zone + 1);
+                v["amplitude_pct"] = json!(s.picket_amplitude_pct);
+            }
             v
         })
         .collect();

@@ -231,6 +231,7 @@ fn build<C: Clock>(
             // Where every result must arrive, a failed worker ends the run.
             stop_on_failure: (replay || lockstep.is_some()).then(|| sched.stop_handle()),
             fdd: cfg.fdd.design.clone(),
+            picketing: cfg.fdd.picketing,
             recipes: cfg
                 .recipes
                 .iter()

@@ -21,6 +21,7 @@ use crate::shm::{
 use crate::tasks::line::loop_may_close;
 use crate::tasks::solver::{Job, SolverLink};
 use filmcd_core::control::ControllerKind;
+use filmcd_core::fdd::picketing::{PicketRun, PicketingLimits, find_picketing};
 use filmcd_core::fdd::{FddDesign, Target};
 
 pub struct ControlSettings {
@@ -36,6 +37,8 @@ pub struct ControlSettings {
     pub stop_on_failure: Option<Arc<AtomicBool>>,
     /// The fault monitor's design (evaluated on the worker with each step), if any.
     pub fdd: Option<Arc<FddDesign>>,
+    /// The picketing detector on each step's setpoints (`[fdd]`).
+    pub picketing: PicketingLimits,
     /// The line's recipes, by index: what the control task takes of one when the writer has
     /// loaded it (`WriterStatus::recipe`).
     pub recipes: Vec<RecipeSettings>,
@@ -91,6 +94,8 @@ struct SetpointState {
     predicted_2sigma_pct: f64,
     /// One per zone.
     target_pct: Vec<f64>,
+    /// The last step's picketing run over the zones in auto, if any.
+    picket: Option<PicketRun>,
 }
 
 impl SetpointState {
@@ -102,6 +107,7 @@ impl SetpointState {
             initialised: 0,
             predicted_2sigma_pct: f64::NAN,
             target_pct: vec![0.0; zones],
+            picket: None,
         }
     }
 
@@ -116,6 +122,13 @@ impl SetpointState {
         m.initialised = self.initialised;
         m.predicted_2sigma_pct = self.predicted_2sigma_pct;
         m.target_pct[..n].copy_from_slice(&self.target_pct);
+        if let Some(r) = self.picket {
+            m.picketing = 1;
+            // Zones are at most MAX_ZONES (300): they fit.
+            m.picket_first_zone = r.first as u16;
+            m.picket_last_zone = r.last as u16;
+            m.picket_amplitude_pct = r.amplitude_pct;
+        }
     }
 }
 
@@ -366,6 +379,7 @@ impl ControlTask {
                 self.setpoints.predicted_2sigma_pct = job.predicted_2sigma_pct;
                 self.setpoints.held = 0;
                 self.setpoints.steps += 1;
+                self.judge_picketing();
                 self.alarms &= !alarm::SOLVER_FAILURE.bit;
                 // A good step proves the worker back, unless it failed again meanwhile.
                 self.controller_failed &= self.link.failures() != self.failures_seen;
@@ -395,6 +409,33 @@ impl ControlTask {
         self.last_profiles = self.profile.profiles;
         self.reset_next = true;
         self.hold_targets();
+        // The controller moves nothing: what the writer holds is no controller's pattern.
+        self.setpoints.picket = None;
+        self.alarms &= !alarm::PICKETING.bit;
+    }
+
+    /// The picketing detector on the new targets, over the zones in auto; the alarm bit stands
+    /// with the run, and its start and end are logged with the zones.
+    fn judge_picketing(&mut self) {
+        let state = &self.writer.state;
+        let auto = |z: usize| ZoneState::from_code(state[z]) == Some(ZoneState::Auto);
+        let run = find_picketing(&self.setpoints.target_pct, auto, &self.s.picketing);
+        match (self.setpoints.picket, run) {
+            (None, Some(r)) => tracing::warn!(
+                first_zone = r.first + 1,
+                last_zone = r.last + 1,
+                amplitude_pct = r.amplitude_pct,
+                "picketing: the setpoints alternate zone to zone"
+            ),
+            (Some(_), None) => tracing::info!("picketing ended"),
+            _ => {}
+        }
+        self.setpoints.picket = run;
+        if run.is_some() {
+            self.alarms |= alarm::PICKETING.bit;
+        } else {
+            self.alarms &= !alarm::PICKETING.bit;
+        }
     }
 
     /// The last good targets stay; what the model predicted for them is no longer known to hold.

@@ -11,6 +11,8 @@
 //! - [`monitor`]: the allocation-free residual evaluation per traverse;
 //! - [`device`]: device diagnostics beside the model: a heater's readback against what it was
 //!   sent, and its output at 0 % or 100 %;
+//! - [`picketing`]: the setpoint profile alternating zone to zone (CD performance, beside the
+//!   model-based residuals);
 //! - [`file`]: the design file.
 //!
 //! **Normalisation.** The thesis leaves the scale of p free (p → 0 minimises J₁) and states
@@ -26,6 +28,7 @@ pub mod modal;
 pub mod moi;
 pub mod monitor;
 pub mod parity;
+pub mod picketing;
 pub mod threshold;
 
 pub use design::{
