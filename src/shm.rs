@@ -461,7 +461,7 @@ mod tests {
         );
         assert_eq!(
             size_of::<Setpoints>(),
-            STAMP + 8 + 4 + 4 + 8 + MAX_ZONES * 8
+            STAMP + 8 + 4 + 4 + 2 + 2 + 4 + 8 + 8 + MAX_ZONES * 8
         );
         assert_eq!(
             size_of::<LaneProfile>(),
