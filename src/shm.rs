@@ -141,6 +141,10 @@ pub struct Setpoints {
     pub _pad: [u8; 4],
     /// Its largest |second difference|, % (0 without one).
     pub picket_amplitude_pct: f64,
+    /// The zone map's estimated shift against the bolts' true responses (`fdd::alignment`),
+    /// lanes, positive to the right, and its standard error; NaN before an estimate.
+    pub map_shift_lanes: f64,
+    pub map_shift_std_error_lanes: f64,
     /// CD 2σ (%) the controller's model predicts at steady state for `target_pct` (over the
     /// lanes of `ShmProfileStats::filtered_2sigma_pct`): the model's prediction, not a
     /// measurement. NaN when not known (before the first step, a held step, a controller
@@ -461,7 +465,7 @@ mod tests {
         );
         assert_eq!(
             size_of::<Setpoints>(),
-            STAMP + 8 + 4 + 4 + 2 + 2 + 4 + 8 + 8 + MAX_ZONES * 8
+            STAMP + 8 + 4 + 4 + 2 + 2 + 4 + 8 + 8 + 8 + 8 + MAX_ZONES * 8
         );
         assert_eq!(
             size_of::<LaneProfile>(),

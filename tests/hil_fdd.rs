@@ -384,11 +384,13 @@ fn a_disturbance_beyond_a_bolts_reach_raises_actuator_saturated_in_its_zone() {
 
 /// The controllers' model misaligned with the bolts by half a zone (`[control.model]`
 /// `centre_offset` −2 → 0.5 lanes: every response centred 2.5 lanes off the bolt's true one;
-/// the plant unchanged): the IMC makes the setpoints alternate zone to zone where the error
-/// tells most, and `picketing` is raised; the shipped model, with the same seed and controller,
-/// raises nothing (the fault-free run of the test above).
+/// the plant unchanged). The alignment estimate names the shift, with its sign, and
+/// `mapping-misaligned` is raised with every controller; the IMC also makes the setpoints
+/// alternate zone to zone where the error tells most, and `picketing` is raised; the
+/// industrial controller, whose smoothing damps that, does not picket. The shipped model, with
+/// the same seed, raises nothing (the fault-free run of the test above).
 #[test]
-fn a_zone_map_half_a_zone_off_makes_the_imc_picket_and_raises_picketing() {
+fn a_model_half_a_zone_off_raises_mapping_misaligned_and_makes_the_imc_picket() {
     let root: PathBuf = std::env::temp_dir().join(common::unique("hilpicket"));
     let config = root.join("config");
     std::fs::create_dir_all(config.join("recipes")).unwrap();
@@ -408,36 +410,60 @@ fn a_zone_map_half_a_zone_off_makes_the_imc_picket_and_raises_picketing() {
         line.replace("\ncentre_offset = -2.0\n", "\ncentre_offset = 0.5\n"),
     )
     .unwrap();
-    let work = root.join("run");
-    let v = demo_in(&config, &work, 1, 1800.0, &[]);
-    let all = alarms(&v);
-    assert!(
-        matches!(all.as_slice(), [(n, None, t)] if n == "picketing" && *t > 450.0),
-        "one alarm, picketing, once the loop has settled: {all:?}"
-    );
-    let log = common::strip_ansi(&std::fs::read_to_string(work.join("runtime.err")).unwrap());
-    let start = log
-        .lines()
-        .find(|l| l.contains("picketing: the setpoints alternate"))
-        .expect("the control task logs where the picketing is");
-    eprintln!(
-        "FIGURE misaligned map: picketing raised at {:.1} s ({:.1} traverses); {start}",
-        all[0].2,
-        all[0].2 / TRAVERSE_S
-    );
-    // Where the misaligned map errs most on this line: the right-hand zones.
-    let zone = |key: &str| -> u64 {
-        let at = start.find(key).expect(key) + key.len();
-        start[at..]
-            .split(|c: char| !c.is_ascii_digit())
-            .next()
-            .and_then(|d| d.parse().ok())
-            .expect("a zone number")
-    };
-    let (first, last) = (zone("first_zone="), zone("last_zone="));
-    assert!(
-        last - first + 1 >= 4 && first > 25 && last < 49,
-        "zones {first}..={last}"
-    );
+    for (controller, pickets) in [("imc", true), ("industrial", false)] {
+        let work = root.join(controller);
+        let v = demo_in(&config, &work, 1, 1800.0, &["--controller", controller]);
+        let mut names: Vec<_> = alarms(&v).into_iter().map(|a| a.0).collect();
+        names.sort();
+        let expected: &[&str] = if pickets {
+            &["mapping-misaligned", "picketing"]
+        } else {
+            &["mapping-misaligned"]
+        };
+        assert_eq!(names, expected, "{controller}: {:?}", alarms(&v));
+        let log = common::strip_ansi(&std::fs::read_to_string(work.join("runtime.err")).unwrap());
+        let shift = log
+            .lines()
+            .find(|l| l.contains("zone map alignment") && l.contains("misaligned=true"))
+            .expect("the control task logs the estimate when it raises");
+        let value = |key: &str| -> f64 {
+            let at = shift.find(key).expect(key) + key.len();
+            shift[at..]
+                .split(' ')
+                .next()
+                .and_then(|d| d.parse().ok())
+                .expect("a number")
+        };
+        let (d, se) = (value("shift_lanes="), value("std_error_lanes="));
+        eprintln!("FIGURE misaligned map, {controller}: {shift}");
+        // The bolts act 2.5 lanes to the left of the model. When it first raises (in the
+        // start transient, where the moves are large and the model's other errors too) the
+        // estimate has the sign and about the size; settled, the first-order estimate reads
+        // that large a shift about 2 lanes (docs/fdd.md).
+        assert!(
+            (-5.0..-1.0).contains(&d) && se < d.abs(),
+            "{controller}: δ̂ {d}, se {se}"
+        );
+        if pickets {
+            let start = log
+                .lines()
+                .find(|l| l.contains("picketing: the setpoints alternate"))
+                .expect("the control task logs where the picketing is");
+            eprintln!("FIGURE misaligned map, {controller}: {start}");
+            let zone = |key: &str| -> u64 {
+                let at = start.find(key).expect(key) + key.len();
+                start[at..]
+                    .split(|c: char| !c.is_ascii_digit())
+                    .next()
+                    .and_then(|d| d.parse().ok())
+                    .expect("a zone number")
+            };
+            let (first, last) = (zone("first_zone="), zone("last_zone="));
+            assert!(
+                last - first + 1 >= 4 && first > 25 && last < 49,
+                "zones {first}..={last}"
+            );
+        }
+    }
     let _ = std::fs::remove_dir_all(&root);
 }

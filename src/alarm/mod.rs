@@ -300,6 +300,24 @@ pub const PICKETING: Definition = Definition {
     ..line(28, "picketing", Medium)
 };
 
+/// The zone map's estimated shift against the bolts' true responses (`fdd::alignment`, from
+/// the loop's own moves) is past `fdd.misalignment_lanes` and significant: the controllers act
+/// on the wrong lanes (a drifted map, a changed neck-in). Line-wide; the `alarms` view gives
+/// the shift and its standard error. Not at start-up, with the loop open, the line stopped or
+/// while the loop settles.
+pub const MAPPING_MISALIGNED: Definition = Definition {
+    on_delay: Delay::Traverses(3),
+    off_delay: Delay::Traverses(10),
+    suppress: Suppress {
+        start_up: true,
+        open_loop: true,
+        line_stopped: true,
+        settling: true,
+        ..Suppress::NEVER
+    },
+    ..line(29, "mapping-misaligned", Medium)
+};
+
 /// Conditions the services around the cycle report to the control socket (not bits of a
 /// payload): the socket takes only these from them.
 pub const SERVICE_CONDITIONS: u64 =
@@ -340,6 +358,7 @@ pub const ALL: &[Definition] = &[
     ACTUATOR_READBACK,
     ACTUATOR_SATURATED,
     PICKETING,
+    MAPPING_MISALIGNED,
 ];
 
 /// Names of the alarms set in `bits`, in bit order, without allocating.

@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use filmcd_core::fdd::alignment::AlignmentLimits;
 use filmcd_core::fdd::picketing::PicketingLimits;
 use filmcd_core::fdd::{FddDesign, FddFile};
 use serde::Deserialize;
@@ -34,6 +35,12 @@ pub struct RawFdd {
     pub picketing_amplitude_pct: f64,
     #[serde(default = "d_picketing_min_zones")]
     pub picketing_min_zones: usize,
+    #[serde(default = "d_misalignment_lanes")]
+    pub misalignment_lanes: f64,
+    #[serde(default = "d_misalignment_z")]
+    pub misalignment_z: f64,
+    #[serde(default = "d_misalignment_memory_traverses")]
+    pub misalignment_memory_traverses: f64,
 }
 
 fn d_response() -> String {
@@ -52,6 +59,18 @@ fn d_picketing_min_zones() -> usize {
     4
 }
 
+fn d_misalignment_lanes() -> f64 {
+    1.0
+}
+
+fn d_misalignment_z() -> f64 {
+    1.0
+}
+
+fn d_misalignment_memory_traverses() -> f64 {
+    200.0
+}
+
 /// A line.toml without `[fdd]` reads as the section with every key left out (the derived
 /// `Default` would leave `response` empty, which no file can say).
 impl Default for RawFdd {
@@ -62,6 +81,9 @@ impl Default for RawFdd {
             settle_traverses: d_settle_traverses(),
             picketing_amplitude_pct: d_picketing_amplitude_pct(),
             picketing_min_zones: d_picketing_min_zones(),
+            misalignment_lanes: d_misalignment_lanes(),
+            misalignment_z: d_misalignment_z(),
+            misalignment_memory_traverses: d_misalignment_memory_traverses(),
         }
     }
 }
@@ -77,6 +99,8 @@ pub struct FddConfig {
     pub settle_traverses: u64,
     /// The picketing detector on the controller's setpoints (runs with or without a design).
     pub picketing: PicketingLimits,
+    /// The zone-map alignment estimate's alarm limits (runs with or without a design).
+    pub alignment: AlignmentLimits,
 }
 
 impl PartialEq for FddConfig {
@@ -85,6 +109,7 @@ impl PartialEq for FddConfig {
             && self.response == o.response
             && self.settle_traverses == o.settle_traverses
             && self.picketing == o.picketing
+            && self.alignment == o.alignment
     }
 }
 
@@ -101,6 +126,7 @@ impl Default for FddConfig {
                 amplitude_pct: raw.picketing_amplitude_pct,
                 min_zones: raw.picketing_min_zones,
             },
+            alignment: alignment_limits(&raw),
         }
     }
 }
@@ -146,6 +172,31 @@ pub(super) fn validate(
         amplitude_pct: a,
         min_zones: raw.picketing_min_zones,
     };
+    for (key, v, ok, what) in [
+        (
+            "fdd.misalignment_lanes",
+            raw.misalignment_lanes,
+            raw.misalignment_lanes > 0.0,
+            "a positive number of lanes",
+        ),
+        (
+            "fdd.misalignment_z",
+            raw.misalignment_z,
+            raw.misalignment_z > 0.0,
+            "a positive number of standard errors",
+        ),
+        (
+            "fdd.misalignment_memory_traverses",
+            raw.misalignment_memory_traverses,
+            raw.misalignment_memory_traverses >= 1.0,
+            "at least 1 traverse",
+        ),
+    ] {
+        if !(v.is_finite() && ok) {
+            return Err(FieldError::new(key, format!("must be {what}, got {v}")).in_file(config));
+        }
+    }
+    let alignment = alignment_limits(&raw);
     let Some(name) = raw.design_file else {
         return Ok(FddConfig {
             design_file: None,
@@ -153,6 +204,7 @@ pub(super) fn validate(
             response,
             settle_traverses: raw.settle_traverses,
             picketing,
+            alignment,
         });
     };
     if name.trim().is_empty() {
@@ -194,7 +246,17 @@ pub(super) fn validate(
         response,
         settle_traverses: raw.settle_traverses,
         picketing,
+        alignment,
     })
+}
+
+/// λ from the memory: a sum of λʲ over j has 1 / (1 − λ) terms.
+fn alignment_limits(raw: &RawFdd) -> AlignmentLimits {
+    AlignmentLimits {
+        max_shift_lanes: raw.misalignment_lanes,
+        min_z: raw.misalignment_z,
+        forgetting: 1.0 - 1.0 / raw.misalignment_memory_traverses,
+    }
 }
 
 /// Reads and validates a design file (`filmcd fdd design --out`): the one loader for it.

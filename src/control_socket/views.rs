@@ -223,6 +223,12 @@ pub fn alarms(log: &AlarmLog, snap: &Snapshot) -> Value {
                 v["last_zone"] = json!(s.picket_last_zone + 1);
                 v["amplitude_pct"] = json!(s.picket_amplitude_pct);
             }
+            if i.def.name == "mapping-misaligned"
+                && let Some(s) = snap.setpoints.as_deref()
+            {
+                v["shift_lanes"] = json!(s.map_shift_lanes);
+                v["std_error_lanes"] = json!(s.map_shift_std_error_lanes);
+            }
             v
         })
         .collect();

@@ -232,6 +232,7 @@ fn build<C: Clock>(
             stop_on_failure: (replay || lockstep.is_some()).then(|| sched.stop_handle()),
             fdd: cfg.fdd.design.clone(),
             picketing: cfg.fdd.picketing,
+            alignment: Some(alignment_monitor(&cfg.control.model, cfg.fdd.alignment)),
             recipes: cfg
                 .recipes
                 .iter()
@@ -651,4 +652,21 @@ pub fn replay_traverses(
     }
     worker_failed(&health)?;
     Ok(cycles.len() as u64)
+}
+
+/// The zone-map alignment estimate on the line's own model.
+fn alignment_monitor(
+    m: &filmcd_core::control::ControlModel,
+    limits: filmcd_core::fdd::alignment::AlignmentLimits,
+) -> filmcd_core::fdd::alignment::AlignmentMonitor {
+    let centres: Vec<f64> = (0..m.zones).map(|n| m.centre_lane(n)).collect();
+    let model = filmcd_core::fdd::alignment::AlignmentModel {
+        lanes: m.lanes,
+        zone_centres: &centres,
+        kp: m.kp,
+        sigma2: m.sigma2,
+        alpha: m.alpha,
+        delay: m.delay,
+    };
+    filmcd_core::fdd::alignment::AlignmentMonitor::new(&model, limits)
 }

@@ -21,6 +21,7 @@ use crate::shm::{
 use crate::tasks::line::loop_may_close;
 use crate::tasks::solver::{Job, SolverLink};
 use filmcd_core::control::ControllerKind;
+use filmcd_core::fdd::alignment::{Alignment, AlignmentMonitor};
 use filmcd_core::fdd::picketing::{PicketRun, PicketingLimits, find_picketing};
 use filmcd_core::fdd::{FddDesign, Target};
 
@@ -39,6 +40,8 @@ pub struct ControlSettings {
     pub fdd: Option<Arc<FddDesign>>,
     /// The picketing detector on each step's setpoints (`[fdd]`).
     pub picketing: PicketingLimits,
+    /// The zone-map alignment estimate on each posted traverse, against the line's model.
+    pub alignment: Option<AlignmentMonitor>,
     /// The line's recipes, by index: what the control task takes of one when the writer has
     /// loaded it (`WriterStatus::recipe`).
     pub recipes: Vec<RecipeSettings>,
@@ -96,6 +99,8 @@ struct SetpointState {
     target_pct: Vec<f64>,
     /// The last step's picketing run over the zones in auto, if any.
     picket: Option<PicketRun>,
+    /// The zone-map alignment estimate.
+    alignment: Alignment,
 }
 
 impl SetpointState {
@@ -108,6 +113,11 @@ impl SetpointState {
             predicted_2sigma_pct: f64::NAN,
             target_pct: vec![0.0; zones],
             picket: None,
+            alignment: Alignment {
+                shift_lanes: f64::NAN,
+                std_error_lanes: f64::NAN,
+                misaligned: false,
+            },
         }
     }
 
@@ -129,6 +139,8 @@ impl SetpointState {
             m.picket_last_zone = r.last as u16;
             m.picket_amplitude_pct = r.amplitude_pct;
         }
+        m.map_shift_lanes = self.alignment.shift_lanes;
+        m.map_shift_std_error_lanes = self.alignment.std_error_lanes;
     }
 }
 
@@ -276,6 +288,9 @@ impl ControlTask {
             return;
         };
         self.fill(&mut job);
+        if !reset_only {
+            self.judge_alignment(&job);
+        }
         self.seq += 1;
         job.seq = self.seq;
         job.reset = self.reset_next;
@@ -435,6 +450,36 @@ impl ControlTask {
             self.alarms |= alarm::PICKETING.bit;
         } else {
             self.alarms &= !alarm::PICKETING.bit;
+        }
+    }
+
+    /// The zone-map alignment on the traverse being posted (with the setpoints that stand for
+    /// u(k) with it); the alarm bit follows the estimate.
+    fn judge_alignment(&mut self, job: &Job) {
+        let Some(a) = self.s.alignment.as_mut() else {
+            return;
+        };
+        let m = self.s.lanes;
+        a.take(
+            self.profile.profiles,
+            &job.lane_pct[..m],
+            &job.lane_valid[..m],
+            &job.applied_pct[..self.s.zones],
+        );
+        let e = a.estimate();
+        if e.misaligned != self.setpoints.alignment.misaligned {
+            tracing::warn!(
+                shift_lanes = e.shift_lanes,
+                std_error_lanes = e.std_error_lanes,
+                misaligned = e.misaligned,
+                "zone map alignment"
+            );
+        }
+        self.setpoints.alignment = e;
+        if e.misaligned {
+            self.alarms |= alarm::MAPPING_MISALIGNED.bit;
+        } else {
+            self.alarms &= !alarm::MAPPING_MISALIGNED.bit;
         }
     }
 

@@ -13,6 +13,8 @@
 //!   sent, and its output at 0 % or 100 %;
 //! - [`picketing`]: the setpoint profile alternating zone to zone (CD performance, beside the
 //!   model-based residuals);
+//! - [`alignment`]: the zone map's shift against the bolts' true responses, estimated from the
+//!   loop's own moves;
 //! - [`file`]: the design file.
 //!
 //! **Normalisation.** The thesis leaves the scale of p free (p → 0 minimises J₁) and states
@@ -21,6 +23,7 @@
 //! noise of standard deviation σ gives a residual of standard deviation σ whatever the design,
 //! so J₁ and J₂ compare designs on one scale. With pᵀW = 0, J₁ = ‖pᵀL‖.
 
+pub mod alignment;
 pub mod design;
 pub mod device;
 pub mod file;
