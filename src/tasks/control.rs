@@ -459,12 +459,17 @@ impl ControlTask {
         let Some(a) = self.s.alignment.as_mut() else {
             return;
         };
-        let m = self.s.lanes;
+        let (m, n) = (self.s.lanes, self.s.zones);
+        // The heaters applied what the writer sent only while every node answers and none is
+        // in an emergency; otherwise the film saw something else than the model's input.
+        let w = &self.writer;
+        let trusted = (0..n).all(|z| w.available[z] == 1 && w.emcy_code[z] == 0);
         a.take(
             self.profile.profiles,
             &job.lane_pct[..m],
             &job.lane_valid[..m],
-            &job.applied_pct[..self.s.zones],
+            &job.applied_pct[..n],
+            trusted,
         );
         let e = a.estimate();
         if e.misaligned != self.setpoints.alignment.misaligned {

@@ -72,6 +72,10 @@ pub struct AlignmentMonitor {
     e: Vec<f64>,
     phi: Vec<f64>,
     started: bool,
+    /// Started once: a later start is a restart.
+    ever_started: bool,
+    /// Traverses left after a restart before the estimate takes them again.
+    skip: usize,
     last_traverse: Option<u64>,
     /// Σ λʲ of ⟨e, φ⟩, ⟨φ, φ⟩, ⟨e, φ⟩², ⟨e, φ⟩⟨φ, φ⟩ and ⟨φ, φ⟩² per traverse.
     s_ep: f64,
@@ -133,6 +137,8 @@ impl AlignmentMonitor {
             e: vec![0.0; lanes],
             phi: vec![0.0; lanes],
             started: false,
+            ever_started: false,
+            skip: 0,
             last_traverse: None,
             s_ep: 0.0,
             s_pp: 0.0,
@@ -153,11 +159,23 @@ impl AlignmentMonitor {
     }
 
     /// Takes traverse number `traverse`: its lane profile (every lane valid and finite, else
-    /// the differences restart) and the setpoints that stand for u(k) with it. A gap in the
-    /// traverse numbers restarts the differences too (the model's state is taken as settled
-    /// at the setpoints then in force); the accumulated estimate is kept.
-    pub fn take(&mut self, traverse: u64, lane_pct: &[f64], lane_valid: &[bool], u: &[f64]) {
-        let usable = lane_pct.len() == self.lanes
+    /// the differences restart) and the setpoints that stand for u(k) with it; `trusted` says
+    /// the heaters applied them (every node available, none in an emergency), else the
+    /// differences restart too. A gap in the traverse numbers restarts them as well. At the
+    /// first start the line is taken as settled at the setpoints then in force (the loop
+    /// starts from rest); after a later restart the plant may be anywhere in a transient the
+    /// model has not seen, so the next `delay + 3/(1 − α)` traverses (three time constants)
+    /// only run the model, without adding to the estimate. The accumulated estimate is kept.
+    pub fn take(
+        &mut self,
+        traverse: u64,
+        lane_pct: &[f64],
+        lane_valid: &[bool],
+        u: &[f64],
+        trusted: bool,
+    ) {
+        let usable = trusted
+            && lane_pct.len() == self.lanes
             && lane_valid.len() == self.lanes
             && u.len() == self.zones
             && lane_valid.iter().all(|&v| v)
@@ -176,7 +194,11 @@ impl AlignmentMonitor {
             }
             self.x.copy_from_slice(u);
             self.y_prev.copy_from_slice(lane_pct);
+            if self.ever_started {
+                self.skip = self.delay + (3.0 / (1.0 - self.alpha)).ceil() as usize;
+            }
             self.started = true;
+            self.ever_started = true;
             return;
         }
         self.head = (self.head + 1) % (self.delay + 1);
@@ -195,6 +217,10 @@ impl AlignmentMonitor {
             *yp = y;
         }
         self.apply_band(true);
+        if self.skip > 0 {
+            self.skip -= 1;
+            return;
+        }
         let (ep, pp) = self
             .e
             .iter()
@@ -296,6 +322,11 @@ mod tests {
     /// Plays the model's own dynamics with the responses shifted by `shift` lanes and a
     /// pseudo-random move pattern; returns the monitor's estimate.
     fn play(shift: f64) -> Alignment {
+        *play_with(shift, None).last().expect("traverses")
+    }
+
+    /// As [`play`], with the setpoints untrusted at traverse `untrusted`; every estimate.
+    fn play_with(shift: f64, untrusted: Option<u64>) -> Vec<Alignment> {
         let c = centres();
         let zones = c.len();
         let truth: Vec<f64> = c.iter().map(|v| v + shift).collect();
@@ -304,6 +335,7 @@ mod tests {
         let (mut x, mut ring) = (vec![50.0; zones], vec![vec![50.0; zones]; 4]);
         let mut seed = 7u64;
         let valid = vec![true; LANES];
+        let mut seen = Vec::new();
         for k in 0..120u64 {
             // Traverse 0 at the settled 50 %, where the monitor takes the model to start.
             let u: Vec<f64> = (0..zones)
@@ -324,9 +356,10 @@ mod tests {
             }
             let dx = nalgebra::DVector::from_iterator(zones, x.iter().map(|v| v - 50.0));
             let y = (&gr * dx) * KP;
-            m.take(k, y.as_slice(), &valid, &u);
+            m.take(k, y.as_slice(), &valid, &u, untrusted != Some(k));
+            seen.push(m.estimate());
         }
-        m.estimate()
+        seen
     }
 
     #[test]
@@ -346,18 +379,30 @@ mod tests {
     }
 
     #[test]
+    fn after_untrusted_setpoints_the_model_runs_alone_for_three_time_constants() {
+        let seen = play_with(-1.5, Some(60));
+        // Restarted at 61 (the first trusted traverse after 60): 3 + ⌈3 / 0.17⌉ = 21 traverses
+        // without an estimate step, then it takes traverses again.
+        for k in 61..=82 {
+            assert_eq!(seen[k].shift_lanes, seen[59].shift_lanes, "traverse {k}");
+        }
+        assert_ne!(seen[83].shift_lanes, seen[59].shift_lanes);
+        assert!(seen[119].misaligned, "{:?}", seen[119]);
+    }
+
+    #[test]
     fn an_invalid_lane_restarts_the_differences_without_a_step() {
         let c = centres();
         let mut m = AlignmentMonitor::new(&model(&c), LIMITS);
         let (y, u) = (vec![0.0; LANES], vec![50.0; c.len()]);
         let mut valid = vec![true; LANES];
-        m.take(0, &y, &valid, &u);
+        m.take(0, &y, &valid, &u, true);
         valid[3] = false;
-        m.take(1, &y, &valid, &u);
+        m.take(1, &y, &valid, &u, true);
         assert!(m.estimate().shift_lanes.is_nan());
         let mut nan = y.clone();
         nan[0] = f64::NAN;
-        m.take(2, &nan, &vec![true; LANES], &u);
+        m.take(2, &nan, &vec![true; LANES], &u, true);
         assert!(m.estimate().shift_lanes.is_nan());
     }
 }
