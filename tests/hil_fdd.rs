@@ -405,9 +405,14 @@ fn a_model_half_a_zone_off_raises_mapping_misaligned_and_makes_the_imc_picket() 
     }
     let line = std::fs::read_to_string(config.join("line.toml")).unwrap();
     assert!(line.contains("\ncentre_offset = -2.0\n"), "the shipped map");
+    assert!(
+        line.contains("\nmisalignment = false\n"),
+        "the shipped estimate, off"
+    );
     std::fs::write(
         config.join("line.toml"),
-        line.replace("\ncentre_offset = -2.0\n", "\ncentre_offset = 0.5\n"),
+        line.replace("\ncentre_offset = -2.0\n", "\ncentre_offset = 0.5\n")
+            .replace("\nmisalignment = false\n", "\nmisalignment = true\n"),
     )
     .unwrap();
     for (controller, pickets) in [("imc", true), ("industrial", false)] {

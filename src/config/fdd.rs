@@ -35,6 +35,8 @@ pub struct RawFdd {
     pub picketing_amplitude_pct: f64,
     #[serde(default = "d_picketing_min_zones")]
     pub picketing_min_zones: usize,
+    #[serde(default)]
+    pub misalignment: bool,
     #[serde(default = "d_misalignment_lanes")]
     pub misalignment_lanes: f64,
     #[serde(default = "d_misalignment_z")]
@@ -81,6 +83,7 @@ impl Default for RawFdd {
             settle_traverses: d_settle_traverses(),
             picketing_amplitude_pct: d_picketing_amplitude_pct(),
             picketing_min_zones: d_picketing_min_zones(),
+            misalignment: false,
             misalignment_lanes: d_misalignment_lanes(),
             misalignment_z: d_misalignment_z(),
             misalignment_memory_traverses: d_misalignment_memory_traverses(),
@@ -99,8 +102,8 @@ pub struct FddConfig {
     pub settle_traverses: u64,
     /// The picketing detector on the controller's setpoints (runs with or without a design).
     pub picketing: PicketingLimits,
-    /// The zone-map alignment estimate's alarm limits (runs with or without a design).
-    pub alignment: AlignmentLimits,
+    /// The zone-map alignment estimate's alarm limits (with or without a design), when on.
+    pub alignment: Option<AlignmentLimits>,
 }
 
 impl PartialEq for FddConfig {
@@ -126,7 +129,7 @@ impl Default for FddConfig {
                 amplitude_pct: raw.picketing_amplitude_pct,
                 min_zones: raw.picketing_min_zones,
             },
-            alignment: alignment_limits(&raw),
+            alignment: None,
         }
     }
 }
@@ -196,7 +199,7 @@ pub(super) fn validate(
             return Err(FieldError::new(key, format!("must be {what}, got {v}")).in_file(config));
         }
     }
-    let alignment = alignment_limits(&raw);
+    let alignment = raw.misalignment.then(|| alignment_limits(&raw));
     let Some(name) = raw.design_file else {
         return Ok(FddConfig {
             design_file: None,

@@ -232,7 +232,10 @@ fn build<C: Clock>(
             stop_on_failure: (replay || lockstep.is_some()).then(|| sched.stop_handle()),
             fdd: cfg.fdd.design.clone(),
             picketing: cfg.fdd.picketing,
-            alignment: Some(alignment_monitor(&cfg.control.model, cfg.fdd.alignment)),
+            alignment: cfg
+                .fdd
+                .alignment
+                .map(|limits| alignment_monitor(&cfg.control.model, limits)),
             recipes: cfg
                 .recipes
                 .iter()
